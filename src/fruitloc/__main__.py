@@ -1,0 +1,3 @@
+from fruitloc.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,32 @@
+"""Exceptions raised by fruitloc.
+
+Every error a user can cause by bad input is a :class:`FruitlocError`; the CLI turns one into a
+single line on stderr and exit code 2. Anything else is a bug.
+"""
+
+from __future__ import annotations
+
+
+class FruitlocError(Exception):
+    """Base class of every error fruitloc raises on purpose."""
+
+
+class InputError(FruitlocError, ValueError):
+    """An argument, image or file is not what was expected."""
+
+
+class CalibrationError(FruitlocError, ValueError):
+    """A camera or rig calibration is missing, malformed or inconsistent."""
+
+
+class ModelError(FruitlocError, RuntimeError):
+    """A segmentation model cannot be loaded or run."""
+
+
+def expect(condition: bool, what: str, got: object, error: type[FruitlocError] = InputError) -> None:
+    """Raise ``error("expected {what}, got {got}")`` unless ``condition`` holds.
+
+    The one helper for checks at public boundaries, so every message reads the same way.
+    """
+    if not condition:
+        raise error(f"expected {what}, got {got}")
