@@ -216,9 +216,10 @@ def load_rig(path: str | os.PathLike, alpha: float = 0.0) -> StereoRig:
         raise InputError(f"expected a rig file, got no file at {path}")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:  # OpenCV 5 wraps parse errors in SystemError
+        reason = str(exc.__cause__ or exc).strip().splitlines()[-1]
         raise CalibrationError(f"expected an OpenCV FileStorage YAML/XML rig in {path}, got a file "
-                               f"OpenCV cannot parse ({str(exc).strip().splitlines()[-1]})") from None
+                               f"OpenCV cannot parse ({reason})") from None
     try:
         if not fs.isOpened():
             raise CalibrationError(f"expected an OpenCV FileStorage YAML/XML rig in {path}, "
