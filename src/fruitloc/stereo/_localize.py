@@ -1,0 +1,98 @@
+"""One matched apple from masks to a 3D position: feature points, triangulation, spread.
+
+Composes :func:`feature_point_pairs`, :func:`triangulate`, :func:`rect_to_left` and
+:func:`fruitloc.metrics.depth_spread` for one left/right mask pair, giving every value a
+:class:`fruitloc.types.Fruit` needs from the stereo stages.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fruitloc.metrics._spread import depth_spread
+from fruitloc.stereo._points import PointMethod, feature_point_pairs
+from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
+
+
+@dataclass(frozen=True, eq=False)
+class PairLocation:
+    """Where one matched apple is; falsy when no feature point could be triangulated.
+
+    Attributes
+    ----------
+    position_m : (3,) mean of the valid feature points, metres, physical left camera frame
+        (NaN when none is valid).
+    position_in_rect_m : (3,) the same point in the rectified left frame.
+    diameter_m : float, ``width_px * Z / fx``: the left mask's width in pixels (columns
+        spanned) at the mean feature depth ``Z``. A silhouette of a sphere of radius ``r`` at
+        distance ``Z`` is ``2 r fx / Z`` wide (to first order), so this is the apple's diameter
+        when it is not occluded; occlusion makes it an underestimate.
+    points_left, points_right : (K, 2) feature points ``(u, v)``, rectified images, paired.
+    depths_m : (K,) depths ``Z`` of the feature points in the rectified frame, NaN where invalid.
+    sd_m, lp, cov, pa : spread of the valid depths (:mod:`fruitloc.metrics._spread`); NaN when
+        no point is valid.
+    match_cost : the template-matching cost passed in (NaN when none).
+    triangulation : the underlying :class:`Triangulation` (``valid``, ``reason``...).
+    """
+
+    position_m: np.ndarray
+    position_in_rect_m: np.ndarray
+    diameter_m: float
+    points_left: np.ndarray
+    points_right: np.ndarray
+    depths_m: np.ndarray
+    sd_m: float
+    lp: float
+    cov: float
+    pa: float
+    match_cost: float
+    triangulation: Triangulation
+
+    def __bool__(self) -> bool:
+        return bool(self.triangulation)
+
+    @property
+    def reason(self) -> str:
+        return self.triangulation.reason
+
+
+def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
+                  method: str | PointMethod = PointMethod.FOUR,
+                  left_box_xyxy: np.ndarray | None = None,
+                  right_box_xyxy: np.ndarray | None = None,
+                  match_cost: float = math.nan) -> PairLocation:
+    """Localize one matched apple from its left and right masks.
+
+    Parameters
+    ----------
+    left_mask, right_mask : ndarray (H, W) bool, the apple in the rectified left/right image.
+    rect : :class:`fruitloc.camera.Rectification` (``fx_px, fy_px, cx_px, cy_px,
+        baseline_m, left_from_rect``).
+    method : feature-point method name, ``"four"`` (papers 000/002) or ``"two"`` (paper 001).
+    left_box_xyxy, right_box_xyxy : optional boxes the point traversal is limited to.
+    match_cost : carried through to the result (e.g. :attr:`StereoPair.cost`).
+
+    Returns
+    -------
+    :class:`PairLocation`; falsy, with NaN position and spread, when every disparity is <= 0.
+    """
+    points_left, points_right = feature_point_pairs(left_mask, right_mask, method,
+                                                    left_box_xyxy, right_box_xyxy)
+    tri = triangulate(points_left, points_right, rect)
+    position_in_rect = tri.position_in_rect
+    depths = tri.points_in_rect[:, 2]
+    nan = math.nan
+    if tri:
+        spread = depth_spread(tri.depths_m)
+        sd, lp, cov, pa = spread.sd_m, spread.lp, spread.cov, spread.pa
+        cols = np.flatnonzero(np.asarray(left_mask).any(axis=0))
+        width_px = float(cols[-1] - cols[0] + 1)
+        diameter = width_px * spread.mean_m / float(rect.fx_px)
+    else:
+        sd = lp = cov = pa = diameter = nan
+    position = rect_to_left(position_in_rect, np.asarray(rect.left_from_rect))
+    return PairLocation(position, position_in_rect, float(diameter), points_left, points_right,
+                        depths, float(sd), float(lp), float(cov), float(pa), float(match_cost), tri)
