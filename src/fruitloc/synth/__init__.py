@@ -1,0 +1,45 @@
+"""Synthetic stereo orchard with exact ground truth.
+
+An analytic scene (spherical apples with calyx basin, stem cavity, lenticels and streaks;
+elliptic leaves; capsule branches; a far background) is ray-cast from both cameras of a
+:class:`~fruitloc.camera.StereoRig`, through the lens distortion when the rig has any, under
+``day``, ``overcast`` or ``night`` (flash) light, with sensor noise.
+
+>>> scene = sample_stereo_scene(0, image_wh=(320, 240), n_apples=3)
+>>> render = render_stereo(scene, 0)          # doctest: +SKIP
+>>> write_scene(render, scene, "out/scene_0000")   # doctest: +SKIP
+
+Scene folder layout (``write_scene``; ``synth_stereo`` writes ``scene_0000``, ...)::
+
+    left.png, right.png              BGR uint8 images (as cv2.imwrite writes them)
+    rig.yaml                         StereoRig.save (K1, D1, K2, D2, R, T; T in metres)
+    truth.json                       scene and per-apple truth (below)
+    left_visible.png, right_visible.png
+                                     uint16 label maps: 0 = no apple, i + 1 = apple id i (visible)
+    left_amodal/ID.png, right_amodal/ID.png
+                                     uint8 0/255, apple ID's silhouette with no occluder, clipped
+                                     to the image; one file per apple that projects into the view
+
+``truth.json`` (``schema_version`` 1): ``seed`` (the int the scene was sampled from; null for a
+Generator), ``image_wh``, ``lighting``, ``rig_rectified``, ``n_leaves``, ``n_branches`` and
+``apples``, a list with ids 0..N-1, each with ``center_m`` [x, y, z] and ``calyx_axis`` (unit,
+centre toward the calyx) in the physical left camera's optical frame (x right, y down,
+z forward, metres), ``radius_m``, ``visible_fraction`` {"left", "right"} = visible pixels /
+amodal pixels (0 for an apple outside a view), ``occlusion`` {"left", "right"} and
+``occlusion_class`` (the worse view) in paper 002's classes ``slight`` (< 30 % hidden),
+``moderate`` (30-60 %), ``severe`` (60-90 %), ``complete`` (> 90 %), ``box_left``/``box_right``
+(tight visible box ``[x1, y1, x2, y2]``, pixel edges: columns c0..c1 give x1 = c0, x2 = c1 + 1;
+null if invisible), ``amodal_box_left``/``amodal_box_right`` and the pixel counts
+``visible_pixels_<view>``, ``amodal_pixels_<view>``.
+"""
+
+from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo
+from fruitloc.synth._scene import Apple, Branch, Leaf, Lighting, StereoScene, sample_stereo_scene
+from fruitloc.synth._truth import (OCCLUSION_CLASSES, SCHEMA_VERSION, LoadedScene, load_scene,
+                                   occlusion_class, scene_seed, synth_stereo, write_scene)
+
+__all__ = [
+    "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "Leaf", "Lighting", "LoadedScene",
+    "StereoRender", "StereoScene", "load_scene", "occlusion_class", "pixel_rays",
+    "render_stereo", "sample_stereo_scene", "scene_seed", "synth_stereo", "write_scene",
+]

@@ -1,0 +1,482 @@
+"""Ray casting and shading of a :class:`StereoScene` from both cameras of its rig.
+
+Every pixel of each (distorted) image gets its exact ray: ``cv2.undistortPoints`` iterated to
+convergence gives the normalised pinhole coordinates, the right camera's rays are turned into
+the left frame (origin ``-R.T @ T``, direction ``R.T @ ray_in_right``). Rays are intersected
+with the analytic primitives (spheres, elliptic discs, capsules) tile by tile: a 16x16 pixel
+tile is tested only against primitives whose bounding cone overlaps the tile's cone, so the
+cost follows the covered area. Pixels whose neighbours show another object are re-shaded from
+four sub-pixel rays (anti-aliasing); label maps and amodal masks come from pixel centres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from fruitloc.errors import expect
+from fruitloc.synth._scene import Lighting, StereoScene, as_generator
+
+TILE_PX = 16
+# Sub-pixel offsets of the anti-aliasing rays (a rotated-grid pattern), pixels.
+AA_OFFSETS_PX = np.array([[-0.375, -0.125], [0.125, -0.375], [0.375, 0.125], [-0.125, 0.375]])
+NOISE_LATTICE = 64
+# Undistortion to convergence (the default runs 5 iterations: ~0.02 px error at corners).
+UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+# Night flash: direct light equals ``light_intensity`` at this distance, falls off as 1/r^2.
+FLASH_REFERENCE_M = 0.8
+CALYX_BASIN_RAD = 0.38
+STEM_CAVITY_RAD = 0.42
+KIND_APPLE, KIND_LEAF, KIND_BRANCH = 0, 1, 2
+
+
+@dataclass(frozen=True, eq=False)
+class StereoRender:
+    """Images and exact truth of one rendered scene.
+
+    Attributes
+    ----------
+    left, right : ndarray (H, W, 3) uint8, BGR.
+    left_visible, right_visible : ndarray (H, W) uint16, 0 = no apple, ``i + 1`` = apple ``i``
+        (the visible part, from pixel-centre rays).
+    left_amodal, right_amodal : ndarray (N, H, W) bool, apple ``i``'s pixels with no occluder
+        (its silhouette clipped to the image).
+    truth : dict, the content of ``truth.json`` (see :mod:`fruitloc.synth`).
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    left_visible: np.ndarray
+    right_visible: np.ndarray
+    left_amodal: np.ndarray
+    right_amodal: np.ndarray
+    truth: dict
+
+
+# ---------------------------------------------------------------------------------- rays
+
+def pixel_rays(K: np.ndarray, D: np.ndarray, left_from_cam: np.ndarray,
+               uv: np.ndarray) -> np.ndarray:
+    """Unit ray directions (M, 3) in the left frame of pixel points ``uv`` (M, 2), distorted
+    image pixels (u right, v down, centres at integers) of a camera ``K``, ``D``."""
+    uv = np.ascontiguousarray(uv, np.float64)
+    if np.any(D != 0):
+        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+    else:
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        xy = np.column_stack([(uv[:, 0] - cx - K[0, 1] * (uv[:, 1] - cy) / fy) / fx,
+                              (uv[:, 1] - cy) / fy])
+    dirs = np.column_stack([xy, np.ones(len(xy))])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return dirs @ left_from_cam.T
+
+
+@dataclass(frozen=True, eq=False)
+class _View:
+    origin: np.ndarray          # (3,) camera centre, left frame
+    K: np.ndarray
+    D: np.ndarray
+    left_from_cam: np.ndarray
+    image_wh: tuple[int, int]
+    grid: tuple[int, int]       # tiles (rows, cols)
+    dirs: np.ndarray            # (ntiles * P, 3) pixel-centre rays in tile order
+    tile_axis: np.ndarray       # (ntiles, 3)
+    tile_halfangle: np.ndarray  # (ntiles,) radians, with a sub-pixel margin
+
+
+def _make_view(K, D, left_from_cam, origin, image_wh) -> _View:
+    w, h = image_wh
+    th, tw = -(-h // TILE_PX), -(-w // TILE_PX)
+    v, u = np.mgrid[0:th * TILE_PX, 0:tw * TILE_PX].astype(np.float64)
+    uv = np.stack([u, v], -1).reshape(th, TILE_PX, tw, TILE_PX, 2).transpose(0, 2, 1, 3, 4)
+    dirs = pixel_rays(K, D, left_from_cam, uv.reshape(-1, 2))
+    tiles = dirs.reshape(th * tw, TILE_PX * TILE_PX, 3)
+    axis = tiles.mean(axis=1)
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    cos_min = np.einsum("tpk,tk->tp", tiles, axis).min(axis=1)
+    # Margin: the anti-aliasing rays lie within ~0.4 px of a pixel centre; 2 px of angle covers
+    # them anywhere in a mildly distorted image.
+    margin = 2.0 / min(K[0, 0], K[1, 1])
+    half = np.arccos(np.clip(cos_min, -1, 1)) + margin
+    return _View(np.asarray(origin, np.float64), K, D, left_from_cam, image_wh, (th, tw), dirs,
+                 axis, half)
+
+
+def _to_image(values: np.ndarray, view: _View) -> np.ndarray:
+    """Tile-ordered per-ray values (ntiles * P, ...) to an (H, W, ...) image."""
+    th, tw = view.grid
+    w, h = view.image_wh
+    rest = values.shape[1:]
+    img = values.reshape(th, tw, TILE_PX, TILE_PX, *rest).swapaxes(1, 2)
+    return img.reshape(th * TILE_PX, tw * TILE_PX, *rest)[:h, :w]
+
+
+# ---------------------------------------------------------------------------- primitives
+
+@dataclass(frozen=True, eq=False)
+class _Primitives:
+    kind: np.ndarray            # (n,) KIND_*
+    index: np.ndarray           # (n,) index within its kind
+    bound_center: np.ndarray    # (n, 3) bounding sphere
+    bound_radius: np.ndarray    # (n,)
+
+
+def _primitives(scene: StereoScene) -> _Primitives:
+    kinds, index, centers, radii = [], [], [], []
+    for i, a in enumerate(scene.apples):
+        kinds.append(KIND_APPLE); index.append(i); centers.append(a.center_m); radii.append(a.radius_m)
+    for i, lf in enumerate(scene.leaves):
+        kinds.append(KIND_LEAF); index.append(i); centers.append(lf.center_m); radii.append(lf.semi_axes_m[0])
+    for i, b in enumerate(scene.branches):
+        kinds.append(KIND_BRANCH); index.append(i); centers.append((b.start_m + b.end_m) / 2)
+        radii.append(np.linalg.norm(b.end_m - b.start_m) / 2 + b.radius_m)
+    return _Primitives(np.array(kinds, np.int64), np.array(index, np.int64),
+                       np.array(centers, np.float64).reshape(-1, 3), np.array(radii, np.float64))
+
+
+def _sphere_t(o: np.ndarray, d: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
+    oc = o - c
+    b = d @ oc
+    disc = b * b - (oc @ oc - r * r)
+    with np.errstate(invalid="ignore"):
+        t = -b - np.sqrt(disc)
+    return np.where((disc >= 0) & (t > 0), t, np.inf)
+
+
+def _leaf_t(o, d, leaf) -> np.ndarray:
+    n = leaf.normal
+    denom = d @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((leaf.center_m - o) @ n) / denom
+    p = o + t[:, None] * d - leaf.center_m
+    minor = np.cross(n, leaf.major_axis)
+    a, b = leaf.semi_axes_m
+    inside = (p @ leaf.major_axis / a) ** 2 + (p @ minor / b) ** 2 <= 1.0
+    return np.where(inside & (t > 0) & np.isfinite(t), t, np.inf)
+
+
+def _capsule_t(o, d, br) -> np.ndarray:
+    """First hit of a capsule: union of a finite cylinder and two end spheres."""
+    ba = br.end_m - br.start_m
+    oa = o - br.start_m
+    baba, baoa = ba @ ba, ba @ oa
+    bard = d @ ba
+    a = baba - bard * bard
+    b = baba * (d @ oa) - baoa * bard
+    c = baba * (oa @ oa) - baoa * baoa - br.radius_m ** 2 * baba
+    h = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(h)) / a
+    y = baoa + t * bard
+    t_cyl = np.where((h >= 0) & (a > 1e-12) & (t > 0) & (y > 0) & (y < baba), t, np.inf)
+    return np.minimum(t_cyl, np.minimum(_sphere_t(o, d, br.start_m, br.radius_m),
+                                        _sphere_t(o, d, br.end_m, br.radius_m)))
+
+
+def _prim_t(scene: StereoScene, prims: _Primitives, k: int, o, d) -> np.ndarray:
+    kind, i = prims.kind[k], prims.index[k]
+    if kind == KIND_APPLE:
+        a = scene.apples[i]
+        return _sphere_t(o, d, a.center_m, a.radius_m)
+    if kind == KIND_LEAF:
+        return _leaf_t(o, d, scene.leaves[i])
+    return _capsule_t(o, d, scene.branches[i])
+
+
+def _tiles_hit(view: _View, prims: _Primitives) -> list[np.ndarray]:
+    """For each primitive, the tiles whose ray cone meets its bounding sphere."""
+    out = []
+    for c, r in zip(prims.bound_center, prims.bound_radius):
+        v = c - view.origin
+        dist = float(np.linalg.norm(v))
+        if dist <= r:
+            out.append(np.arange(len(view.tile_axis)))
+            continue
+        angle = np.arccos(np.clip(view.tile_axis @ (v / dist), -1, 1))
+        out.append(np.flatnonzero(angle <= view.tile_halfangle + np.arcsin(r / dist)))
+    return out
+
+
+def _cast(scene, prims, view, dirs, tile_start, tile_count, tiles_hit, want_amodal):
+    """Nearest hit of rays ``dirs`` (sorted by tile; tile ``j``'s rays are
+    ``tile_start[j]:tile_start[j] + tile_count[j]``). Returns t (M,), primitive index (M,)
+    (-1 = background) and, if asked, per apple the indices of the rays that hit its sphere."""
+    m = len(dirs)
+    t_best = np.full(m, np.inf)
+    id_best = np.full(m, -1, np.int64)
+    amodal = []
+    for k in range(len(prims.kind)):
+        tiles = tiles_hit[k]
+        counts = tile_count[tiles]
+        tiles, counts = tiles[counts > 0], counts[counts > 0]
+        if len(tiles) == 0:
+            idx = np.zeros(0, np.int64)
+        else:
+            total = int(counts.sum())
+            run_start = np.repeat(tile_start[tiles] - np.cumsum(counts) + counts, counts)
+            idx = run_start + np.arange(total)
+        t = _prim_t(scene, prims, k, view.origin, dirs[idx])
+        if want_amodal and prims.kind[k] == KIND_APPLE:
+            amodal.append(idx[np.isfinite(t)])
+        closer = t < t_best[idx]
+        t_best[idx[closer]] = t[closer]
+        id_best[idx[closer]] = k
+    return t_best, id_best, amodal
+
+
+# ------------------------------------------------------------------------------- shading
+
+class _Noise:
+    """Smooth periodic value noise in 3D: a random lattice sampled trilinearly."""
+
+    def __init__(self, seed: int) -> None:
+        self.lattice = np.random.default_rng(seed).random(
+            (NOISE_LATTICE,) * 3, dtype=np.float32).astype(np.float64)
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        """Values in [0, 1] at points ``p`` (M, 3), lattice units."""
+        if len(p) == 0:
+            return np.zeros(0)
+        return ndimage.map_coordinates(self.lattice, p.T, order=1, mode="grid-wrap")
+
+    def fbm(self, p: np.ndarray, octaves: int = 3) -> np.ndarray:
+        total, amp, norm = 0.0, 1.0, 0.0
+        for o in range(octaves):
+            total = total + amp * self(p * (2.0 ** o) + 17.0 * o)
+            norm += amp
+            amp *= 0.5
+        return total / norm
+
+
+def _smoothstep(e0, e1, x):
+    s = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+    return s * s * (3 - 2 * s)
+
+
+def _light(scene: StereoScene, p, n, d, shininess, specular):
+    """Irradiance (M,) and specular term (M,) at points ``p`` with normals ``n`` seen along ``d``."""
+    if scene.lighting is Lighting.NIGHT:
+        to_light = -p                                   # the flash sits at the left camera
+        r = np.linalg.norm(to_light, axis=1, keepdims=True)
+        L = to_light / r
+        power = scene.light_intensity * (FLASH_REFERENCE_M / r[:, 0]) ** 2
+        ambient = scene.ambient
+    else:
+        L = np.broadcast_to(scene.sun_dir, p.shape)
+        power = scene.light_intensity
+        sky = 0.75 + 0.25 * np.clip(-n[:, 1], -1, 1)     # brighter from above (y is down)
+        ambient = scene.ambient * sky
+    ndl = np.clip(np.einsum("mk,mk->m", n, L), 0, None)
+    half = L - d
+    half /= np.linalg.norm(half, axis=1, keepdims=True)
+    spec = specular * power * np.clip(np.einsum("mk,mk->m", n, half), 0, None) ** shininess
+    spec = np.where(ndl > 0, spec, 0.0)
+    return ambient + power * ndl, spec
+
+
+def _shade_background(scene, noise, d):
+    if scene.lighting is Lighting.NIGHT:
+        g = 0.015 + 0.02 * noise.fbm(d * 6.0 + 5.0, 2)
+        return np.column_stack([g * 0.9, g * 1.1, g * 0.8])
+    foliage = noise.fbm(d * 5.0 + 11.0, 3)
+    up = np.clip(-d[:, 1] * 1.5 + 0.3, 0, 1)             # sky shows more toward the top
+    sky_w = _smoothstep(0.55, 0.7, foliage * 0.6 + up * 0.5)
+    bright = 1.0 if scene.lighting is Lighting.DAY else 0.8
+    sky = np.array([0.95, 0.85, 0.75]) * bright
+    if scene.lighting is Lighting.OVERCAST:
+        sky = np.array([0.85, 0.85, 0.82])
+    shade = 0.35 + 0.65 * noise.fbm(d * 25.0 + 3.0, 2)
+    leaves = np.column_stack([0.10 * shade, 0.32 * shade, 0.16 * shade]) * (0.6 + scene.ambient)
+    return leaves * (1 - sky_w)[:, None] + sky[None, :] * sky_w[:, None]
+
+
+def _shade_apples(scene, noise, o, d, t, idx):
+    apples = scene.apples
+    c = np.array([a.center_m for a in apples])[idx]
+    r = np.array([a.radius_m for a in apples])[idx]
+    rot = np.array([a.left_from_apple for a in apples])[idx]        # (M, 3, 3)
+    p = o + t[:, None] * d
+    n = (p - c) / r[:, None]
+    q = np.einsum("mji,mj->mi", rot, n)                            # apple-local unit point
+    off = np.array([a.texture_offset for a in apples])[idx]
+    base = np.array([a.base_bgr for a in apples])[idx]
+    yellow_amount = np.array([a.yellow_amount for a in apples])[idx]
+    streak_amount = np.array([a.streak_amount for a in apples])[idx]
+    cos_t = np.clip(q[:, 2], -1, 1)
+    theta = np.arccos(cos_t)                                       # 0 at the calyx
+    phi = np.arctan2(q[:, 1], q[:, 0])
+    # Yellow ground colour showing through in patches, more on the shaded stem side.
+    patches = noise.fbm(q * 1.8 + off, 3)
+    yellow_w = _smoothstep(1.0 - yellow_amount, 1.15 - 0.5 * yellow_amount, patches + 0.15 * cos_t)
+    yellow_w *= (yellow_amount > 0)
+    yellow = np.array([0.12, 0.62, 0.85])
+    albedo = base * (1 - yellow_w[:, None]) + yellow * yellow_w[:, None]
+    # Streaks along the meridians (calyx to stem): noise stretched in latitude.
+    streak_p = np.column_stack([np.cos(phi) * 9, np.sin(phi) * 9, theta * 1.5]) + off
+    streak = _smoothstep(0.45, 0.75, noise(streak_p))
+    albedo = albedo * (1 - 0.5 * (streak_amount * streak)[:, None] * np.array([0.7, 0.9, 0.3]))
+    # Blush: low-frequency darkening of the red.
+    albedo = albedo * (0.85 + 0.3 * noise(q * 0.9 + off + 31.0))[:, None]
+    # Lenticels: small pale dots.
+    dots = _smoothstep(0.82, 0.9, noise(q * 45.0 + off))
+    albedo = albedo * (1 - 0.6 * dots[:, None]) + np.array([0.45, 0.7, 0.85]) * 0.6 * dots[:, None]
+    # Calyx basin and stem cavity: dark russet, with normals tilted as in a bowl.
+    calyx_w = 1 - _smoothstep(0.6 * CALYX_BASIN_RAD, CALYX_BASIN_RAD, theta)
+    star = 0.5 + 0.5 * np.cos(5 * phi)
+    calyx_core = (1 - _smoothstep(0.08, 0.18, theta)) * (0.6 + 0.4 * star)
+    stem_theta = np.pi - theta
+    stem_w = 1 - _smoothstep(0.5 * STEM_CAVITY_RAD, STEM_CAVITY_RAD, stem_theta)
+    stem_core = 1 - _smoothstep(0.05, 0.12, stem_theta)
+    albedo = albedo * (1 - 0.5 * calyx_w)[:, None] + np.array([0.08, 0.16, 0.24]) * (0.5 * calyx_w)[:, None]
+    albedo = albedo * (1 - calyx_core)[:, None] + np.array([0.03, 0.07, 0.1]) * calyx_core[:, None]
+    albedo = albedo * (1 - 0.6 * stem_w)[:, None] + np.array([0.12, 0.3, 0.35]) * (0.6 * stem_w)[:, None]
+    albedo = albedo * (1 - stem_core)[:, None] + np.array([0.05, 0.15, 0.18]) * stem_core[:, None]
+    sin_t = np.sin(theta)
+    e_theta = np.column_stack([cos_t * np.cos(phi), cos_t * np.sin(phi), -sin_t])
+    dent = 0.8 * np.sin(np.pi * np.clip(theta / CALYX_BASIN_RAD, 0, 1)) * (theta < CALYX_BASIN_RAD)
+    dent -= 0.8 * np.sin(np.pi * np.clip(stem_theta / STEM_CAVITY_RAD, 0, 1)) * (stem_theta < STEM_CAVITY_RAD)
+    q_n = q - dent[:, None] * e_theta
+    n_bump = np.einsum("mij,mj->mi", rot, q_n)
+    n_bump /= np.linalg.norm(n_bump, axis=1, keepdims=True)
+    irr, spec = _light(scene, p, n_bump, d, shininess=40.0, specular=0.35)
+    return albedo * irr[:, None] + spec[:, None] * np.array([0.9, 0.95, 1.0])
+
+
+def _shade_leaves(scene, noise, o, d, t, idx):
+    leaves = scene.leaves
+    c = np.array([lf.center_m for lf in leaves])[idx]
+    n = np.array([lf.normal for lf in leaves])[idx]
+    major = np.array([lf.major_axis for lf in leaves])[idx]
+    semi = np.array([lf.semi_axes_m for lf in leaves])[idx]
+    base = np.array([lf.base_bgr for lf in leaves])[idx]
+    p = o + t[:, None] * d
+    rel = p - c
+    s = np.einsum("mk,mk->m", rel, major) / semi[:, 0]
+    w = np.einsum("mk,mk->m", rel, np.cross(n, major)) / semi[:, 1]
+    facing = np.einsum("mk,mk->m", n, d) < 0
+    n = np.where(facing[:, None], n, -n)
+    midrib = 1 - _smoothstep(0.02, 0.06, np.abs(w))
+    vein_phase = (s * 5.0 - np.abs(w) * 2.5) % 1.0
+    veins = (1 - _smoothstep(0.0, 0.08, np.minimum(vein_phase, 1 - vein_phase))) * (np.abs(w) < 0.85)
+    tex = 0.8 + 0.4 * noise.fbm(p * 80.0, 2)
+    albedo = base * tex[:, None] * np.where(facing, 1.0, 1.25)[:, None]
+    albedo = albedo * (1 + 0.5 * np.maximum(midrib, 0.6 * veins))[:, None]
+    edge = _smoothstep(0.8, 1.0, s * s + w * w)
+    albedo = albedo * (1 - 0.25 * edge)[:, None]
+    irr, spec = _light(scene, p, n, d, shininess=20.0, specular=0.12)
+    return albedo * irr[:, None] + spec[:, None]
+
+
+def _shade_branches(scene, noise, o, d, t, idx):
+    brs = scene.branches
+    p0 = np.array([b.start_m for b in brs])[idx]
+    p1 = np.array([b.end_m for b in brs])[idx]
+    base = np.array([b.base_bgr for b in brs])[idx]
+    p = o + t[:, None] * d
+    ax = p1 - p0
+    s = np.clip(np.einsum("mk,mk->m", p - p0, ax) / np.einsum("mk,mk->m", ax, ax), 0, 1)
+    n = p - (p0 + s[:, None] * ax)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    bark = 0.7 + 0.5 * noise.fbm(p * np.array([60.0, 60.0, 60.0]) + 7.0, 3)
+    albedo = base * bark[:, None]
+    irr, spec = _light(scene, p, n, d, shininess=8.0, specular=0.05)
+    return albedo * irr[:, None] + spec[:, None]
+
+
+def _shade(scene, prims, noise, origin, dirs, t, ids) -> np.ndarray:
+    """Linear colour (M, 3) in [0, ~1.5], BGR, of rays with hits ``t``, primitive ``ids``."""
+    out = np.zeros((len(dirs), 3))
+    bg = ids < 0
+    out[bg] = _shade_background(scene, noise, dirs[bg])
+    kind = np.where(bg, -1, prims.kind[np.maximum(ids, 0)])
+    sub = prims.index[np.maximum(ids, 0)]
+    for k, fn in ((KIND_APPLE, _shade_apples), (KIND_LEAF, _shade_leaves),
+                  (KIND_BRANCH, _shade_branches)):
+        sel = np.flatnonzero(kind == k)
+        if len(sel):
+            out[sel] = fn(scene, noise, origin, dirs[sel], t[sel], sub[sel])
+    return out
+
+
+# ----------------------------------------------------------------------------- rendering
+
+def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
+    w, h = view.image_wh
+    n_tiles = len(view.tile_axis)
+    per_tile = TILE_PX * TILE_PX
+    tiles_hit = _tiles_hit(view, prims)
+    t, ids, amodal_idx = _cast(scene, prims, view, view.dirs, np.arange(n_tiles) * per_tile,
+                               np.full(n_tiles, per_tile), tiles_hit, True)
+    colour = _shade(scene, prims, noise, view.origin, view.dirs, t, ids)
+    id_img = _to_image(ids, view)
+    colour_img = np.ascontiguousarray(_to_image(colour, view))
+    # Anti-aliasing: pixels with a 4-neighbour showing another primitive.
+    edge = np.zeros((h, w), bool)
+    diff_x = id_img[:, 1:] != id_img[:, :-1]
+    diff_y = id_img[1:, :] != id_img[:-1, :]
+    edge[:, 1:] |= diff_x; edge[:, :-1] |= diff_x
+    edge[1:, :] |= diff_y; edge[:-1, :] |= diff_y
+    ev, eu = np.nonzero(edge)
+    if len(ev):
+        uv = (np.column_stack([eu, ev]).astype(np.float64)[:, None, :] + AA_OFFSETS_PX[None]).reshape(-1, 2)
+        tile = np.repeat((ev // TILE_PX) * view.grid[1] + eu // TILE_PX, len(AA_OFFSETS_PX))
+        order = np.argsort(tile, kind="stable")
+        sub_dirs = pixel_rays(view.K, view.D, view.left_from_cam, uv[order])
+        counts = np.bincount(tile, minlength=n_tiles)
+        starts = np.cumsum(counts) - counts
+        ts, ids_s, _ = _cast(scene, prims, view, sub_dirs, starts, counts, tiles_hit, False)
+        sub_col = np.empty((len(order), 3))
+        sub_col[order] = _shade(scene, prims, noise, view.origin, sub_dirs, ts, ids_s)
+        colour_img[ev, eu] = sub_col.reshape(len(ev), len(AA_OFFSETS_PX), 3).mean(axis=1)
+    # Sensor: 8-bit scale, Gaussian read noise plus signal-dependent shot noise.
+    signal = np.clip(colour_img, 0, 1) * 255.0
+    sigma = np.sqrt(scene.read_noise ** 2 + scene.shot_noise_gain * signal)
+    noisy = signal + sigma * rng.standard_normal(signal.shape)
+    image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    # Labels: visible apple = the nearest primitive is that apple.
+    apple_prims = np.flatnonzero(prims.kind == KIND_APPLE)
+    label_of_prim = np.zeros(len(prims.kind) + 1, np.uint16)        # last entry: background
+    label_of_prim[apple_prims] = prims.index[apple_prims] + 1
+    visible = label_of_prim[np.where(id_img < 0, len(prims.kind), id_img)]
+    amodal = np.zeros((len(scene.apples), h, w), bool)
+    for i, idx in enumerate(amodal_idx):
+        flat = np.zeros(len(view.dirs), bool)
+        flat[idx] = True
+        amodal[i] = _to_image(flat, view)
+    return image, visible, amodal
+
+
+def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = None) -> StereoRender:
+    """Ray-cast both views of ``scene`` and compute its truth.
+
+    Parameters
+    ----------
+    scene : StereoScene, from :func:`sample_stereo_scene`.
+    rng : numpy.random.Generator, int or None; draws the sensor noise only (independent draws
+        for the two views, the same statistics).
+
+    Returns
+    -------
+    StereoRender
+
+    >>> from fruitloc.synth import sample_stereo_scene
+    >>> r = render_stereo(sample_stereo_scene(0, image_wh=(64, 48), n_apples=1), 0)
+    >>> r.left.shape, r.left_visible.dtype.name
+    ((48, 64, 3), 'uint16')
+    """
+    from fruitloc.synth._truth import build_truth
+
+    expect(isinstance(scene, StereoScene), "a StereoScene", type(scene).__name__)
+    rng = as_generator(rng)
+    rig = scene.rig
+    prims = _primitives(scene)
+    noise = _Noise(scene.texture_seed)
+    left_view = _make_view(rig.K1, rig.D1, np.eye(3), np.zeros(3), rig.image_wh)
+    right_view = _make_view(rig.K2, rig.D2, rig.R.T, -rig.R.T @ rig.T, rig.image_wh)
+    left, left_visible, left_amodal = _render_view(scene, prims, noise, left_view, rng)
+    right, right_visible, right_amodal = _render_view(scene, prims, noise, right_view, rng)
+    truth = build_truth(scene, left_visible, right_visible, left_amodal, right_amodal)
+    return StereoRender(left, right, left_visible, right_visible, left_amodal, right_amodal, truth)
