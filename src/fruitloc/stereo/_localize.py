@@ -59,6 +59,16 @@ class PairLocation:
         return self.triangulation.reason
 
 
+def _width_px(mask: np.ndarray, box_xyxy: np.ndarray | None) -> float:
+    """Columns spanned by the mask (inside the box when given)."""
+    if box_xyxy is not None:
+        box = np.asarray(box_xyxy, np.float64)
+        x0, y0 = max(0, math.floor(box[0])), max(0, math.floor(box[1]))
+        mask = mask[y0:math.ceil(box[3]), x0:math.ceil(box[2])]
+    cols = np.flatnonzero(np.asarray(mask).any(axis=0))
+    return float(cols[-1] - cols[0] + 1)
+
+
 def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                   method: str | PointMethod = PointMethod.FOUR,
                   left_box_xyxy: np.ndarray | None = None,
@@ -88,8 +98,7 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
     if tri:
         spread = depth_spread(tri.depths_m)
         sd, lp, cov, pa = spread.sd_m, spread.lp, spread.cov, spread.pa
-        cols = np.flatnonzero(np.asarray(left_mask).any(axis=0))
-        width_px = float(cols[-1] - cols[0] + 1)
+        width_px = _width_px(left_mask, left_box_xyxy)
         diameter = width_px * spread.mean_m / float(rect.fx_px)
     else:
         sd = lp = cov = pa = diameter = nan

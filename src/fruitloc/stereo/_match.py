@@ -26,19 +26,31 @@ from fruitloc.errors import expect
 from fruitloc.metrics._detection import box_iou
 
 #: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
-#: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)``. A true match differs only by sensor noise and the
-#: two cameras' small gain differences: for noise sigma 5 grey levels and a 10 % gain change on
-#: a mean level of 100 it costs about ``(2 * 5**2 + 10**2) / 100**2 = 0.015``. An unrelated
-#: patch of similar brightness (mean mu, contrast sigma) costs about
-#: ``2 sigma^2 / (mu^2 + sigma^2)``, 0.2-0.3 for foliage (mu 100, sigma 40-50). 0.1 sits between
-#: the two; the synthetic tests measure true matches below 0.02 and a hidden apple above 0.1.
-DEFAULT_MAX_COST = 0.1
+#: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical). On the apple itself a true match
+#: differs by sensor noise and the cameras' gain difference: noise sigma 5 grey levels and a
+#: 10 % gain change on a mean level of 100 cost ``(2 * 5**2 + 10**2) / 100**2 = 0.015``. The box
+#: corners (about 21 % of a disc's box) show background at another disparity, which adds up to
+#: ``0.21 * 2 sigma^2 / (mu^2 + sigma^2)``, about 0.07 for foliage (mu 100, sigma 45): measured
+#: true matches on the synthetic pairs cost 0.04-0.09. A hidden apple whose template lands on
+#: foliage cost 0.59-0.72 there (red on green). 0.25 leaves room above the first and well below
+#: the second; an unrelated patch of the same colour costs about 2 sigma^2 / (mu^2 + sigma^2),
+#: i.e. 0.2-0.3, so it is on the edge: tighten it where apples look alike.
+DEFAULT_MAX_COST = 0.25
 #: Default IoU below which a matched box is not the same apple as a right detection (paper 000
 #: keeps the largest IoU without a floor; a floor stops a far-off detection being taken).
 DEFAULT_MIN_IOU = 0.3
 #: Default rows of slack above and below the left box's rows: a good rectification leaves
 #: under 1 px of row error, so 2 px covers it while keeping the band narrow.
 DEFAULT_BAND_SLACK_PX = 2
+#: Default shrink factor of the coarse search (two-level pyramid: coarse band search, then a
+#: full-resolution refinement within +-factor px). Measured on 8 synthetic 1280x960 pairs with
+#: 20 textured apples each (25-120 px): the same 160 matched boxes and costs as a
+#: full-resolution search, in a third of the time. Matching grey copies instead lost 3-17 of
+#: the 160 apples, so colour stays.
+DEFAULT_DOWNSCALE = 4
+#: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
+#: pixels carry too little texture to find the apple); small templates are cheap anyway.
+_MIN_COARSE_TEMPLATE_PX = 8
 
 
 @dataclass(frozen=True)
@@ -151,28 +163,60 @@ def _as_boxes(boxes: object, name: str, wh: tuple[int, int]) -> np.ndarray:
     return arr
 
 
+def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int, y_lo: int,
+                   y_hi: int) -> tuple[int, int, float]:
+    """Minimum TM_SQDIFF_NORMED over template top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]``."""
+    th, tw = template.shape[:2]
+    region = image[y_lo:y_hi + th, x_lo:x_hi + tw]
+    costs = cv2.matchTemplate(region, template, cv2.TM_SQDIFF_NORMED)
+    min_cost, _, (bx, by), _ = cv2.minMaxLoc(costs)
+    return x_lo + bx, y_lo + by, float(min_cost) if math.isfinite(min_cost) else math.nan
+
+
 def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
                            box_xyxy: np.ndarray, slack_px: int = DEFAULT_BAND_SLACK_PX,
-                           max_disparity_px: float | None = None
+                           max_disparity_px: float | None = None,
+                           coarse: tuple[np.ndarray, np.ndarray, int] | None = None
                            ) -> tuple[np.ndarray, float]:
     """Best TM_SQDIFF_NORMED match of one left box crop inside its epipolar band.
 
-    Images are already validated and of one size. Returns ``(matched_box_xyxy (4,), cost)``:
-    the left box shifted by the best offset, and the minimum cost (NaN when OpenCV gives a
-    non-finite one, e.g. an all-black template).
+    Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
+    factor)``, the pair shrunk by an integer ``factor``: the band is then searched on the small
+    pair first and the best position refined at full resolution within ``factor`` px (a
+    two-level pyramid; the cost reported is always the full-resolution one).
+
+    Returns ``(matched_box_xyxy (4,), cost)``: the left box shifted by the best offset, and the
+    minimum cost (NaN when OpenCV gives a non-finite one, e.g. an all-black template).
     """
     h, w = right_image.shape[:2]
     box = np.asarray(box_xyxy, np.float64)
     c0, r0, c1, r1 = _int_box(box)
     template = left_image[r0:r1, c0:c1]
+    th, tw = template.shape[:2]
     x0, x1, y0, y1 = search_band(box, (w, h), slack_px, max_disparity_px)
-    band = right_image[y0:y1, x0:x1]
-    if band.shape[0] < template.shape[0] or band.shape[1] < template.shape[1]:
+    # Template top-left positions that keep the template inside the band (inclusive).
+    px_lo, px_hi, py_lo, py_hi = x0, x1 - tw, y0, y1 - th
+    if px_hi < px_lo or py_hi < py_lo:
         return np.full(4, np.nan), math.nan
-    costs = cv2.matchTemplate(band, template, cv2.TM_SQDIFF_NORMED)
-    min_cost, _, (bx, by), _ = cv2.minMaxLoc(costs)
-    dx, dy = x0 + bx - c0, y0 + by - r0
-    cost = float(min_cost) if math.isfinite(min_cost) else math.nan
+    if coarse is not None and min(th, tw) >= _MIN_COARSE_TEMPLATE_PX * coarse[2]:
+        left_small, right_small, f = coarse
+        sbox = box / f
+        sc0, sr0, sc1, sr1 = _int_box(sbox)
+        sc1, sr1 = min(sc1, left_small.shape[1]), min(sr1, left_small.shape[0])
+        stemplate = left_small[sr0:sr1, sc0:sc1]
+        sx0, sx1, sy0, sy1 = search_band(sbox, right_small.shape[1::-1], math.ceil(slack_px / f),
+                                         None if max_disparity_px is None else max_disparity_px / f)
+        sth, stw = stemplate.shape[:2]
+        if sx1 - stw >= sx0 and sy1 - sth >= sy0:
+            bx, by, _ = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth)
+            # Offset at full resolution, then a window of f px around it, inside the band.
+            gx, gy = c0 + (bx - sc0) * f, r0 + (by - sr0) * f
+            px_lo, px_hi = max(px_lo, gx - f), min(px_hi, gx + f)
+            py_lo, py_hi = max(py_lo, gy - f), min(py_hi, gy + f)
+            if px_hi < px_lo or py_hi < py_lo:
+                return np.full(4, np.nan), math.nan
+    bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi)
+    dx, dy = bx - c0, by - r0
     return box + np.array([dx, dy, dx, dy], np.float64), cost
 
 
@@ -229,7 +273,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  max_cost: float = DEFAULT_MAX_COST, min_iou: float = DEFAULT_MIN_IOU,
                  band_slack_px: int = DEFAULT_BAND_SLACK_PX,
                  max_disparity_px: float | None = None,
-                 grayscale: bool = False) -> StereoMatches:
+                 grayscale: bool = False,
+                 downscale: int = DEFAULT_DOWNSCALE) -> StereoMatches:
     """Match left apples to right detections (paper 000 s2.5; see the module docstring).
 
     Parameters
@@ -243,6 +288,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     band_slack_px : extra rows above and below the left box in the search band.
     max_disparity_px : optional limit on the search band's width (None: search from column 0).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
+    downscale : search the band first on the pair shrunk by this integer factor, then refine
+        at full resolution (:data:`DEFAULT_DOWNSCALE`; 1 searches at full resolution only).
+        Templates under ``8 * downscale`` px are searched at full resolution only.
 
     Returns
     -------
@@ -257,6 +305,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     rboxes = _as_boxes(right_boxes_xyxy, "right_boxes_xyxy", (w, h))
     expect(0 <= max_cost, "max_cost >= 0", max_cost)
     expect(0 <= min_iou <= 1, "min_iou in [0, 1]", min_iou)
+    expect(isinstance(downscale, int) and downscale >= 1, "an integer downscale >= 1", downscale)
     n = len(lboxes)
     matched = np.full((n, 4), np.nan)
     costs = np.full(n, np.nan)
@@ -264,9 +313,14 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         if grayscale and left.ndim == 3:
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
+        coarse = None
+        if downscale > 1:
+            small_wh = (w // downscale, h // downscale)
+            coarse = (cv2.resize(left, small_wh, interpolation=cv2.INTER_AREA),
+                      cv2.resize(right, small_wh, interpolation=cv2.INTER_AREA), downscale)
         for i, box in enumerate(lboxes):
             matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
-                                                          max_disparity_px)
+                                                          max_disparity_px, coarse)
     # With no right detection there is nothing to associate: every left apple is left_only.
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
