@@ -1,0 +1,213 @@
+"""Benchmark the registered segmenters: box precision / recall / F1 at IoU >= 0.5, ms per image.
+
+Not run by CI. Real photos: applebbch81 ``val.txt`` (AppleBBCH81, LatHort / CC BY 4.0); boxes
+hug the visible apple parts and include partly hidden apples. Synthetic scenes: the left images
+of ``fruitloc.synth.synth_stereo`` when that module exists.
+
+Usage (from the repository root)::
+
+    .venv/bin/python bench/segmentation.py                  # val table -> bench/results/segmentation.md
+    .venv/bin/python bench/segmentation.py --tune           # grid-search the default on a train subsample
+
+``--tune`` searches the ``color`` rule's thresholds (and ``min_area_px``) on a seeded random
+subsample of ``train.txt`` only, never on val, and prints the best settings by box F1; the
+chosen values are the ``TUNED_*`` constants in ``fruitloc/segmentation/_color.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import itertools
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from fruitloc.metrics import DetectionCounts
+from fruitloc.segmentation import (
+    DEFAULT_SEGMENTER,
+    SEGMENTERS,
+    hsv_window_mask,
+    make_segmenter,
+    split_instances,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DATA = REPO.parent / "shared" / "data"
+DEFAULT_OUT = REPO / "bench" / "results" / "segmentation.md"
+IOU_THRESHOLD = 0.5
+TUNE_TILES = 100  # train tiles in the tuning subsample (2 shared cores: keep it short)
+TUNE_SEED = 0
+SYNTH_SCENES = 20
+SYNTH_SEED = 0
+
+# Values tried by --tune: the color rule's keyword parameters and split_instances'.
+TUNE_GRID: dict[str, tuple] = {
+    "hue_low_max": (8, 10, 12, 15, 18),
+    "hue_high_min": (150, 160, 170),
+    "saturation_min": (40, 60, 80, 100, 130),
+    "value_min": (20, 40, 60, 90),
+    "open_radius_px": (1, 2, 3),
+    "close_radius_px": (2, 3, 5, 7),
+    "saddle_fraction": (0.5, 0.6, 0.7, 0.8, 0.9),
+    "min_area_px": (80, 150, 300),
+}
+TUNE_PASSES = 2  # coordinate-descent sweeps over TUNE_GRID
+
+
+@dataclass(frozen=True)
+class Item:
+    image_path: Path
+    boxes_xyxy: np.ndarray  # (N, 4) float, pixels, or fractions of the image when normalised
+    normalised: bool = False
+
+
+def load_yolo_split(root: Path, split: str) -> list[Item]:
+    """Items of ``root/split`` (a list of image paths); YOLO labels ``0 cx cy w h`` normalised."""
+    items = []
+    for rel in (root / split).read_text().split():
+        image_path = root / rel
+        label_path = root / "labels" / (Path(rel).stem + ".txt")
+        rows = [line.split() for line in label_path.read_text().splitlines() if line.strip()]
+        boxes = np.zeros((0, 4))
+        if rows:
+            cx, cy, w, h = np.array([[float(v) for v in r[1:5]] for r in rows]).T
+            boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+        items.append(Item(image_path, boxes, normalised=True))
+    return items
+
+
+def evaluate(segmenter, items: list[Item], images: dict[Path, np.ndarray] | None = None
+             ) -> tuple[dict[str, float], float]:
+    """Box counts at IoU >= 0.5 and the median milliseconds per image of ``segmenter``."""
+    counts = DetectionCounts()
+    times_ms = []
+    for item in items:
+        image = images[item.image_path] if images is not None else cv2.imread(str(item.image_path))
+        if image is None:
+            raise SystemExit(f"cannot read {item.image_path}")
+        h, w = image.shape[:2]
+        truth = item.boxes_xyxy * np.array([w, h, w, h]) if item.normalised else item.boxes_xyxy
+        start = time.perf_counter()
+        found = segmenter(image)
+        times_ms.append(1000 * (time.perf_counter() - start))
+        counts.update(found.boxes_xyxy, truth, IOU_THRESHOLD)
+    return counts.compute(), float(np.median(times_ms)) if times_ms else float("nan")
+
+
+def synth_items(out_dir: Path) -> list[Item] | None:
+    """Left images and per-apple ``box_left`` of synthetic scenes, or None without fruitloc.synth."""
+    try:
+        from fruitloc.synth import synth_stereo  # written in parallel; guarded
+    except ImportError:
+        return None
+    synth_stereo(out_dir, SYNTH_SCENES, SYNTH_SEED)
+    items = []
+    for truth_path in sorted(out_dir.rglob("truth.json")):
+        truth = json.loads(truth_path.read_text())
+        apples = truth.get("apples", truth.get("fruit", []))
+        boxes = np.array([a["box_left"] for a in apples if a.get("box_left") is not None],
+                         np.float64).reshape(-1, 4)
+        items.append(Item(truth_path.parent / "left.png", boxes))
+    return items
+
+
+def table(rows: list[tuple[str, dict[str, float], float]]) -> str:
+    lines = ["| segmenter | recall | precision | F1 | TP | FP | FN | ms / image (median) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, m, ms in rows:
+        label = f"`{name}`" + (" (default)" if name == DEFAULT_SEGMENTER else "")
+        lines.append(f"| {label} | {m['recall']:.3f} | {m['precision']:.3f} | {m['f1']:.3f} | "
+                     f"{m['tp']} | {m['fp']} | {m['fn']} | {ms:.1f} |")
+    return "\n".join(lines)
+
+
+def tune(root: Path) -> None:
+    """Coordinate descent on box F1 over TUNE_GRID, on TUNE_TILES seeded train tiles."""
+    items = load_yolo_split(root, "train.txt")
+    rng = np.random.default_rng(TUNE_SEED)
+    items = [items[i] for i in sorted(rng.choice(len(items), TUNE_TILES, replace=False))]
+    images = {it.image_path: cv2.imread(str(it.image_path)) for it in items}
+    params = {p.name: p.default
+              for fn in (hsv_window_mask, split_instances)
+              for p in inspect.signature(fn).parameters.values() if p.name in TUNE_GRID}
+    cache: dict[tuple, dict[str, float]] = {}
+
+    def score(trial: dict) -> dict[str, float]:
+        key = tuple(sorted(trial.items()))
+        if key not in cache:
+            cache[key] = evaluate(make_segmenter("color", **trial), items, images)[0]
+            m = cache[key]
+            print(f"f1 {m['f1']:.3f} r {m['recall']:.3f} p {m['precision']:.3f} {trial}",
+                  flush=True)
+        return cache[key]
+
+    best = score(params)
+    for _ in range(TUNE_PASSES):
+        for name, values in TUNE_GRID.items():
+            for value in values:
+                trial = {**params, name: value}
+                if score(trial)["f1"] > best["f1"]:
+                    params, best = trial, score(trial)
+    print(f"\nbest on {TUNE_TILES} train tiles (seed {TUNE_SEED}): f1 {best['f1']:.3f} "
+          f"recall {best['recall']:.3f} precision {best['precision']:.3f}\n  {params}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                        help="folder holding applebbch81/ (default: ../shared/data)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--tune", action="store_true",
+                        help="grid-search the color rule on a train subsample instead")
+    args = parser.parse_args(argv)
+    root = args.data / "applebbch81"
+    if not (root / "val.txt").is_file():
+        print(f"applebbch81 not found at {root} (pass --data FOLDER holding applebbch81/)",
+              file=sys.stderr)
+        return 1
+    if args.tune:
+        tune(root)
+        return 0
+
+    command = "python bench/segmentation.py" + (f" --data {args.data}" if args.data != DEFAULT_DATA
+                                                else "")
+    val = load_yolo_split(root, "val.txt")
+    n_boxes = sum(len(it.boxes_xyxy) for it in val)
+    rows = []
+    for name in SEGMENTERS:
+        metrics, ms = evaluate(make_segmenter(name), val)
+        rows.append((name, metrics, ms))
+        print(f"{name}: {metrics} {ms:.1f} ms", file=sys.stderr, flush=True)
+    parts = [f"### applebbch81 val ({len(val)} tiles of 640x640, {n_boxes} labelled apples; "
+             f"box IoU >= {IOU_THRESHOLD})", "", table(rows), ""]
+
+    with tempfile.TemporaryDirectory() as tmp:
+        synth = synth_items(Path(tmp))
+        if synth is None:
+            parts += ["Synthetic scenes: skipped (`fruitloc.synth` not available).", ""]
+        else:
+            synth_rows = [(name, *evaluate(make_segmenter(name), synth)) for name in SEGMENTERS]
+            n_synth = sum(len(it.boxes_xyxy) for it in synth)
+            parts += [f"### Synthetic scenes ({len(synth)} left images, seed {SYNTH_SEED}, "
+                      f"{n_synth} apples)", "", table(synth_rows), ""]
+    parts += [f"Made by `{command}` on {time.strftime('%Y-%m-%d')} "
+              f"({os.cpu_count()} CPU cores, shared)."]
+    text = "\n".join(parts) + "\n"
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_out = args.out.with_suffix(".md.tmp")
+    tmp_out.write_text(text)
+    tmp_out.replace(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""Segmentation: image -> :class:`~fruitloc.types.Instances`, and a registry of segmenters.
+
+A *segmenter* is any callable ``(image_bgr) -> Instances`` taking a BGR ``uint8`` image of
+shape (H, W, 3). Build one by name with :func:`make_segmenter`:
+
+======================  ==========================================================
+name                    rule (then :func:`split_instances`)
+======================  ==========================================================
+``color`` (default)     :func:`hsv_window_mask`, tuned on applebbch81 train
+``hue``                 :func:`hue_mask`, paper 001 s2.3
+``otsu-r``              :func:`otsu_r_mask`, paper 001 s2.3
+``otsu-a``              :func:`otsu_a_mask`, paper 001 s2.3
+``chromatic``           :func:`chromatic_mask`, paper 001 Eqs. 2, 3
+======================  ==========================================================
+
+>>> seg = make_segmenter("chromatic", min_area_px=50)
+>>> len(seg(np.zeros((32, 32, 3), np.uint8)))
+0
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fruitloc.errors import InputError
+from fruitloc.segmentation._color import (
+    check_image_bgr,
+    chromatic_mask,
+    hsv_window_mask,
+    hue_mask,
+    otsu_a_mask,
+    otsu_r_mask,
+    otsu_threshold,
+)
+from fruitloc.segmentation._instances import clean_mask, split_instances
+from fruitloc.types import Instances
+
+Segmenter = Callable[[np.ndarray], Instances]
+"""A callable ``(image_bgr: ndarray (H, W, 3) uint8 BGR) -> Instances``."""
+
+DEFAULT_SEGMENTER: str = "color"
+
+# Keyword parameters of split_instances; every rule uses its defaults unless overridden.
+_SPLIT_PARAMS = tuple(inspect.signature(split_instances).parameters)[1:]
+
+
+@dataclass(frozen=True)
+class MaskSegmenter:
+    """A per-pixel rule followed by :func:`split_instances`.
+
+    Attributes
+    ----------
+    rule : callable ``(image_bgr, **rule_params) -> bool mask (H, W)``
+    rule_params : dict, keyword arguments of ``rule``
+    split_params : dict, keyword arguments of :func:`split_instances`
+    """
+
+    rule: Callable[..., np.ndarray]
+    rule_params: dict[str, Any] = field(default_factory=dict)
+    split_params: dict[str, Any] = field(default_factory=dict)
+
+    def mask(self, image_bgr: np.ndarray) -> np.ndarray:
+        """The rule's raw bool (H, W) mask, before cleaning and splitting."""
+        return self.rule(check_image_bgr(image_bgr), **self.rule_params)
+
+    def __call__(self, image_bgr: np.ndarray) -> Instances:
+        return split_instances(self.mask(image_bgr), **self.split_params)
+
+
+def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
+    rule_names = [p.name for p in inspect.signature(rule).parameters.values()
+                  if p.kind is inspect.Parameter.KEYWORD_ONLY]
+
+    def make(**params: Any) -> MaskSegmenter:
+        unknown = sorted(set(params) - set(rule_names) - set(_SPLIT_PARAMS))
+        if unknown:
+            raise InputError(f"expected parameters among {sorted(rule_names + list(_SPLIT_PARAMS))}"
+                             f" for {rule.__name__}, got {unknown}")
+        return MaskSegmenter(rule, {k: v for k, v in params.items() if k in rule_names},
+                             {k: v for k, v in params.items() if k in _SPLIT_PARAMS})
+
+    make.__doc__ = f"A :class:`MaskSegmenter` running :func:`{rule.__name__}`."
+    return make
+
+
+SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
+    "color": _factory(hsv_window_mask),
+    "hue": _factory(hue_mask),
+    "otsu-r": _factory(otsu_r_mask),
+    "otsu-a": _factory(otsu_a_mask),
+    "chromatic": _factory(chromatic_mask),
+}
+"""Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""
+
+
+def make_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
+    """The segmenter registered as ``name``, built with keyword ``params``.
+
+    Raises
+    ------
+    InputError
+        If ``name`` is not registered (the message lists the valid names) or a parameter is
+        not one the segmenter takes.
+    """
+    if name not in SEGMENTERS:
+        raise InputError(f"expected a segmenter name among {sorted(SEGMENTERS)}, got {name!r}")
+    return SEGMENTERS[name](**params)
+
+
+__all__ = [
+    "DEFAULT_SEGMENTER",
+    "MaskSegmenter",
+    "SEGMENTERS",
+    "Segmenter",
+    "check_image_bgr",
+    "chromatic_mask",
+    "clean_mask",
+    "hsv_window_mask",
+    "hue_mask",
+    "make_segmenter",
+    "otsu_a_mask",
+    "otsu_r_mask",
+    "otsu_threshold",
+    "split_instances",
+]

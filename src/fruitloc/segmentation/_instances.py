@@ -1,0 +1,217 @@
+"""From a binary apple mask to one instance per apple: clean, split touching apples, score.
+
+Steps of :func:`split_instances`:
+
+1. clean: morphological opening (removes specks and thin stalks), closing (bridges hairline
+   gaps such as specular highlights and thin twigs across a fruit), hole filling;
+2. drop connected blobs smaller than ``min_area_px``;
+3. seeds: local maxima of the Euclidean distance transform (fruit centres); a maximum starts
+   a new seed only if the distance transform *dips* between it and every stronger seed of
+   its blob (to below ``saddle_fraction`` of the weaker one's value), so two touching discs
+   give two seeds while one elongated or dented blob gives one;
+4. watershed by steepest ascent of the distance transform: each pixel goes to the seed whose
+   maximum it drains to, so blobs part along the necks between fruit (the inverted distance
+   transform's watershed lines); leftover pixels (on plateaus) go to the nearest instance,
+   so the instances tile the cleaned mask exactly and keep its edges (the stereo stage takes
+   extreme mask points);
+5. drop pieces smaller than ``min_area_px``; score each instance by its circularity.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from fruitloc.errors import expect
+from fruitloc.types import APPLE_LABEL_NAMES, Instances
+
+# Defaults for applebbch81-sized fruit (640 x 640 tiles, apples about 30..90 px across; see
+# the data folder's labels) unless stated otherwise; tuned on its train split, see
+# bench/segmentation.py.
+DEFAULT_MIN_AREA_PX: int = 150
+DEFAULT_OPEN_RADIUS_PX: int = 2
+DEFAULT_CLOSE_RADIUS_PX: int = 3
+DEFAULT_SADDLE_FRACTION: float = 0.7
+_SADDLE_SAMPLES: int = 16  # points sampled on the segment between two seeds
+
+
+def _disc(radius_px: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def clean_mask(mask: np.ndarray, *, open_radius_px: int = DEFAULT_OPEN_RADIUS_PX,
+               close_radius_px: int = DEFAULT_CLOSE_RADIUS_PX, fill_holes: bool = True
+               ) -> np.ndarray:
+    """Open, close and fill holes of a bool (H, W) mask; a radius of 0 skips that step."""
+    out = mask.astype(np.uint8)
+    if open_radius_px > 0:
+        out = cv2.morphologyEx(out, cv2.MORPH_OPEN, _disc(open_radius_px))
+    if close_radius_px > 0:
+        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, _disc(close_radius_px))
+    out = out.astype(bool)
+    if fill_holes:
+        out = ndimage.binary_fill_holes(out)
+    return out
+
+
+def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
+           ) -> tuple[np.ndarray, int]:
+    """Label the distance-transform maxima with the seed (fruit) each one belongs to.
+
+    Candidates are the 3 x 3 local maxima of ``dist`` (a plateau counts once, at its first
+    pixel), taken strongest first. A candidate starts a new seed unless, for some seed already
+    kept in the same blob, ``dist`` on the segment between them never drops below
+    ``saddle_fraction`` times the candidate's value; then it joins that seed. Seeds in
+    different blobs are never compared: the segment between them crosses background.
+
+    Returns
+    -------
+    owner : ndarray of shape (H, W), int32
+        At each candidate pixel its seed number (1..n), 0 elsewhere.
+    n : int
+        Number of seeds.
+    """
+    owner = np.zeros(dist.shape, np.int32)
+    is_peak = (dist == ndimage.maximum_filter(dist, size=3)) & (dist > 0)
+    plateaus, n_plateaus = ndimage.label(is_peak, structure=np.ones((3, 3)))
+    if n_plateaus == 0:
+        return owner, 0
+    points = ndimage.labeled_comprehension(
+        dist, plateaus, np.arange(1, n_plateaus + 1), lambda v, p: p[0], np.int64, -1,
+        pass_positions=True)
+    rows, cols = np.unravel_index(points, dist.shape)
+    order = np.argsort(-dist[rows, cols], kind="stable")
+    t = np.linspace(0.0, 1.0, _SADDLE_SAMPLES)
+    kept_in_blob: dict[int, list[tuple[int, int, int]]] = {}
+    plateau_seed = np.zeros(n_plateaus + 1, np.int32)
+    n = 0
+    for i in order:
+        r, c = int(rows[i]), int(cols[i])
+        floor = saddle_fraction * dist[r, c]
+        same_blob = kept_in_blob.setdefault(int(blobs[r, c]), [])
+        joined = 0
+        for kr, kc, k in same_blob:
+            line_r = np.rint(r + t * (kr - r)).astype(int)
+            line_c = np.rint(c + t * (kc - c)).astype(int)
+            if dist[line_r, line_c].min() >= floor:
+                joined = k
+                break
+        if not joined:
+            n += 1
+            joined = n
+            same_blob.append((r, c, n))
+        plateau_seed[i + 1] = joined
+    owner = plateau_seed[plateaus]
+    return owner, n
+
+
+def _ascent_roots(dist: np.ndarray) -> np.ndarray:
+    """Flat index of the pixel each pixel reaches by steepest ascent of ``dist`` (3 x 3)."""
+    h, w = dist.shape
+    padded = np.pad(dist, 1, constant_values=-1.0)
+    # Offset 0 first, so a pixel with no higher neighbour (a maximum or plateau) keeps itself.
+    offsets = [(0, 0)] + [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    stack = np.stack([padded[1 + dr:1 + dr + h, 1 + dc:1 + dc + w] for dr, dc in offsets])
+    best = np.argmax(stack, axis=0)
+    d_r = np.array([o[0] for o in offsets])[best]
+    d_c = np.array([o[1] for o in offsets])[best]
+    rr, cc = np.mgrid[:h, :w]
+    pointer = ((rr + d_r) * w + (cc + d_c)).ravel()
+    while True:  # pointer jumping: log2(longest path) rounds
+        jumped = pointer[pointer]
+        if np.array_equal(jumped, pointer):
+            return pointer.reshape(h, w)
+        pointer = jumped
+
+
+def _circularity(mask: np.ndarray) -> float:
+    """``4 pi area / perimeter^2`` clipped to [0, 1]: about 1 for a disc, low for slivers."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    perimeter = sum(cv2.arcLength(c, True) for c in contours)
+    if perimeter <= 0:
+        return 0.0
+    return float(min(1.0, 4.0 * np.pi * mask.sum() / perimeter**2))
+
+
+def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
+                    open_radius_px: int = DEFAULT_OPEN_RADIUS_PX,
+                    close_radius_px: int = DEFAULT_CLOSE_RADIUS_PX,
+                    fill_holes: bool = True,
+                    saddle_fraction: float = DEFAULT_SADDLE_FRACTION) -> Instances:
+    """Split a binary apple mask into one instance per apple.
+
+    Parameters
+    ----------
+    mask : ndarray of shape (H, W), bool
+        Apple pixels, e.g. from :func:`~fruitloc.segmentation.chromatic_mask`.
+    min_area_px : int
+        Blobs and split pieces with fewer pixels are dropped.
+    open_radius_px, close_radius_px : int
+        Radii of the disc structuring elements of the opening and closing (0 skips).
+    fill_holes : bool
+        Fill holes inside blobs (highlights, calyx) after the closing.
+    saddle_fraction : float in (0, 1]
+        Two seeds make two instances when the distance transform on the segment between them
+        drops below ``saddle_fraction`` times the weaker seed's value; 1 splits at any dip,
+        smaller values split only at clear necks.
+
+    Returns
+    -------
+    Instances
+        Masks tile the cleaned mask (less dropped pieces); boxes from the masks; scores are
+        circularities ``4 pi A / P^2`` in [0, 1]; all labels 0 (``"apple"``).
+
+    >>> m = np.zeros((40, 80), bool)
+    >>> yy, xx = np.mgrid[:40, :80]
+    >>> m |= (yy - 20) ** 2 + (xx - 20) ** 2 <= 15 ** 2
+    >>> m |= (yy - 20) ** 2 + (xx - 50) ** 2 <= 15 ** 2
+    >>> len(split_instances(m, min_area_px=50))
+    2
+    """
+    mask = np.asarray(mask)
+    expect(mask.ndim == 2, "a mask of shape (H, W)", f"shape {mask.shape}")
+    expect(mask.dtype == bool, "a bool mask", f"dtype {mask.dtype}")
+    expect(min_area_px >= 0, "min_area_px >= 0", min_area_px)
+    expect(open_radius_px >= 0 and close_radius_px >= 0, "radii >= 0",
+           (open_radius_px, close_radius_px))
+    expect(0 < saddle_fraction <= 1, "saddle_fraction in (0, 1]", saddle_fraction)
+    image_hw = (int(mask.shape[0]), int(mask.shape[1]))
+
+    clean = clean_mask(mask, open_radius_px=open_radius_px, close_radius_px=close_radius_px,
+                       fill_holes=fill_holes)
+    n_blobs, blobs, stats, _ = cv2.connectedComponentsWithStats(clean.astype(np.uint8), 8)
+    small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_area_px)
+    clean &= ~np.isin(blobs, small[small > 0])
+    if not clean.any():
+        return Instances.empty(image_hw, APPLE_LABEL_NAMES)
+
+    # Pad so blobs touching the image border keep a finite distance there.
+    dist = cv2.distanceTransform(np.pad(clean, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    owner, n_seeds = _seeds(dist, blobs, saddle_fraction)
+    # Each pixel belongs to the seed whose maximum it drains to (a watershed by steepest
+    # ascent of the distance transform), so touching fruit part at the neck between them.
+    markers = np.where(clean, owner.ravel()[_ascent_roots(dist)], 0)
+
+    # Any mask pixel left unlabelled goes to the nearest instance pixel, so the union of the
+    # instances is the cleaned mask, edges included.
+    owned = markers >= 1
+    if not (owned == clean).all():
+        _, (near_r, near_c) = ndimage.distance_transform_edt(~owned, return_indices=True)
+        markers = np.where(owned, markers, markers[near_r, near_c])
+    labels = np.where(clean, markers, 0)
+
+    areas = np.bincount(labels.ravel(), minlength=n_seeds + 1)
+    masks, scores = [], []
+    for k, window in enumerate(ndimage.find_objects(labels), start=1):
+        if window is None or areas[k] < max(min_area_px, 1):
+            continue
+        piece = np.zeros(image_hw, bool)
+        piece[window] = labels[window] == k
+        masks.append(piece)
+        scores.append(_circularity(piece[window]))
+    if not masks:
+        return Instances.empty(image_hw, APPLE_LABEL_NAMES)
+    return Instances.from_masks(np.stack(masks), np.asarray(scores),
+                                np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
