@@ -150,6 +150,8 @@ class Fruit:
     pa: float
     match_cost: float
     method: str = ""
+    left_index: int = -1  # index into the left view's Instances (-1: unknown)
+    right_index: int = -1
     pose: np.ndarray | None = None
     occlusion: str | None = None
     extra: dict = field(default_factory=dict)

@@ -1,0 +1,301 @@
+"""Command line: ``fruitloc locate | synth stereo | demo``.
+
+A thin layer: arguments become frozen config dataclasses at once and go to
+:mod:`fruitloc.pipeline`. A :class:`~fruitloc.errors.FruitlocError` becomes one line on stderr
+and exit code 2, never a traceback; in batch mode a bad pair is reported, skipped and counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fruitloc import __version__
+from fruitloc.errors import FruitlocError, InputError
+
+EXIT_BAD_INPUT = 2
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+# ----------------------------------------------------------------------------- configs
+@dataclass(frozen=True)
+class LocateJob:
+    """One ``fruitloc locate`` invocation (single pair or a folder of pairs)."""
+
+    rig: Path | None
+    left: Path | None
+    right: Path | None
+    json_out: Path | None
+    annotate: Path | None
+    pairs: Path | None
+    out: Path | None
+    annotate_batch: bool
+
+
+def _size_wh(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x960, got {text!r}")
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive size, got {text!r}")
+    return w, h
+
+
+# ----------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    from fruitloc.pipeline import DEFAULT_POINTS
+    from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS
+    from fruitloc.stereo import POINT_METHODS
+
+    parser = argparse.ArgumentParser(prog="fruitloc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"fruitloc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def stereo_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+                       help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+        p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(POINT_METHODS),
+                       help=f"feature-point method (default {DEFAULT_POINTS})")
+
+    loc = sub.add_parser("locate", help="3D apple positions from a stereo pair or a folder of pairs",
+                         description="Locate apples in a rectified or calibrated stereo pair. "
+                         "Positions are metres in the physical left camera's optical frame.")
+    loc.add_argument("--rig", type=Path, help="stereo rig file (OpenCV YAML/XML); in --pairs "
+                     "mode a pair folder's own rig.yaml is used where there is one")
+    loc.add_argument("--left", type=Path, help="left image")
+    loc.add_argument("--right", type=Path, help="right image")
+    loc.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
+    loc.add_argument("--annotate", nargs="?", const="", default=None, metavar="PNG",
+                     help="write the annotated picture (single pair: to PNG; --pairs: as "
+                     "NAME.png beside each NAME.json)")
+    loc.add_argument("--pairs", type=Path, help="folder of pairs: NAME_left.EXT + NAME_right.EXT "
+                     "files, or sub-folders holding left.EXT, right.EXT (and rig.yaml)")
+    loc.add_argument("--out", type=Path, help="output folder for --pairs (NAME.json each, "
+                     "summary.json)")
+    stereo_options(loc)
+
+    synth = sub.add_parser("synth", help="render synthetic scenes with exact ground truth")
+    synth_sub = synth.add_subparsers(dest="synth_kind", required=True)
+    st = synth_sub.add_parser("stereo", help="stereo orchard scenes (left/right, rig, truth, masks)")
+    st.add_argument("--out", type=Path, required=True, help="output folder (scene_0000, ...)")
+    st.add_argument("--count", type=int, default=1, help="number of scenes (default 1)")
+    st.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    st.add_argument("--size", type=_size_wh, default=(1280, 960), metavar="WxH",
+                    help="image size (default 1280x960)")
+
+    demo = sub.add_parser("demo", help="render a scene, locate its apples, compare with the truth")
+    demo.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
+    demo.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
+    stereo_options(demo)
+    return parser
+
+
+# ----------------------------------------------------------------------------- commands
+def _locate_job(args: argparse.Namespace) -> LocateJob:
+    batch = args.pairs is not None
+    if batch:
+        if args.left or args.right or args.json_out:
+            raise InputError("expected either --pairs DIR --out DIR or --left/--right/--json, got both")
+        if args.out is None:
+            raise InputError("expected --out DIR with --pairs, got none")
+        if not args.pairs.is_dir():
+            raise InputError(f"expected a folder of pairs, got no folder at {args.pairs}")
+    else:
+        missing = [f for f, v in (("--left", args.left), ("--right", args.right),
+                                  ("--rig", args.rig), ("--json", args.json_out)) if v is None]
+        if missing:
+            raise InputError(f"expected {', '.join(missing)} (or --pairs DIR --out DIR), got none")
+    annotate = Path(args.annotate) if (args.annotate and not batch) else None
+    return LocateJob(args.rig, args.left, args.right, args.json_out, annotate, args.pairs,
+                     args.out, batch and args.annotate is not None)
+
+
+def _stereo_config(args: argparse.Namespace):
+    from fruitloc.pipeline import StereoConfig
+    return StereoConfig(segmenter=args.segmenter, points=args.points)
+
+
+def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Path,
+                annotate: Path | None) -> dict:
+    from fruitloc._io import read_image, write_image, write_json
+    from fruitloc.schema import stereo_result_to_json
+
+    result = locator.locate(read_image(left_path), read_image(right_path))
+    doc = stereo_result_to_json(result, segmenter=config.segmenter, points=config.points)
+    doc["left"], doc["right"] = str(left_path), str(right_path)
+    write_json(json_out, doc)
+    if annotate is not None:
+        write_image(annotate, _annotated(result))
+    return doc
+
+
+def _annotated(result) -> np.ndarray:
+    from fruitloc.viz import annotate_stereo
+    m = result.matches
+    return annotate_stereo(result.left_rect, result.right_rect, result.left, result.right,
+                           result.fruits, left_only=m.left_only, right_only=m.right_only,
+                           unmatched=m.unmatched)
+
+
+def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:
+    """``(name, left, right, rig or None)`` for every pair in ``folder``, sorted by name.
+
+    Two layouts: files ``NAME_left.EXT`` + ``NAME_right.EXT``, and sub-folders ``NAME/`` with
+    ``left.EXT``, ``right.EXT`` and optionally ``rig.yaml`` (what ``fruitloc synth`` writes).
+    A left image whose right one is missing is still listed (with right None-like path) so
+    the batch reports it instead of silently skipping it.
+    """
+    pairs = []
+    for path in sorted(folder.iterdir()):
+        if path.is_dir():
+            lefts = [p for p in sorted(path.glob("left.*")) if p.suffix.lower() in IMAGE_SUFFIXES]
+            if lefts:
+                right = next((p for p in sorted(path.glob("right.*"))
+                              if p.suffix.lower() in IMAGE_SUFFIXES), path / "right.png")
+                rig = path / "rig.yaml"
+                pairs.append((path.name, lefts[0], right, rig if rig.is_file() else None))
+        elif path.suffix.lower() in IMAGE_SUFFIXES and path.stem.endswith("_left"):
+            name = path.stem[: -len("_left")]
+            right = next((p for p in sorted(folder.glob(f"{name}_right.*"))
+                          if p.suffix.lower() in IMAGE_SUFFIXES), folder / f"{name}_right{path.suffix}")
+            pairs.append((name, path, right, None))
+    return pairs
+
+
+def _locate_batch(job: LocateJob, config) -> int:
+    from tqdm import tqdm
+
+    from fruitloc._io import write_json
+    from fruitloc.camera import load_rig
+    from fruitloc.pipeline import StereoLocator
+
+    pairs = find_pairs(job.pairs)
+    if not pairs:
+        raise InputError(f"expected pairs (NAME_left/NAME_right images or folders with left/right "
+                         f"images) in {job.pairs}, got none")
+    shared_rig = load_rig(job.rig) if job.rig else None
+    locators: dict[Path | None, object] = {}
+    done, failures, n_fruits = [], [], 0
+    bar = tqdm(pairs, desc="locate", unit="pair", disable=not sys.stderr.isatty())
+    for name, left, right, rig_path in bar:
+        try:
+            if rig_path is None and shared_rig is None:
+                raise InputError(f"expected --rig or a rig.yaml beside the pair, got neither")
+            key = rig_path if rig_path is not None else None
+            if key not in locators:
+                rig = load_rig(rig_path) if rig_path is not None else shared_rig
+                locators[key] = StereoLocator(rig, config)
+            doc = _locate_one(locators[key], config, left, right, job.out / f"{name}.json",
+                              job.out / f"{name}.png" if job.annotate_batch else None)
+            done.append(name)
+            n_fruits += len(doc["fruits"])
+        except FruitlocError as exc:
+            failures.append({"pair": name, "error": str(exc)})
+            tqdm.write(f"fruitloc: skipped {name}: {exc}", file=sys.stderr)
+    summary = {"pairs": len(pairs), "located": len(done), "failed": len(failures),
+               "fruits": n_fruits, "failures": failures}
+    write_json(job.out / "summary.json", summary)
+    print(f"located {len(done)} of {len(pairs)} pairs, {n_fruits} apples, {len(failures)} "
+          f"failed; results in {job.out}")
+    return 0 if done or not failures else 1
+
+
+def cmd_locate(args: argparse.Namespace) -> int:
+    from fruitloc.camera import load_rig
+    from fruitloc.pipeline import StereoLocator
+
+    job = _locate_job(args)
+    config = _stereo_config(args)
+    if job.pairs is not None:
+        return _locate_batch(job, config)
+    doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,
+                      job.json_out, job.annotate)
+    r = doc["rejected"]
+    print(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, {r['right_only']} "
+          f"right only, {r['unmatched']} unmatched); wrote {job.json_out}")
+    return 0
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from fruitloc.synth import synth_stereo
+
+    paths = synth_stereo(args.out, args.count, args.seed, image_wh=args.size)
+    print(f"wrote {len(paths)} scenes to {args.out}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from fruitloc._io import write_image, write_json
+    from fruitloc.metrics._localization import match_to_truth
+    from fruitloc.pipeline import StereoLocator
+    from fruitloc.schema import stereo_result_to_json
+    from fruitloc.synth import load_scene, synth_stereo
+
+    config = _stereo_config(args)
+    scene_dir = synth_stereo(args.out / "scenes", 1, args.seed, progress=False)[0]
+    scene = load_scene(scene_dir)
+    result = StereoLocator(scene.rig, config).locate(scene.left, scene.right)
+    apples = scene.truth["apples"]
+    truth_m = np.array([a["center_m"] for a in apples]).reshape(-1, 3)
+    reported_m = np.array([f.position_m for f in result.fruits]).reshape(-1, 3)
+    matched = {i: (j, d) for i, j, d in match_to_truth(reported_m, truth_m)}
+
+    print(f"scene {scene_dir} ({scene.truth['lighting']}, "
+          f"{'rectified' if scene.truth['rig_rectified'] else 'rotated + distorted'} rig, "
+          f"{len(apples)} apples); segmenter {config.segmenter}, points {config.points}")
+    print(f"{'id':>3} {'x_m':>8} {'y_m':>8} {'z_m':>7} {'diam_mm':>8} {'truth':>5} "
+          f"{'occlusion':>9} {'err_mm':>7} {'dz_mm':>7}")
+    errors = []
+    for f in result.fruits:
+        x, y, z = f.position_m
+        if f.id in matched:
+            j, dist = matched[f.id]
+            errors.append(dist * 1e3)
+            dz = (z - truth_m[j, 2]) * 1e3
+            tail = f"{j:>5} {apples[j]['occlusion_class']:>9} {dist * 1e3:7.1f} {dz:7.1f}"
+        else:
+            tail = f"{'-':>5} {'-':>9} {'no truth within 30 mm':>15}"
+        print(f"{f.id:>3} {x:8.3f} {y:8.3f} {z:7.3f} {f.diameter_m * 1e3:8.1f} {tail}")
+    r = result.rejected
+    print(f"dropped: {r['left_only']} left only, {r['right_only']} right only, "
+          f"{r['unmatched']} matched but not detected on the right")
+    if errors:
+        print(f"3D centre error: median {np.median(errors):.1f} mm, max {max(errors):.1f} mm "
+              f"over {len(errors)} apples matched to truth")
+    print("time per stage (ms): " + ", ".join(f"{k} {v:.1f}" for k, v in result.timing_ms.items()))
+    write_json(args.out / "result.json",
+               stereo_result_to_json(result, segmenter=config.segmenter, points=config.points))
+    write_image(args.out / "annotated.png", _annotated(result))
+    print(f"wrote {args.out / 'annotated.png'} and {args.out / 'result.json'}")
+    return 0
+
+
+COMMANDS = {"locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fruitloc`` command; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except FruitlocError as exc:
+        print(f"fruitloc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("fruitloc: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:  # unwritable output folder, disk full, ...
+        print(f"fruitloc: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

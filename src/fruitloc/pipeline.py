@@ -1,0 +1,152 @@
+"""Pipelines: the stages composed for the common jobs.
+
+:class:`StereoLocator` runs the papers' binocular pipeline on one stereo pair::
+
+    rectify -> segment both views -> template match + IoU association -> feature points ->
+    triangulate -> Fruit records (positions in the physical left camera's optical frame)
+
+>>> from fruitloc.camera import load_rig
+>>> locator = StereoLocator(load_rig("rig.yaml"))                        # doctest: +SKIP
+>>> result = locator.locate(cv2.imread("left.png"), cv2.imread("right.png"))  # doctest: +SKIP
+>>> [f.position_m for f in result.fruits]                               # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fruitloc.camera import StereoRig
+from fruitloc.errors import expect
+from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, make_segmenter
+from fruitloc.stereo import DEFAULT_MAX_COST, DEFAULT_MIN_IOU, StereoMatches, localize_pair, match_apples
+from fruitloc.stereo import point_method as _point_method
+from fruitloc.types import Fruit, Instances
+
+DEFAULT_POINTS = "four"
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """Settings of :class:`StereoLocator` (the CLI's flags become one of these).
+
+    segmenter : registry name (:data:`fruitloc.segmentation.SEGMENTERS`).
+    points : feature-point method (``two`` paper 001, ``four`` papers 000/002).
+    max_match_cost : refuse template matches above this TM_SQDIFF_NORMED cost.
+    min_iou : refuse associating a matched box with a right detection below this IoU.
+    """
+
+    segmenter: str = DEFAULT_SEGMENTER
+    points: str = DEFAULT_POINTS
+    max_match_cost: float = DEFAULT_MAX_COST
+    min_iou: float = DEFAULT_MIN_IOU
+
+    def __post_init__(self) -> None:
+        _point_method(self.points)  # unknown names fail here, listing the valid ones
+        expect(0 <= self.max_match_cost <= 1, "max_match_cost in [0, 1]", self.max_match_cost)
+        expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
+
+
+@dataclass(frozen=True, eq=False)
+class StereoResult:
+    """Everything :meth:`StereoLocator.locate` found on one pair.
+
+    ``fruits`` are the localized apples; ``matches`` holds the three kinds of dropped apples
+    (paper 000 s2.5); ``timing_ms`` the wall time of each stage; the rectified images and both
+    views' instances are kept for drawing (:func:`fruitloc.viz.annotate_stereo`).
+    """
+
+    fruits: list[Fruit]
+    matches: StereoMatches
+    left: Instances
+    right: Instances
+    left_rect: np.ndarray
+    right_rect: np.ndarray
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    failed: tuple[int, ...] = ()  # left indices paired but not triangulable (disparity <= 0)
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        return {"left_only": self.matches.n_left_only, "right_only": self.matches.n_right_only,
+                "unmatched": self.matches.n_unmatched}
+
+
+class _Stopwatch:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str):
+        start = time.perf_counter()
+        yield
+        self.ms[name] = self.ms.get(name, 0.0) + (time.perf_counter() - start) * 1e3
+
+
+class StereoLocator:
+    """Locate apples in stereo pairs from one calibrated rig.
+
+    Parameters
+    ----------
+    rig : the calibrated :class:`~fruitloc.camera.StereoRig`.
+    config : :class:`StereoConfig`.
+    segmenter : optional callable ``(image_bgr) -> Instances`` used instead of
+        ``config.segmenter`` (for a model already loaded, or a test double).
+    """
+
+    def __init__(self, rig: StereoRig, config: StereoConfig = StereoConfig(), *,
+                 segmenter: Segmenter | Callable[[np.ndarray], Instances] | None = None) -> None:
+        self.rig = rig
+        self.config = config
+        self.segmenter = segmenter if segmenter is not None else make_segmenter(config.segmenter)
+        self.rig.rectification  # compute remap tables once, not on the first pair
+
+    def _apples(self, image: np.ndarray) -> Instances:
+        instances = self.segmenter(image)
+        return instances.of_label("apple") if "apple" in instances.label_names else instances
+
+    def locate(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoResult:
+        """Localize every apple seen in both views of one (unrectified) pair.
+
+        Returns positions in metres in the physical left camera's optical frame.
+        Raises :class:`~fruitloc.errors.InputError` / ``CalibrationError`` for images that are
+        not BGR uint8 or not the rig's size.
+        """
+        check_image_bgr(left_bgr)
+        check_image_bgr(right_bgr)
+        clock = _Stopwatch()
+        start = time.perf_counter()
+        with clock.stage("rectify"):
+            left_rect, right_rect = self.rig.rectify(left_bgr, right_bgr)
+        with clock.stage("segment"):
+            left, right = self._apples(left_rect), self._apples(right_rect)
+        with clock.stage("match"):
+            matches = match_apples(left_rect, right_rect, left.boxes_xyxy, right.boxes_xyxy,
+                                   max_cost=self.config.max_match_cost, min_iou=self.config.min_iou)
+        rect = self.rig.rectification
+        fruits, failed = [], []
+        with clock.stage("localize"):
+            for pair in matches.pairs:
+                loc = localize_pair(left.masks[pair.left], right.masks[pair.right], rect,
+                                    method=self.config.points,
+                                    left_box_xyxy=left.boxes_xyxy[pair.left],
+                                    right_box_xyxy=right.boxes_xyxy[pair.right],
+                                    match_cost=pair.cost)
+                if not loc:
+                    failed.append(pair.left)
+                    continue
+                fruits.append(Fruit(
+                    id=len(fruits), position_m=loc.position_m, diameter_m=loc.diameter_m,
+                    score=float(min(left.scores[pair.left], right.scores[pair.right])),
+                    box_left=tuple(float(v) for v in left.boxes_xyxy[pair.left]),
+                    box_right=tuple(float(v) for v in right.boxes_xyxy[pair.right]),
+                    points_left=loc.points_left, points_right=loc.points_right,
+                    depths_m=loc.depths_m, sd_m=loc.sd_m, lp=loc.lp, cov=loc.cov, pa=loc.pa,
+                    match_cost=loc.match_cost, method=self.config.points,
+                    left_index=pair.left, right_index=pair.right))
+        clock.ms["total"] = (time.perf_counter() - start) * 1e3
+        return StereoResult(fruits, matches, left, right, left_rect, right_rect,
+                            {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed))

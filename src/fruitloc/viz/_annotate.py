@@ -1,0 +1,91 @@
+"""Annotated stereo pictures in the style of the papers' figures.
+
+Left and right rectified views side by side: each localized apple's mask tinted and box drawn
+in its own colour in both views, its feature points joined across the views by lines, its depth
+written beside it; apples that were dropped are outlined in red with the reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from fruitloc.types import Fruit, Instances
+
+_DROPPED_BGR = (0, 0, 255)
+_FONT = cv2.FONT_HERSHEY_SIMPLEX  # built into OpenCV: no font file is needed
+
+
+def _colour(i: int) -> tuple[int, int, int]:
+    """A distinct bright colour per index (golden-angle hue steps)."""
+    hsv = np.uint8([[[int(i * 137.5) % 180, 200, 255]]])
+    return tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
+
+
+def _label(canvas: np.ndarray, text: str, org: tuple[int, int], colour, scale: float) -> None:
+    thick = max(1, round(2 * scale))
+    (tw, th), base = cv2.getTextSize(text, _FONT, scale, thick)
+    x = int(np.clip(org[0], 0, canvas.shape[1] - tw - 1))
+    y = int(np.clip(org[1], th + 2, canvas.shape[0] - base - 1))
+    cv2.rectangle(canvas, (x - 1, y - th - 2), (x + tw + 1, y + base), (0, 0, 0), -1)
+    cv2.putText(canvas, text, (x, y), _FONT, scale, colour, thick, cv2.LINE_AA)
+
+
+def _box(canvas, box, colour, dx: int, thick: int) -> None:
+    x1, y1, x2, y2 = (int(round(v)) for v in box)
+    cv2.rectangle(canvas, (x1 + dx, y1), (x2 - 1 + dx, y2 - 1), colour, thick)
+
+
+def annotate_stereo(left_rect: np.ndarray, right_rect: np.ndarray, left: Instances,
+                    right: Instances, fruits: Sequence[Fruit], *, left_only: Sequence[int] = (),
+                    right_only: Sequence[int] = (), unmatched: Sequence[int] = ()) -> np.ndarray:
+    """Draw a localization result on the rectified pair.
+
+    Parameters
+    ----------
+    left_rect, right_rect : ndarray (H, W, 3) uint8 BGR, the rectified images.
+    left, right : Instances of each view; ``Fruit.left_index``/``right_index`` point into them.
+    fruits : the localized apples (points and boxes in rectified pixels).
+    left_only, right_only, unmatched : indices of dropped apples (left, right, left indices).
+
+    Returns
+    -------
+    ndarray (H, 2W, 3) uint8 BGR: left view on the left, right view on the right.
+    """
+    h, w = left_rect.shape[:2]
+    canvas = np.concatenate([left_rect, right_rect], axis=1).copy()
+    scale = max(0.4, w / 1600)
+    thick = max(1, round(w / 640))
+    tint = canvas.copy()
+    for k, fruit in enumerate(fruits):
+        colour = _colour(k)
+        for inst, index, dx in ((left, fruit.left_index, 0), (right, fruit.right_index, w)):
+            if 0 <= index < len(inst):
+                tint[:, dx:dx + w][inst.masks[index]] = colour
+    canvas = cv2.addWeighted(tint, 0.35, canvas, 0.65, 0)
+    for k, fruit in enumerate(fruits):
+        colour = _colour(k)
+        _box(canvas, fruit.box_left, colour, 0, thick)
+        _box(canvas, fruit.box_right, colour, w, thick)
+        for (ul, vl), (ur, vr) in zip(fruit.points_left, fruit.points_right):
+            pl, pr = (int(round(ul)), int(round(vl))), (int(round(ur)) + w, int(round(vr)))
+            cv2.line(canvas, pl, pr, colour, 1, cv2.LINE_AA)
+            for p in (pl, pr):
+                cv2.circle(canvas, p, thick + 2, (255, 255, 255), -1, cv2.LINE_AA)
+                cv2.circle(canvas, p, thick + 1, colour, -1, cv2.LINE_AA)
+        x1, y1 = fruit.box_left[0], fruit.box_left[1]
+        _label(canvas, f"#{fruit.id} z={fruit.position_m[2]:.3f}m", (int(x1), int(y1) - 4),
+               colour, scale)
+    for reason, inst, indices, dx in (("no match", left, left_only, 0),
+                                      ("not detected R", left, unmatched, 0),
+                                      ("right only", right, right_only, w)):
+        for i in indices:
+            _box(canvas, inst.boxes_xyxy[i], _DROPPED_BGR, dx, thick)
+            x1, _, _, y2 = inst.boxes_xyxy[i]
+            _label(canvas, f"x {reason}", (int(x1) + dx, int(y2) + int(18 * scale)),
+                   _DROPPED_BGR, scale * 0.8)
+    _label(canvas, "left (rectified)", (8, 8), (255, 255, 255), scale)
+    _label(canvas, "right (rectified)", (w + 8, 8), (255, 255, 255), scale)
+    return canvas
