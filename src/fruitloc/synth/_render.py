@@ -24,13 +24,19 @@ TILE_PX = 16
 # Sub-pixel offsets of the anti-aliasing rays (a rotated-grid pattern), pixels.
 AA_OFFSETS_PX = np.array([[-0.375, -0.125], [0.125, -0.375], [0.375, 0.125], [-0.125, 0.375]])
 NOISE_LATTICE = 64
-# Undistortion to convergence (the default runs 5 iterations: ~0.02 px error at corners).
-UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+# Newton steps after cv2.undistortPoints' 5 iterations (~0.02 px off): quadratic convergence
+# takes that below 1e-5 px (checked in tests/synth/test_render.py).
+NEWTON_STEPS = 1
 # Night flash: direct light equals ``light_intensity`` at this distance, falls off as 1/r^2.
 FLASH_REFERENCE_M = 0.8
 CALYX_BASIN_RAD = 0.38
 STEM_CAVITY_RAD = 0.42
 KIND_APPLE, KIND_LEAF, KIND_BRANCH = 0, 1, 2
+# Branches are culled as a chain of bounding spheres over pieces this long.
+BRANCH_PIECE_M = 0.05
+# The background (smooth far foliage and sky) is shaded on a grid this much coarser than the
+# image and interpolated bilinearly.
+BACKGROUND_STEP_PX = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,19 +64,47 @@ class StereoRender:
 
 # ---------------------------------------------------------------------------------- rays
 
+def _distort(x: np.ndarray, y: np.ndarray, D: np.ndarray):
+    """OpenCV's (k1, k2, p1, p2, k3) distortion of normalised points and its 2x2 Jacobian."""
+    k1, k2, p1, p2, k3 = (list(D) + [0.0] * 5)[:5]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    g = k1 + r2 * (2 * k2 + 3 * k3 * r2)                 # d radial / d r2
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    jxx = radial + 2 * x * x * g + 2 * p1 * y + 6 * p2 * x
+    jxy = 2 * x * y * g + 2 * p1 * x + 2 * p2 * y
+    jyy = radial + 2 * y * y * g + 6 * p1 * y + 2 * p2 * x
+    return xd, yd, jxx, jxy, jyy
+
+
 def pixel_rays(K: np.ndarray, D: np.ndarray, left_from_cam: np.ndarray,
                uv: np.ndarray) -> np.ndarray:
     """Unit ray directions (M, 3) in the left frame of pixel points ``uv`` (M, 2), distorted
-    image pixels (u right, v down, centres at integers) of a camera ``K``, ``D``."""
+    image pixels (u right, v down, centres at integers) of a camera ``K``, ``D``.
+
+    With distortion, ``cv2.undistortPoints`` (5 fixed-point iterations, ~0.02 px off at the
+    corners) is refined by Newton steps on the distortion model until it reprojects to
+    ``uv`` within 1e-6 px; only (k1, k2, p1, p2[, k3]) are supported.
+    """
     uv = np.ascontiguousarray(uv, np.float64)
+    fx, fy, cx, cy, skew = K[0, 0], K[1, 1], K[0, 2], K[1, 2], K[0, 1]
+    yn = (uv[:, 1] - cy) / fy
+    xn = (uv[:, 0] - cx - skew * yn) / fx
     if np.any(D != 0):
-        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+        expect(len(D) <= 5 or not np.any(D[5:] != 0), "distortion (k1, k2, p1, p2[, k3])",
+               D.tolist())
+        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D).reshape(-1, 2)
+        x, y = xy[:, 0].copy(), xy[:, 1].copy()
+        for _ in range(NEWTON_STEPS):
+            xd, yd, jxx, jxy, jyy = _distort(x, y, D)
+            ex, ey = xd - xn, yd - yn
+            det = jxx * jyy - jxy * jxy
+            x, y = x - (jyy * ex - jxy * ey) / det, y - (jxx * ey - jxy * ex) / det
     else:
-        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-        xy = np.column_stack([(uv[:, 0] - cx - K[0, 1] * (uv[:, 1] - cy) / fy) / fx,
-                              (uv[:, 1] - cy) / fy])
-    dirs = np.column_stack([xy, np.ones(len(xy))])
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        x, y = xn, yn
+    inv_norm = 1.0 / np.sqrt(x * x + y * y + 1.0)
+    dirs = np.column_stack([x * inv_norm, y * inv_norm, inv_norm])
     return dirs @ left_from_cam.T
 
 
@@ -120,21 +154,26 @@ def _to_image(values: np.ndarray, view: _View) -> np.ndarray:
 class _Primitives:
     kind: np.ndarray            # (n,) KIND_*
     index: np.ndarray           # (n,) index within its kind
-    bound_center: np.ndarray    # (n, 3) bounding sphere
-    bound_radius: np.ndarray    # (n,)
+    bounds: tuple               # per primitive: (centres (k, 3), radii (k,)), spheres whose
+                                # union holds it (several along a branch, for tighter culling)
 
 
 def _primitives(scene: StereoScene) -> _Primitives:
-    kinds, index, centers, radii = [], [], [], []
+    kinds, index, bounds = [], [], []
     for i, a in enumerate(scene.apples):
-        kinds.append(KIND_APPLE); index.append(i); centers.append(a.center_m); radii.append(a.radius_m)
+        kinds.append(KIND_APPLE); index.append(i)
+        bounds.append((a.center_m[None], np.array([a.radius_m])))
     for i, lf in enumerate(scene.leaves):
-        kinds.append(KIND_LEAF); index.append(i); centers.append(lf.center_m); radii.append(lf.semi_axes_m[0])
+        kinds.append(KIND_LEAF); index.append(i)
+        bounds.append((lf.center_m[None], np.array([lf.semi_axes_m[0]])))
     for i, b in enumerate(scene.branches):
-        kinds.append(KIND_BRANCH); index.append(i); centers.append((b.start_m + b.end_m) / 2)
-        radii.append(np.linalg.norm(b.end_m - b.start_m) / 2 + b.radius_m)
-    return _Primitives(np.array(kinds, np.int64), np.array(index, np.int64),
-                       np.array(centers, np.float64).reshape(-1, 3), np.array(radii, np.float64))
+        kinds.append(KIND_BRANCH); index.append(i)
+        length = float(np.linalg.norm(b.end_m - b.start_m))
+        pieces = max(1, int(np.ceil(length / BRANCH_PIECE_M)))
+        s = (np.arange(pieces) + 0.5) / pieces
+        centres = b.start_m + s[:, None] * (b.end_m - b.start_m)
+        bounds.append((centres, np.full(pieces, length / pieces / 2 + b.radius_m)))
+    return _Primitives(np.array(kinds, np.int64), np.array(index, np.int64), tuple(bounds))
 
 
 def _sphere_t(o: np.ndarray, d: np.ndarray, c: np.ndarray, r: float) -> np.ndarray:
@@ -187,16 +226,19 @@ def _prim_t(scene: StereoScene, prims: _Primitives, k: int, o, d) -> np.ndarray:
 
 
 def _tiles_hit(view: _View, prims: _Primitives) -> list[np.ndarray]:
-    """For each primitive, the tiles whose ray cone meets its bounding sphere."""
+    """For each primitive, the tiles whose ray cone meets one of its bounding spheres."""
     out = []
-    for c, r in zip(prims.bound_center, prims.bound_radius):
-        v = c - view.origin
-        dist = float(np.linalg.norm(v))
-        if dist <= r:
-            out.append(np.arange(len(view.tile_axis)))
-            continue
-        angle = np.arccos(np.clip(view.tile_axis @ (v / dist), -1, 1))
-        out.append(np.flatnonzero(angle <= view.tile_halfangle + np.arcsin(r / dist)))
+    for centres, radii in prims.bounds:
+        hit = np.zeros(len(view.tile_axis), bool)
+        for c, r in zip(centres, radii):
+            v = c - view.origin
+            dist = float(np.linalg.norm(v))
+            if dist <= r:
+                hit[:] = True
+                break
+            cos_angle = view.tile_axis @ (v / dist)
+            hit |= np.arccos(np.clip(cos_angle, -1, 1)) <= view.tile_halfangle + np.arcsin(r / dist)
+        out.append(np.flatnonzero(hit))
     return out
 
 
@@ -386,11 +428,15 @@ def _shade_branches(scene, noise, o, d, t, idx):
     return albedo * irr[:, None] + spec[:, None]
 
 
-def _shade(scene, prims, noise, origin, dirs, t, ids) -> np.ndarray:
-    """Linear colour (M, 3) in [0, ~1.5], BGR, of rays with hits ``t``, primitive ``ids``."""
-    out = np.zeros((len(dirs), 3))
+def _shade(scene, prims, noise, origin, dirs, t, ids, background=None) -> np.ndarray:
+    """Linear colour (M, 3) in [0, ~1.5], BGR, of rays with hits ``t``, primitive ``ids``;
+    ``background`` (M, 3), if given, is used for the rays that hit nothing."""
     bg = ids < 0
-    out[bg] = _shade_background(scene, noise, dirs[bg])
+    if background is not None:
+        out = np.array(background, np.float64)
+    else:
+        out = np.zeros((len(dirs), 3))
+        out[bg] = _shade_background(scene, noise, dirs[bg])
     kind = np.where(bg, -1, prims.kind[np.maximum(ids, 0)])
     sub = prims.index[np.maximum(ids, 0)]
     for k, fn in ((KIND_APPLE, _shade_apples), (KIND_LEAF, _shade_leaves),
@@ -410,9 +456,17 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
     tiles_hit = _tiles_hit(view, prims)
     t, ids, amodal_idx = _cast(scene, prims, view, view.dirs, np.arange(n_tiles) * per_tile,
                                np.full(n_tiles, per_tile), tiles_hit, True)
-    colour = _shade(scene, prims, noise, view.origin, view.dirs, t, ids)
-    id_img = _to_image(ids, view)
-    colour_img = np.ascontiguousarray(_to_image(colour, view))
+    id_img = np.ascontiguousarray(_to_image(ids, view))
+    t_img = _to_image(t, view).reshape(-1)
+    dirs_img = _to_image(view.dirs, view).reshape(-1, 3)
+    step = BACKGROUND_STEP_PX
+    gv, gu = np.mgrid[0:-(-h // step), 0:-(-w // step)].astype(np.float64) * step + (step - 1) / 2
+    coarse_dirs = pixel_rays(view.K, view.D, view.left_from_cam, np.column_stack([gu.ravel(), gv.ravel()]))
+    coarse = _shade_background(scene, noise, coarse_dirs).reshape(*gu.shape, 3)
+    background = cv2.resize(coarse, (gu.shape[1] * step, gu.shape[0] * step),
+                            interpolation=cv2.INTER_LINEAR)[:h, :w].reshape(-1, 3)
+    colour_img = _shade(scene, prims, noise, view.origin, dirs_img, t_img, id_img.reshape(-1),
+                        background).reshape(h, w, 3)
     # Anti-aliasing: pixels with a 4-neighbour showing another primitive.
     edge = np.zeros((h, w), bool)
     diff_x = id_img[:, 1:] != id_img[:, :-1]

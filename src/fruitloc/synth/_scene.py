@@ -383,7 +383,7 @@ def sample_stereo_scene(
         branches += _sample_branches(rng, rig, [], n_branches, (behind + 0.1, behind + 1.0), behind)
     sun = _unit(np.array([rng.uniform(-0.8, 0.8), rng.uniform(-1.0, -0.3), rng.uniform(-0.6, 0.4)]))
     intensity = {Lighting.DAY: rng.uniform(0.8, 1.1), Lighting.OVERCAST: rng.uniform(0.3, 0.45),
-                 Lighting.NIGHT: rng.uniform(0.7, 1.0)}[light]
+                 Lighting.NIGHT: rng.uniform(0.5, 0.8)}[light]
     ambient = {Lighting.DAY: rng.uniform(0.25, 0.4), Lighting.OVERCAST: rng.uniform(0.55, 0.75),
                Lighting.NIGHT: rng.uniform(0.01, 0.03)}[light]
     return StereoScene(
