@@ -309,7 +309,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     n = len(lboxes)
     matched = np.full((n, 4), np.nan)
     costs = np.full(n, np.nan)
-    if n and len(rboxes):
+    # Template matching runs even with no right detection, so that apples matched in the image
+    # but not detected there are reported as ``unmatched`` (paper 000 s2.5, case 3).
+    if n:
         if grayscale and left.ndim == 3:
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
@@ -321,7 +323,6 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         for i, box in enumerate(lboxes):
             matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
                                                           max_disparity_px, coarse)
-    # With no right detection there is nothing to associate: every left apple is left_only.
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)

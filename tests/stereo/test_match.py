@@ -1,0 +1,165 @@
+"""Template matching on the epipolar band and IoU association (paper 000 s2.5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fruitloc.errors import InputError
+from fruitloc.stereo import DEFAULT_MAX_COST, associate, match_apples, search_band
+
+APPLES = [(60, 60, 20, 12), (160, 120, 25, 20), (250, 180, 18, 30)]   # (u, v, radius, disparity)
+
+
+# --- search_band -------------------------------------------------------------------------------
+
+def test_search_band_known_answer():
+    # box (100, 50.5, 140, 90.2): columns [0, ceil(140)) = [0, 140); rows floor(50.5) - 2 = 48
+    # to ceil(90.2) + 2 = 93
+    assert search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2) == (0, 140, 48, 93)
+    assert search_band((100.0, 50.0, 140.0, 90.0), (640, 480), 0) == (0, 140, 50, 90)
+
+
+def test_search_band_is_clipped_to_the_image():
+    # top box with slack 3: 0 - 3 clipped to 0; bottom box: 480 + 3 clipped to 480
+    assert search_band((10, 0, 30, 20), (640, 480), 3) == (0, 30, 0, 23)
+    assert search_band((600, 460, 640, 480), (640, 480), 3) == (0, 640, 457, 480)
+
+
+def test_search_band_max_disparity():
+    # X1 = 100, at most 30 px of disparity: the band starts at column 70; 500 px: at 0
+    assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=30) == (70, 140, 48, 92)
+    assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=500)[0] == 0
+    with pytest.raises(InputError, match="slack_px"):
+        search_band((100, 50, 140, 90), (640, 480), -1)
+
+
+# --- associate ---------------------------------------------------------------------------------
+
+def test_associate_largest_iou():
+    # matched [0,0,10,10] vs right [0,0,10,10] (IoU 1) and [5,0,15,10] (IoU 50 / 150 = 0.333)
+    pairs, unmatched, right_only = associate(np.array([[0, 0, 10, 10.0]]),
+                                             np.array([[5, 0, 15, 10.0], [0, 0, 10, 10.0]]),
+                                             np.array([True]), np.array([0.1]))
+    assert pairs == [(0, 1, 1.0)] and unmatched == [] and right_only == [0]
+
+
+def test_associate_min_iou():
+    # matched [0,0,10,10] vs right [6,0,16,10]: IoU 40 / 160 = 0.25 < 0.3: unmatched
+    args = (np.array([[0, 0, 10, 10.0]]), np.array([[6, 0, 16, 10.0]]), np.array([True]),
+            np.array([0.1]))
+    assert associate(*args, min_iou=0.3) == ([], [0], [0])
+    assert associate(*args, min_iou=0.2) == ([(0, 0, 0.25)], [], [])
+
+
+@pytest.mark.parametrize("order", [(0, 1), (1, 0)])
+def test_associate_one_to_one_keeps_larger_iou(order):
+    # both pick right [0,0,10,10]: [0,0,10,10] has IoU 1, [2,0,12,10] has 80 / 120 = 0.667;
+    # the IoU-1 box keeps it whatever the order, the other is unmatched
+    boxes = np.array([[0, 0, 10, 10.0], [2, 0, 12, 10.0]])[list(order)]
+    pairs, unmatched, right_only = associate(boxes, np.array([[0, 0, 10, 10.0]]),
+                                             np.array([True, True]), np.array([0.1, 0.1]))
+    winner = order.index(0)
+    assert pairs == [(winner, 0, 1.0)] and unmatched == [1 - winner] and right_only == []
+
+
+def test_associate_tie_goes_to_lower_cost_and_skips_non_candidates():
+    # equal IoU (1): left 1 has the lower cost and wins; left 2 is not a candidate (refused)
+    boxes = np.array([[0, 0, 10, 10.0]] * 3)
+    pairs, unmatched, right_only = associate(boxes, np.array([[0, 0, 10, 10.0]]),
+                                             np.array([True, True, False]),
+                                             np.array([0.2, 0.1, 0.0]))
+    assert pairs == [(1, 0, 1.0)] and unmatched == [0] and right_only == []
+
+
+# --- match_apples on synthetic pairs ------------------------------------------------------------
+
+def test_synthetic_pair_matches_exactly(synth_pair):
+    p = synth_pair(APPLES)
+    for downscale in (1, 4):
+        m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=downscale)
+        assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1), (2, 2)]
+        assert (m.n_left_only, m.n_right_only, m.n_unmatched) == (0, 0, 0)
+        # the matched box is the left box moved left by the disparity: exactly the right box
+        np.testing.assert_array_equal(m.matched_boxes_xyxy, p.right_boxes)
+        np.testing.assert_array_equal(p.left_boxes[:, 0] - m.matched_boxes_xyxy[:, 0],
+                                      p.disparities)
+        assert all(q.iou == 1.0 and 0 <= q.cost < DEFAULT_MAX_COST for q in m.pairs)
+
+
+def test_coarse_search_gives_the_full_search_result(synth_pair):
+    p = synth_pair(APPLES, image_wh=(480, 320), seed=5)
+    full = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=1)
+    coarse = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=4)
+    np.testing.assert_array_equal(full.matched_boxes_xyxy, coarse.matched_boxes_xyxy)
+    np.testing.assert_allclose(full.costs, coarse.costs, atol=1e-6)
+
+
+def test_vertical_slack_finds_a_row_offset(synth_pair):
+    # shift the right image down 2 rows (imperfect rectification): slack 2 finds it
+    p = synth_pair(APPLES)
+    right = np.roll(p.right, 2, axis=0)
+    m = match_apples(p.left, right, p.left_boxes, p.right_boxes + [0, 2, 0, 2], band_slack_px=2)
+    np.testing.assert_array_equal(m.matched_boxes_xyxy, p.right_boxes + [0, 2, 0, 2])
+    m0 = match_apples(p.left, right, p.left_boxes, p.right_boxes, band_slack_px=0)
+    assert np.all(m0.matched_boxes_xyxy[:, 1] == p.left_boxes[:, 1])   # one row of positions
+
+
+def test_hidden_apple_is_refused_above_max_cost(synth_pair):
+    # apple 1 is hidden in the right image: its template lands on foliage, cost > max_cost
+    p = synth_pair(APPLES, hidden_right=(1,))
+    m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes)
+    assert m.left_only == (1,) and m.costs[1] > DEFAULT_MAX_COST
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (2, 1)]
+    # max_cost = 0 refuses every match (noise keeps every cost above 0)
+    m0 = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, max_cost=0.0)
+    assert m0.left_only == (0, 1, 2) and m0.pairs == () and m0.right_only == (0, 1)
+
+
+def test_undetected_on_the_right_is_unmatched_and_extra_detection_is_right_only(synth_pair):
+    # right detections: apple 0's box and a box over bare foliage; apples 1 and 2 match in the
+    # image but nothing was detected there -> unmatched; the foliage box -> right_only
+    p = synth_pair(APPLES)
+    right_boxes = np.array([p.right_boxes[0], [280, 10, 310, 40]])
+    m = match_apples(p.left, p.right, p.left_boxes, right_boxes)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0)]
+    assert m.unmatched == (1, 2) and m.right_only == (1,) and m.left_only == ()
+
+
+def test_two_left_apples_on_one_right_detection(synth_pair):
+    # left box 0 twice: both match the same place; one keeps the detection, the other is unmatched
+    p = synth_pair(APPLES)
+    m = match_apples(p.left, p.right, p.left_boxes[[0, 0]], p.right_boxes[:1])
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0)] and m.unmatched == (1,)
+
+
+def test_empty_sides(synth_pair):
+    p = synth_pair(APPLES)
+    m = match_apples(p.left, p.right, np.empty((0, 4)), p.right_boxes)
+    assert m.pairs == () and m.right_only == (0, 1, 2) and m.left_only == m.unmatched == ()
+    assert m.matched_boxes_xyxy.shape == (0, 4) and m.costs.shape == (0,)
+    m = match_apples(p.left, p.right, p.left_boxes, np.empty((0, 4)))
+    # nothing detected on the right: every apple matched in the image is unmatched
+    assert m.pairs == () and m.unmatched == (0, 1, 2) and m.right_only == ()
+    m = match_apples(p.left, p.right, [], [])
+    assert (m.n_pairs, m.n_left_only, m.n_right_only, m.n_unmatched) == (0, 0, 0, 0)
+
+
+def test_grey_images_are_accepted(synth_pair):
+    p = synth_pair(APPLES)
+    m = match_apples(p.left[..., 2], p.right[..., 2], p.left_boxes, p.right_boxes)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1), (2, 2)]
+
+
+def test_bad_inputs_raise(synth_pair):
+    p = synth_pair(APPLES)
+    with pytest.raises(InputError, match="same shape"):
+        match_apples(p.left, p.right[:-1], p.left_boxes, p.right_boxes)
+    with pytest.raises(InputError, match="uint8 or float32"):
+        match_apples(p.left.astype(np.float64), p.right, p.left_boxes, p.right_boxes)
+    with pytest.raises(InputError, match=r"left_boxes_xyxy of shape \(N, 4\)"):
+        match_apples(p.left, p.right, np.zeros((2, 3)), p.right_boxes)
+    with pytest.raises(InputError, match="right_boxes_xyxy with 0 <= x1"):
+        match_apples(p.left, p.right, p.left_boxes, [[0, 0, 400, 10]])
+    with pytest.raises(InputError, match="downscale"):
+        match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=0)
