@@ -437,6 +437,8 @@ def _shade(scene, prims, noise, origin, dirs, t, ids, background=None) -> np.nda
     else:
         out = np.zeros((len(dirs), 3))
         out[bg] = _shade_background(scene, noise, dirs[bg])
+    if bg.all():
+        return out
     kind = np.where(bg, -1, prims.kind[np.maximum(ids, 0)])
     sub = prims.index[np.maximum(ids, 0)]
     for k, fn in ((KIND_APPLE, _shade_apples), (KIND_LEAF, _shade_leaves),

@@ -298,7 +298,8 @@ def _sample_branches(rng, rig, apples, n, depth_range, min_depth) -> list[Branch
         if any(_segment_distance(p0, p1, ap.center_m) < ap.radius_m + radius + 0.002 for ap in apples):
             continue
         grey = rng.uniform(0.2, 0.4)
-        bgr = np.array([grey * 0.8, grey * 0.9, grey * 1.1]) * rng.uniform(0.8, 1.1, 3)
+        # Brown-grey bark, saturation kept under ~25 % so a red-hue segmenter ignores it.
+        bgr = grey * np.array([0.85, 0.95, 1.05]) * rng.uniform(0.97, 1.03, 3)
         branches.append(Branch(p0, p1, radius, bgr))
     return branches
 
