@@ -46,15 +46,21 @@ def _two_points(sub: np.ndarray) -> np.ndarray:
     return np.array([[first, top], [last, bottom]], np.float64)
 
 
+def _median_index(line: np.ndarray) -> float:
+    """Median of the indices of the True entries (sorted, so the middle one or two)."""
+    idx = np.flatnonzero(line)
+    return 0.5 * float(idx[(len(idx) - 1) // 2] + idx[len(idx) // 2])
+
+
 def _four_points(sub: np.ndarray) -> np.ndarray:
     cols = np.flatnonzero(sub.any(axis=0))
     rows = np.flatnonzero(sub.any(axis=1))
     u_min, u_max, v_min, v_max = cols[0], cols[-1], rows[0], rows[-1]
     return np.array([
-        [u_min, np.median(np.flatnonzero(sub[:, u_min]))],
-        [u_max, np.median(np.flatnonzero(sub[:, u_max]))],
-        [np.median(np.flatnonzero(sub[v_min])), v_min],
-        [np.median(np.flatnonzero(sub[v_max])), v_max],
+        [u_min, _median_index(sub[:, u_min])],
+        [u_max, _median_index(sub[:, u_max])],
+        [_median_index(sub[v_min]), v_min],
+        [_median_index(sub[v_max]), v_max],
     ], np.float64)
 
 
