@@ -1,0 +1,247 @@
+"""Apple centres from the visible silhouette in both views (beyond the papers).
+
+The papers average feature points on the apple's rim, so a leaf hiding one side in one view
+moves an extreme point and with it the depth (paper 001 reports a 5 cm miss from this). Here
+the centre is fitted to the *silhouette*, robustly, so the occluded part of the outline is
+ignored:
+
+``sphere`` (default)
+    A sphere of radius ``r`` at distance ``D`` is seen from a camera as a circular cone of
+    half-angle ``alpha`` (``sin alpha = r / D``) around the direction ``c`` of its centre: every
+    ray ``n`` tangent to it satisfies ``n . c = cos alpha``, which is linear in
+    ``w = c / cos alpha`` (``n . w = 1``). The cone is fitted per view to the mask's edge
+    points (RANSAC on triples, then least squares on the inliers); the two cone axes meet at the
+    centre, triangulated from their image points. A leaf edge lies *inside* the true cone, so
+    its points are outliers of the fit instead of pulling the rim inward. Exact for a sphere
+    at any place in the image.
+
+``circle``
+    The same robust fit with a circle in the image (algebraic, Kasa) per view, its centre taken
+    as the projection of the apple's centre. Simpler, but a sphere off the optical axis projects
+    to an ellipse whose centre is pushed outward (about 3 px at 30 deg off-axis for an 80 mm
+    apple at 0.6 m), which biases the disparity; kept for comparison.
+
+Edge points are the midpoints between each mask pixel and a 4-neighbour outside the mask
+(sub-pixel, unbiased for a mask thresholded at pixel centres); no point is taken where the
+mask meets the image border, since the outline is cut there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fruitloc.errors import expect
+
+# RANSAC: this many random triples; a point is an inlier within this many pixels of the fit.
+# 1 px covers the +-0.5 px quantisation of edge midpoints with margin; 96 triples find an
+# all-inlier triple with probability > 0.99 when a third of the outline is inliers.
+RANSAC_TRIPLES = 64
+INLIER_PX = 1.0
+# Fewer edge points than this in a view cannot pin a cone down robustly.
+MIN_EDGE_POINTS = 12
+RANSAC_SCORE_POINTS = 200
+_RANSAC_SEED = 0  # fixed: the fit of a given mask is reproducible
+
+
+@dataclass(frozen=True)
+class ViewFit:
+    """A silhouette fit in one rectified view; falsy when it failed (``reason`` says why).
+
+    ``centre_px`` is the image of the apple's centre ``(u, v)``; ``sin_half_angle`` is
+    ``r / D`` (sphere only, NaN for circles); ``radius_px`` the outline's radius;
+    ``inlier_fraction`` the share of edge points the fit explains.
+    """
+
+    centre_px: np.ndarray
+    radius_px: float
+    sin_half_angle: float
+    inlier_fraction: float
+    n_edge_points: int
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return not self.reason
+
+
+def edge_points(mask: np.ndarray, box_xyxy: np.ndarray | None = None) -> np.ndarray:
+    """Sub-pixel outline points of a mask, shape (N, 2), ``(u, v)`` pixels.
+
+    Midpoints between a mask pixel and each 4-neighbour outside the mask, inside ``box_xyxy``
+    (grown by one pixel) when given; the image border gives no point.
+
+    >>> m = np.zeros((5, 5), bool); m[2, 2] = True
+    >>> sorted(edge_points(m).tolist())
+    [[1.5, 2.0], [2.0, 1.5], [2.0, 2.5], [2.5, 2.0]]
+    """
+    h, w = mask.shape
+    x0 = y0 = 0
+    if box_xyxy is not None:
+        x0 = max(0, int(np.floor(box_xyxy[0])) - 1)
+        y0 = max(0, int(np.floor(box_xyxy[1])) - 1)
+        mask = mask[y0:min(h, int(np.ceil(box_xyxy[3])) + 1), x0:min(w, int(np.ceil(box_xyxy[2])) + 1)]
+    m = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).view(np.uint8)
+    # A change between neighbours along a row (column) is an edge half-way between them.
+    v, u = np.nonzero(m[:, 1:] != m[:, :-1])
+    horizontal = np.stack([u + 0.5 + x0, v + float(y0)], axis=1)
+    v, u = np.nonzero(m[1:] != m[:-1])
+    vertical = np.stack([u + float(x0), v + 0.5 + y0], axis=1)
+    return np.concatenate([horizontal, vertical])
+
+
+def _rays(points_px: np.ndarray, rect) -> np.ndarray:
+    """Unit rays (N, 3) through pixels of a rectified view (both views share K)."""
+    rays = np.stack([(points_px[:, 0] - rect.cx_px) / rect.fx_px,
+                     (points_px[:, 1] - rect.cy_px) / rect.fy_px, np.ones(len(points_px))], axis=1)
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def _solve_cone(rays: np.ndarray) -> np.ndarray:
+    """Least-squares ``w`` with ``rays @ w = 1``, shape (3,)."""
+    return np.linalg.lstsq(rays, np.ones(len(rays)), rcond=None)[0]
+
+
+def _cone_residual_px(rays: np.ndarray, w: np.ndarray, f_px: float) -> np.ndarray:
+    """Signed distance of each ray from the cone, in pixels (positive: inside the silhouette)."""
+    w = w.reshape(-1, 3)
+    norm = np.linalg.norm(w, axis=1, keepdims=True)
+    axis, cos_a = w / norm, 1 / norm
+    sin_a = np.sqrt(np.clip(1 - cos_a**2, 1e-12, None))
+    return (axis @ rays.T - cos_a) / sin_a * f_px  # (T, N)
+
+
+def _circle_solve(points: np.ndarray) -> np.ndarray:
+    """Kasa fit: ``(uc, vc, rho)`` from ``u^2 + v^2 = 2 uc u + 2 vc v + k``."""
+    a = np.column_stack([2 * points, np.ones(len(points))])
+    uc, vc, k = np.linalg.lstsq(a, (points**2).sum(axis=1), rcond=None)[0]
+    return np.array([uc, vc, np.sqrt(max(k + uc**2 + vc**2, 0.0))])
+
+
+def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
+    """Signed distance to the circle in pixels (positive: inside)."""
+    c = circle.reshape(-1, 3)
+    d = np.linalg.norm(points[None] - c[:, None, :2], axis=2)
+    return c[:, 2:3] - d
+
+
+def _ransac_triples(n: int, rng: np.random.Generator) -> np.ndarray:
+    """(T, 3) indices of random triples of distinct points."""
+    idx = rng.integers(0, n, (RANSAC_TRIPLES, 3))
+    distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])
+    return idx[distinct]
+
+
+def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
+             box_xyxy: np.ndarray | None = None) -> ViewFit:
+    """Fit the apple's outline in one rectified view (``model`` ``"sphere"`` or ``"circle"``).
+
+    Robust to a partly hidden outline: RANSAC on point triples scores each hypothesis by its
+    inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice.
+    """
+    expect(model in ("sphere", "circle"), "model 'sphere' or 'circle'", repr(model))
+    points = edge_points(mask, box_xyxy)
+    nan2 = np.full(2, np.nan)
+    if len(points) < MIN_EDGE_POINTS:
+        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points),
+                       f"{len(points)} outline points, need {MIN_EDGE_POINTS}")
+    f_px = float(rect.fx_px)
+    rng = np.random.default_rng(_RANSAC_SEED)
+    triples = _ransac_triples(len(points), rng)
+    if model == "sphere":
+        rays = _rays(points, rect)
+        a = rays[triples]                                     # (T, 3, 3)
+        ok = np.abs(np.linalg.det(a)) > 1e-15
+        hyp = np.linalg.solve(a[ok], np.ones((ok.sum(), 3, 1)))[..., 0] if ok.any() else np.zeros((0, 3))
+        residual = lambda p: _cone_residual_px(rays, p, f_px)  # noqa: E731
+        solve = lambda sel: _solve_cone(rays[sel])             # noqa: E731
+    else:
+        p3 = points[triples]                                   # (T, 3, 2)
+        a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
+        ok = np.abs(np.linalg.det(a)) > 1e-9
+        uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
+        rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
+        hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
+        residual = lambda p: _circle_residual_px(points, p)    # noqa: E731
+        solve = lambda sel: _circle_solve(points[sel])         # noqa: E731
+    if not len(hyp):
+        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
+    # Hypotheses are scored on at most RANSAC_SCORE_POINTS evenly spread outline points.
+    score_on = np.arange(0, len(points), max(1, len(points) // RANSAC_SCORE_POINTS))
+    res = residual(hyp)[:, score_on] if len(score_on) == len(points) else None
+    if res is None:
+        sub = (rays if model == "sphere" else points)[score_on]
+        res = (_cone_residual_px(sub, hyp, f_px) if model == "sphere"
+               else _circle_residual_px(sub, hyp))
+    best = hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
+    for _ in range(2):
+        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+        if inliers.sum() < MIN_EDGE_POINTS:
+            break
+        best = solve(inliers)
+    inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+    if model == "sphere":
+        norm = np.linalg.norm(best)
+        axis, cos_a = best / norm, 1 / norm
+        if axis[2] <= 0 or cos_a >= 1:
+            return ViewFit(nan2, np.nan, np.nan, float(inliers.mean()), len(points),
+                           "outline does not fit a cone in front of the camera")
+        centre = np.array([rect.cx_px + f_px * axis[0] / axis[2],
+                           rect.cy_px + rect.fy_px * axis[1] / axis[2]])
+        sin_a = float(np.sqrt(1 - cos_a**2))
+        radius_px = f_px * np.tan(np.arcsin(sin_a))
+    else:
+        centre, radius_px, sin_a = best[:2], float(best[2]), np.nan
+    return ViewFit(centre, float(radius_px), sin_a, float(inliers.mean()), len(points))
+
+
+@dataclass(frozen=True)
+class CentreFit:
+    """A stereo centre estimate; falsy when either view's fit failed or the disparity <= 0."""
+
+    position_in_rect_m: np.ndarray
+    radius_m: float
+    left: ViewFit
+    right: ViewFit
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return not self.reason
+
+
+def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: str = "sphere",
+               left_box_xyxy: np.ndarray | None = None,
+               right_box_xyxy: np.ndarray | None = None) -> CentreFit:
+    """The apple's centre in the rectified left frame from its two silhouettes.
+
+    Parameters
+    ----------
+    left_mask, right_mask : ndarray (H, W) bool, the apple in the rectified views.
+    rect : :class:`fruitloc.camera.Rectification`.
+    model : ``"sphere"`` (exact cone fit) or ``"circle"`` (image circles).
+
+    Returns
+    -------
+    :class:`CentreFit`: ``position_in_rect_m`` (3,) metres; ``radius_m`` from the cones'
+    half-angles (``sphere``) or the circles' radii (``circle``), averaged over the views.
+    """
+    left = fit_view(left_mask, rect, model=model, box_xyxy=left_box_xyxy)
+    right = fit_view(right_mask, rect, model=model, box_xyxy=right_box_xyxy)
+    nan3 = np.full(3, np.nan)
+    if not (left and right):
+        why = "; ".join(f"{v}: {f.reason}" for v, f in (("left", left), ("right", right)) if not f)
+        return CentreFit(nan3, np.nan, left, right, why)
+    disparity = left.centre_px[0] - right.centre_px[0]
+    if not disparity > 0:
+        return CentreFit(nan3, np.nan, left, right, f"centre disparity {disparity:.2f} px <= 0")
+    z = rect.fx_px * rect.baseline_m / disparity
+    v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
+    position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
+                         (v - rect.cy_px) * z / rect.fy_px, z])
+    if model == "sphere":
+        right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
+        radius = 0.5 * (np.linalg.norm(position) * left.sin_half_angle
+                        + np.linalg.norm(right_centre) * right.sin_half_angle)
+    else:
+        radius = 0.5 * (left.radius_px + right.radius_px) * z / rect.fx_px
+    return CentreFit(position, float(radius), left, right)

@@ -1,0 +1,88 @@
+"""Silhouette centre estimators on analytic spheres, with and without a half-hiding occluder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fruitloc.camera import StereoRig
+from fruitloc.stereo._centre import edge_points, fit_centre, fit_view
+
+FX, CX, CY, BASELINE_M = 1100.0, 320.0, 240.0, 0.08
+RECT = StereoRig.rectified((640, 480), FX, CX, CY, BASELINE_M).rectification
+
+
+def sphere_mask(centre_m, radius_m, camera_x_m, wh=(640, 480)):
+    """Exact silhouette: pixels whose centre ray passes within radius_m of the centre."""
+    u, v = np.meshgrid(np.arange(wh[0]), np.arange(wh[1]))
+    cx, cy = (wh[0] - 1) / 2 + 0.5, (wh[1] - 1) / 2 + 0.5  # = CX, CY at 640x480
+    rays = np.stack([(u - cx) / FX, (v - cy) / FX, np.ones(u.shape)], axis=-1)
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    oc = np.asarray(centre_m) - np.array([camera_x_m, 0, 0])
+    along = rays @ oc
+    return (oc @ oc - along**2 <= radius_m**2) & (along > 0)
+
+
+def test_edge_points_of_a_square_are_midpoints():
+    m = np.zeros((6, 6), bool)
+    m[1:3, 2:5] = True  # rows 1-2, columns 2-4
+    pts = {tuple(p) for p in edge_points(m).tolist()}
+    assert (1.5, 1.0) in pts and (4.5, 2.0) in pts and (3.0, 0.5) in pts and (3.0, 2.5) in pts
+    assert len(pts) == 2 * 2 + 2 * 3
+
+
+def test_edge_points_skip_the_image_border():
+    m = np.zeros((4, 4), bool)
+    m[:, :2] = True  # touches the left, top and bottom borders
+    assert edge_points(m).tolist() == [[1.5, 0.0], [1.5, 1.0], [1.5, 2.0], [1.5, 3.0]]
+
+
+@pytest.mark.parametrize("centre_m", [(0.0, 0.0, 0.6), (0.12, 0.07, 0.7), (-0.1, -0.05, 1.2)])
+def test_sphere_fit_recovers_an_unoccluded_sphere(centre_m):
+    r = 0.04
+    fit = fit_centre(sphere_mask(centre_m, r, 0), sphere_mask(centre_m, r, BASELINE_M), RECT)
+    assert fit
+    # Bound: a fraction of the depth change for 0.1 px disparity (Z^2 / (f B) * 0.1 px).
+    bound_m = centre_m[2] ** 2 / (FX * BASELINE_M) * 0.1
+    assert np.linalg.norm(fit.position_in_rect_m - centre_m) < bound_m
+    assert fit.radius_m == pytest.approx(r, abs=0.002)
+
+
+def test_sphere_fit_ignores_a_half_hiding_occluder_where_four_points_fail():
+    from fruitloc.stereo import localize_pair
+
+    centre_m, r = np.array([0.1, 0.05, 0.7]), 0.04
+    left = sphere_mask(centre_m, r, 0)
+    right = sphere_mask(centre_m, r, BASELINE_M)
+    cols = np.flatnonzero(left.any(axis=0))
+    left[:, : cols[0] + (cols[-1] - cols[0]) // 2] = False  # a leaf hides the left half
+    fit = fit_centre(left, right, RECT)
+    assert np.linalg.norm(fit.position_in_rect_m - centre_m) < 0.003
+    four = localize_pair(left, right, RECT, method="four")
+    assert np.linalg.norm(four.position_in_rect_m - centre_m) > 0.02  # the papers' points move
+
+
+def test_circle_model_is_biased_off_axis_where_the_cone_is_not():
+    centre_m, r = np.array([0.25, 0.15, 0.6]), 0.04  # about 24 deg off-axis
+    wide = StereoRig.rectified((1280, 960), FX, 640, 480, BASELINE_M).rectification
+    left = sphere_mask(centre_m, r, 0, (1280, 960))
+    right = sphere_mask(centre_m, r, BASELINE_M, (1280, 960))
+    sphere = fit_centre(left, right, wide, model="sphere")
+    circle = fit_centre(left, right, wide, model="circle")
+    assert np.linalg.norm(sphere.position_in_rect_m - centre_m) < 0.001
+    assert np.linalg.norm(circle.position_in_rect_m - centre_m) > np.linalg.norm(
+        sphere.position_in_rect_m - centre_m)
+
+
+def test_failures_say_why():
+    empty = np.zeros((480, 640), bool)
+    fit = fit_centre(empty, empty, RECT)
+    assert not fit and "outline points" in fit.reason
+    assert not fit_view(empty, RECT)
+    with pytest.raises(ValueError, match="model"):
+        fit_view(empty, RECT, model="ellipse")
+    # swapped views: the centre would lie behind the cameras
+    centre_m = (0.0, 0.0, 0.6)
+    left, right = sphere_mask(centre_m, 0.04, 0), sphere_mask(centre_m, 0.04, BASELINE_M)
+    swapped = fit_centre(right, left, RECT)
+    assert not swapped and "disparity" in swapped.reason
