@@ -145,7 +145,7 @@ class StereoLocator:
                     box_right=tuple(float(v) for v in right.boxes_xyxy[pair.right]),
                     points_left=loc.points_left, points_right=loc.points_right,
                     depths_m=loc.depths_m, sd_m=loc.sd_m, lp=loc.lp, cov=loc.cov, pa=loc.pa,
-                    match_cost=loc.match_cost, method=self.config.points,
+                    match_cost=loc.match_cost, method=loc.method,
                     left_index=pair.left, right_index=pair.right))
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,

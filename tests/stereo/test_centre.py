@@ -86,3 +86,20 @@ def test_failures_say_why():
     left, right = sphere_mask(centre_m, 0.04, 0), sphere_mask(centre_m, 0.04, BASELINE_M)
     swapped = fit_centre(right, left, RECT)
     assert not swapped and "disparity" in swapped.reason
+
+
+def test_localize_pair_with_the_sphere_method_and_its_fallback():
+    from fruitloc.stereo import localize_pair
+
+    centre_m = np.array([0.05, -0.02, 0.8])
+    left, right = sphere_mask(centre_m, 0.035, 0), sphere_mask(centre_m, 0.035, BASELINE_M)
+    loc = localize_pair(left, right, RECT, method="sphere")
+    assert loc.method == "sphere" and loc.points_left.shape == (1, 2)
+    assert np.linalg.norm(loc.position_in_rect_m - centre_m) < 0.002
+    assert loc.diameter_m == pytest.approx(0.07, abs=0.003)
+    assert np.isfinite(loc.sd_m)  # the spread still comes from the four extreme points
+    tiny = np.zeros((480, 640), bool)
+    tiny[100:102, 300:302] = True
+    tiny_right = np.roll(tiny, -5, axis=1)
+    fallback = localize_pair(tiny, tiny_right, RECT, method="sphere")
+    assert fallback.method == "four (fallback)" and fallback

@@ -82,18 +82,18 @@ def test_pairs_follow_a_shift():
     left[:, 3:] = _disc()
     right = np.zeros_like(left)
     right[:, 1:12] = _disc()
-    for method in POINT_METHODS:
+    for method in ("two", "four"):
         pl, pr = feature_point_pairs(left, right, method)
         np.testing.assert_array_equal(pl - pr, np.tile([2.0, 0.0], (len(pl), 1)))
         assert pl.dtype == np.float64 and pl.shape == ((2, 2) if method == "two" else (4, 2))
 
 
 def test_method_registry():
-    assert POINT_METHODS == ("two", "four")
+    assert POINT_METHODS == ("two", "four", "sphere", "circle")
     assert point_method("two") is PointMethod.TWO
     assert feature_points(_square(), PointMethod.TWO).tolist() == [[3, 2], [6, 4]]
-    with pytest.raises(InputError, match=r"expected a feature-point method in \('two', 'four'\), "
-                                         r"got 'three'"):
+    with pytest.raises(InputError, match=r"expected a feature-point method in \('two', 'four', "
+                                         r"'sphere', 'circle'\), got 'three'"):
         feature_points(_square(), "three")
 
 
@@ -106,3 +106,8 @@ def test_bad_masks_raise():
         feature_points(_square().astype(np.uint8))
     with pytest.raises(InputError, match="box"):
         feature_points(_square(), "four", (5, 0, 5, 8))   # empty box
+
+
+def test_silhouette_methods_are_not_feature_points():
+    with pytest.raises(InputError, match="silhouette fits go through localize_pair"):
+        feature_points(_square(), "sphere")

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fruitloc.metrics._spread import depth_spread
-from fruitloc.stereo._points import PointMethod, feature_point_pairs
+from fruitloc.stereo._centre import fit_centre
+from fruitloc.stereo._points import SILHOUETTE_METHODS, PointMethod, feature_point_pairs, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 
 
@@ -50,6 +51,7 @@ class PairLocation:
     pa: float
     match_cost: float
     triangulation: Triangulation
+    method: str = ""
 
     def __bool__(self) -> bool:
         return bool(self.triangulation)
@@ -81,7 +83,12 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
     left_mask, right_mask : ndarray (H, W) bool, the apple in the rectified left/right image.
     rect : :class:`fruitloc.camera.Rectification` (``fx_px, fy_px, cx_px, cy_px,
         baseline_m, left_from_rect``).
-    method : feature-point method name, ``"four"`` (papers 000/002) or ``"two"`` (paper 001).
+    method : ``"four"`` (papers 000/002) or ``"two"`` (paper 001) feature points, or a
+        silhouette fit, ``"sphere"`` or ``"circle"`` (:mod:`fruitloc.stereo._centre`). A
+        silhouette fit gives the position, its radius the diameter and its centre's images the
+        points; SD/LP/CoV/PA still come from the four extreme points, so they describe the
+        same thing whatever the method. Where the fit fails (too small or too broken an
+        outline) the four-point position is used and ``method`` says ``"four (fallback)"``.
     left_box_xyxy, right_box_xyxy : optional boxes the point traversal is limited to.
     match_cost : carried through to the result (e.g. :attr:`StereoPair.cost`).
 
@@ -89,8 +96,11 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
     -------
     :class:`PairLocation`; falsy, with NaN position and spread, when every disparity is <= 0.
     """
-    points_left, points_right = feature_point_pairs(left_mask, right_mask, method,
-                                                    left_box_xyxy, right_box_xyxy)
+    kind = point_method(method)
+    silhouette = kind in SILHOUETTE_METHODS
+    points_left, points_right = feature_point_pairs(
+        left_mask, right_mask, PointMethod.FOUR if silhouette else kind, left_box_xyxy,
+        right_box_xyxy)
     tri = triangulate(points_left, points_right, rect)
     position_in_rect = tri.position_in_rect
     depths = tri.points_in_rect[:, 2]
@@ -102,6 +112,17 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         diameter = width_px * spread.mean_m / float(rect.fx_px)
     else:
         sd = lp = cov = pa = diameter = nan
+    used = kind.value
+    if silhouette:
+        fit = fit_centre(left_mask, right_mask, rect, model=kind.value,
+                         left_box_xyxy=left_box_xyxy, right_box_xyxy=right_box_xyxy)
+        if fit:
+            position_in_rect, diameter = fit.position_in_rect_m, 2 * fit.radius_m
+            points_left, points_right = fit.left.centre_px[None], fit.right.centre_px[None]
+            depths = position_in_rect[2:3].copy()
+        else:
+            used = f"{PointMethod.FOUR.value} (fallback)"
     position = rect_to_left(position_in_rect, np.asarray(rect.left_from_rect))
     return PairLocation(position, position_in_rect, float(diameter), points_left, points_right,
-                        depths, float(sd), float(lp), float(cov), float(pa), float(match_cost), tri)
+                        depths, float(sd), float(lp), float(cov), float(pa), float(match_cost), tri,
+                        used)

@@ -36,6 +36,11 @@ class PointMethod(str, Enum):
 
     TWO = "two"
     FOUR = "four"
+    SPHERE = "sphere"  # silhouette fits (stereo/_centre.py), not feature points: see
+    CIRCLE = "circle"  # localize_pair, which uses them in place of the mean of points
+
+
+SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE)
 
 
 def _two_points(sub: np.ndarray) -> np.ndarray:
@@ -68,8 +73,8 @@ _METHODS: dict[PointMethod, Callable[[np.ndarray], np.ndarray]] = {
     PointMethod.TWO: _two_points,
     PointMethod.FOUR: _four_points,
 }
-#: The valid method names, in registry order.
-POINT_METHODS: tuple[str, ...] = tuple(m.value for m in _METHODS)
+#: The valid method names, in registry order (feature points first, then silhouette fits).
+POINT_METHODS: tuple[str, ...] = tuple(m.value for m in PointMethod)
 
 
 def point_method(name: str | PointMethod) -> PointMethod:
@@ -113,6 +118,8 @@ def feature_points(mask: np.ndarray, method: str | PointMethod = PointMethod.FOU
     [[2.0, 1.0], [4.0, 3.0]]
     """
     kind = point_method(method)
+    expect(kind in _METHODS, f"a feature-point method in {tuple(m.value for m in _METHODS)} "
+           "(silhouette fits go through localize_pair)", repr(kind.value))
     mask = np.asarray(mask)
     expect(mask.ndim == 2 and mask.dtype == bool, "a bool mask of shape (H, W)",
            f"{mask.dtype} of shape {mask.shape}")
