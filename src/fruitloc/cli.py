@@ -1,4 +1,4 @@
-"""Command line: ``fruitloc locate | synth stereo | demo``.
+"""Command line: ``fruitloc locate | synth stereo | demo | eval stereo``.
 
 A thin layer: arguments become frozen config dataclasses at once and go to
 :mod:`fruitloc.pipeline`. A :class:`~fruitloc.errors.FruitlocError` becomes one line on stderr
@@ -94,6 +94,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
     demo.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
     stereo_options(demo)
+
+    ev = sub.add_parser("eval", help="evaluate against ground truth (synthetic scenes)")
+    eval_sub = ev.add_subparsers(dest="eval_kind", required=True)
+    es = eval_sub.add_parser("stereo", help="3D localization accuracy on scene folders",
+                             description="Run the stereo locator on every scene folder of --data "
+                             "and compare with its truth.json: recall, precision, 3D and depth "
+                             "errors by distance and occlusion class, drops, time per stage.")
+    es.add_argument("--data", type=Path, required=True,
+                    help="folder of scene folders (scene_*/ with truth.json, as synth writes)")
+    es.add_argument("--report", type=Path, required=True, metavar="OUT",
+                    help="report path stem (or OUT.json): writes OUT.json, OUT.md, OUT.png")
+    stereo_options(es)
     return parser
 
 
@@ -277,7 +289,22 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo}
+def cmd_eval(args: argparse.Namespace) -> int:
+    from fruitloc.metrics import evaluate_stereo, find_scene_dirs, markdown, write_eval_report
+
+    if args.eval_kind == "stereo":
+        scene_dirs = find_scene_dirs(args.data)
+        report = evaluate_stereo(scene_dirs, _stereo_config(args))
+        for failure in report["failures"]:
+            print(f"fruitloc: skipped {failure['scene']}: {failure['error']}", file=sys.stderr)
+        paths = write_eval_report(report, args.report)
+        print(markdown(report))
+        print(f"wrote {', '.join(str(p) for p in paths.values())}")
+        return 0 if report["n_scenes"] or not report["n_failed"] else 1
+    raise InputError(f"expected an eval kind among ['stereo'], got {args.eval_kind!r}")
+
+
+COMMANDS = {"locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
