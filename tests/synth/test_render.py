@@ -148,6 +148,31 @@ def test_distorted_pair_rectifies_to_common_rows(distorted):
     assert abs(raw_l.mean() - raw_r.mean()) > 1.0
 
 
+def _brute_force_silhouettes(scene, view):
+    """Every pixel's ray against every apple sphere, no culling."""
+    rig = scene.rig
+    w, h = rig.image_wh
+    v, u = np.mgrid[0:h, 0:w]
+    uv = np.column_stack([u.ravel(), v.ravel()]).astype(float)
+    if view == "left":
+        origin, rays = np.zeros(3), pixel_rays(rig.K1, rig.D1, np.eye(3), uv)
+    else:
+        origin, rays = -rig.R.T @ rig.T, pixel_rays(rig.K2, rig.D2, rig.R.T, uv)
+    masks = []
+    for apple in scene.apples:
+        oc = origin - apple.center_m
+        b = rays @ oc
+        masks.append(((b * b - (oc @ oc - apple.radius_m ** 2) >= 0) & (b < 0)).reshape(h, w))
+    return np.array(masks).reshape(len(scene.apples), h, w)
+
+
+def test_culling_misses_no_pixel():
+    scene = sample_stereo_scene(8, image_wh=WH, n_apples=8, rectified=False)
+    r = render_stereo(scene, 8)
+    assert np.array_equal(r.left_amodal, _brute_force_silhouettes(scene, "left"))
+    assert np.array_equal(r.right_amodal, _brute_force_silhouettes(scene, "right"))
+
+
 def test_pixel_rays_round_trip_through_distortion():
     K = np.array([[1000.0, 0, 640], [0, 1003, 470], [0, 0, 1]])
     D = np.array([-0.15, 0.04, 0.001, -0.0008, 0.0])

@@ -59,6 +59,7 @@ def test_synth_stereo_is_deterministic_and_prefix_stable(tmp_path, capsys):
     assert _files(a[0])["left.png"] != _files(a[1])["left.png"]
     assert capsys.readouterr().err == ""              # no progress bar off a terminal
     assert synth_stereo(tmp_path / "d", 0, seed=1) == []
+    assert load_scene(a[1]).truth["batch"] == {"seed": 11, "index": 1}
 
 
 def test_synth_stereo_passes_options(tmp_path):

@@ -30,7 +30,12 @@ amodal pixels (0 for an apple outside a view), ``occlusion`` {"left", "right"} a
 ``moderate`` (30-60 %), ``severe`` (60-90 %), ``complete`` (> 90 %), ``box_left``/``box_right``
 (tight visible box ``[x1, y1, x2, y2]``, pixel edges: columns c0..c1 give x1 = c0, x2 = c1 + 1;
 null if invisible), ``amodal_box_left``/``amodal_box_right`` and the pixel counts
-``visible_pixels_<view>``, ``amodal_pixels_<view>``.
+``visible_pixels_<view>``, ``amodal_pixels_<view>``. Scenes written by ``synth_stereo`` also
+carry ``batch`` {"seed", "index"}: scene ``index`` of a batch is sampled from
+``scene_seed(seed, index)`` (that is its ``seed``) and renders the same whatever the count.
+
+Limits: apples are exact spheres (the calyx basin and stem cavity are shading and bent
+normals, not geometry, so ``center_m`` is exact); no cast shadows; leaves are flat ellipses.
 """
 
 from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo

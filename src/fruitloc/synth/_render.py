@@ -98,14 +98,22 @@ def pixel_rays(K: np.ndarray, D: np.ndarray, left_from_cam: np.ndarray,
         x, y = xy[:, 0].copy(), xy[:, 1].copy()
         for _ in range(NEWTON_STEPS):
             xd, yd, jxx, jxy, jyy = _distort(x, y, D)
-            ex, ey = xd - xn, yd - yn
-            det = jxx * jyy - jxy * jxy
-            x, y = x - (jyy * ex - jxy * ey) / det, y - (jxx * ey - jxy * ex) / det
+            xd -= xn
+            yd -= yn
+            det = jxx * jyy
+            det -= jxy * jxy
+            x -= (jyy * xd - jxy * yd) / det
+            y -= (jxx * yd - jxy * xd) / det
     else:
         x, y = xn, yn
     inv_norm = 1.0 / np.sqrt(x * x + y * y + 1.0)
-    dirs = np.column_stack([x * inv_norm, y * inv_norm, inv_norm])
-    return dirs @ left_from_cam.T
+    cam = (x * inv_norm, y * inv_norm, inv_norm)
+    dirs = np.empty((len(uv), 3))
+    for row in range(3):
+        m = left_from_cam[row]
+        dirs[:, row] = cam[row] if np.array_equal(m, np.eye(3)[row]) else \
+            m[0] * cam[0] + m[1] * cam[1] + m[2] * cam[2]
+    return dirs
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,7 +367,7 @@ def _shade_apples(scene, noise, o, d, t, idx):
     # Streaks along the meridians (calyx to stem): noise stretched in latitude.
     streak_p = np.column_stack([np.cos(phi) * 9, np.sin(phi) * 9, theta * 1.5]) + off
     streak = _smoothstep(0.45, 0.75, noise(streak_p))
-    albedo = albedo * (1 - 0.5 * (streak_amount * streak)[:, None] * np.array([0.7, 0.9, 0.3]))
+    albedo = albedo * (1 - 0.8 * (streak_amount * streak)[:, None] * np.array([0.6, 0.9, 0.35]))
     # Blush: low-frequency darkening of the red.
     albedo = albedo * (0.85 + 0.3 * noise(q * 0.9 + off + 31.0))[:, None]
     # Lenticels: small pale dots.

@@ -227,7 +227,7 @@ def _sample_apples(rng: np.random.Generator, rig: StereoRig, n: int,
         apples.append(Apple(
             center_m=c, radius_m=r, left_from_apple=_frame_with_z(calyx, rng), base_bgr=red,
             yellow_amount=float(rng.choice([0.0, rng.uniform(0.1, 0.6)], p=[0.4, 0.6])),
-            streak_amount=float(rng.uniform(0.0, 0.5)),
+            streak_amount=float(rng.uniform(0.0, 0.7)),
             texture_offset=rng.uniform(0, 64, 3)))
         centers.append(c)
         radii.append(r)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -200,5 +201,7 @@ def synth_stereo(out_dir: str | os.PathLike, count: int, seed: int, *,
         s = scene_seed(seed, k)
         scene = sample_stereo_scene(s, image_wh=image_wh, **sampling_options)
         render = render_stereo(scene, np.random.default_rng([s, 1]))
+        render = dataclasses.replace(render, truth={**render.truth,
+                                                    "batch": {"seed": int(seed), "index": k}})
         paths.append(write_scene(render, scene, out_dir / f"scene_{k:04d}"))
     return paths
