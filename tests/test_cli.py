@@ -1,0 +1,165 @@
+"""The command line: locate (single and batch), synth, demo, and every bad-input path.
+
+Scenes are rendered small (320x240) so the whole file runs in seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from fruitloc.cli import find_pairs, main
+from fruitloc.synth import load_scene, synth_stereo
+
+SIZE = (320, 240)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    """Two rendered scenes with clearly visible apples, one rectified, one rotated+distorted."""
+    out = tmp_path_factory.mktemp("scenes")
+    paths = synth_stereo(out / "a", 1, 11, image_wh=SIZE, progress=False, n_apples=3,
+                         rectified=True, occluders=False, lighting="overcast",
+                         distance_range_m=(0.5, 0.7))
+    paths += synth_stereo(out / "b", 1, 12, image_wh=SIZE, progress=False, n_apples=3,
+                          rectified=False, occluders=False, lighting="day",
+                          distance_range_m=(0.5, 0.7))
+    return paths
+
+
+def _locate(scene_dir, tmp_path, *extra):
+    out = tmp_path / "result.json"
+    code = main(["locate", "--left", str(scene_dir / "left.png"), "--right",
+                 str(scene_dir / "right.png"), "--rig", str(scene_dir / "rig.yaml"), "--json",
+                 str(out), *extra])
+    return code, out
+
+
+def _error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fruitloc: error: "), err
+    assert "Traceback" not in err[0]
+    return err[0]
+
+
+@pytest.mark.parametrize("points", ["four", "two", "sphere"])
+def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
+    for scene_dir in scenes:
+        code, out = _locate(scene_dir, tmp_path, "--points", points, "--annotate",
+                            str(tmp_path / "a.png"))
+        assert code == 0
+        doc = json.loads(out.read_text())
+        assert doc["schema_version"] == "1.0" and doc["frame"] == "left_camera_optical"
+        assert doc["units"] == "m" and set(doc["rejected"]) == {"left_only", "right_only", "unmatched"}
+        assert doc["fruits"], "no apple located"
+        truth = np.array([a["center_m"] for a in load_scene(scene_dir).truth["apples"]])
+        for fruit in doc["fruits"]:
+            assert set(fruit) >= {"id", "position_m", "diameter_m", "score", "box_left",
+                                  "box_right", "points_left", "points_right", "depths_m", "sd_m",
+                                  "lp", "cov", "pa", "match_cost"}
+            err_m = np.linalg.norm(truth - fruit["position_m"], axis=1).min()
+            assert err_m < 0.03, f"{points}: {err_m * 1e3:.1f} mm from the nearest true apple"
+        assert (tmp_path / "a.png").stat().st_size > 1000
+        assert {"rectify", "segment", "match", "localize", "total"} <= set(doc["timing_ms"])
+
+
+def test_scene_with_no_apples_is_an_empty_result(tmp_path):
+    scene_dir = synth_stereo(tmp_path, 1, 5, image_wh=SIZE, progress=False, n_apples=0)[0]
+    code, out = _locate(scene_dir, tmp_path)
+    assert code == 0
+    doc = json.loads(out.read_text())
+    assert doc["fruits"] == [] and doc["rejected"] == {"left_only": 0, "right_only": 0, "unmatched": 0}
+
+
+def test_unreadable_and_truncated_images(scenes, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(scenes[0], bad)
+    (bad / "left.png").write_bytes(b"not an image at all")
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "unreadable" in _error_line(capsys)
+    data = (scenes[0] / "left.png").read_bytes()
+    (bad / "left.png").write_bytes(data[: len(data) // 2])
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "truncated" in _error_line(capsys)
+    (bad / "left.png").unlink()
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "no file" in _error_line(capsys)
+
+
+def test_size_mismatch_and_rig_for_another_size(scenes, tmp_path, capsys):
+    import cv2
+
+    bad = tmp_path / "bad"
+    shutil.copytree(scenes[0], bad)
+    right = cv2.imread(str(bad / "right.png"))
+    cv2.imwrite(str(bad / "right.png"), right[:200])
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "same size" in _error_line(capsys)
+    shutil.copy(scenes[0] / "right.png", bad / "right.png")
+    text = (bad / "rig.yaml").read_text().replace("image_width: 320", "image_width: 640")
+    (bad / "rig.yaml").write_text(text)
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "rig's size 640x240" in _error_line(capsys)
+
+
+def test_nan_in_rig(scenes, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(scenes[0], bad)
+    lines = (bad / "rig.yaml").read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("T:"))
+    lines[i + 4] = "   data: [ .nan, 0., 0. ]"
+    (bad / "rig.yaml").write_text("\n".join(lines) + "\n")
+    assert _locate(bad, tmp_path)[0] == 2
+    assert "finite" in _error_line(capsys)
+
+
+def test_missing_arguments_and_unknown_names(tmp_path, capsys):
+    assert main(["locate", "--left", "l.png"]) == 2
+    assert "--right" in _error_line(capsys)
+    with pytest.raises(SystemExit) as exc:  # argparse's own usage error, also exit 2
+        main(["locate", "--segmenter", "nope"])
+    assert exc.value.code == 2
+
+
+def test_batch_skips_and_counts_bad_pairs(scenes, tmp_path, capsys):
+    pairs = tmp_path / "pairs"
+    for k, scene_dir in enumerate(scenes):
+        shutil.copytree(scene_dir, pairs / f"p{k}")
+    (pairs / "p9").mkdir()
+    (pairs / "p9" / "left.png").write_bytes(b"broken")
+    shutil.copy(scenes[0] / "right.png", pairs / "p9" / "right.png")
+    shutil.copy(scenes[0] / "rig.yaml", pairs / "p9" / "rig.yaml")
+    out = tmp_path / "out"
+    assert main(["locate", "--pairs", str(pairs), "--out", str(out), "--annotate"]) == 0
+    captured = capsys.readouterr()
+    assert "skipped p9" in captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["pairs"], summary["located"], summary["failed"]) == (3, 2, 1)
+    assert summary["failures"][0]["pair"] == "p9"
+    assert (out / "p0.json").is_file() and (out / "p1.png").is_file() and not (out / "p9.json").exists()
+
+
+def test_find_pairs_flat_naming(tmp_path):
+    for name in ("a_left.png", "a_right.png", "b_left.jpg", "b_right.jpg", "notes.txt"):
+        (tmp_path / name).write_bytes(b"")
+    names = [(n, l.name, r.name, rig) for n, l, r, rig in find_pairs(tmp_path)]
+    assert names == [("a", "a_left.png", "a_right.png", None), ("b", "b_left.jpg", "b_right.jpg", None)]
+
+
+def test_synth_command_is_reproducible(tmp_path):
+    args = ["synth", "stereo", "--count", "1", "--seed", "4", "--size", "160x120", "--out"]
+    assert main(args + [str(tmp_path / "x")]) == 0
+    assert main(args + [str(tmp_path / "y")]) == 0
+    for name in ("left.png", "right.png", "truth.json", "rig.yaml"):
+        assert (tmp_path / "x/scene_0000" / name).read_bytes() == (tmp_path / "y/scene_0000" / name).read_bytes()
+
+
+def test_demo_prints_the_table_and_writes_the_picture(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "err_mm" in out and "time per stage" in out
+    assert (tmp_path / "annotated.png").is_file()
+    assert json.loads((tmp_path / "result.json").read_text())["schema_version"] == "1.0"
