@@ -90,6 +90,14 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--size", type=_size_wh, default=(1280, 960), metavar="WxH",
                     help="image size (default 1280x960)")
 
+    cal = sub.add_parser("calibrate", help="stereo calibration from checkerboard pairs -> rig file")
+    cal.add_argument("--left", required=True, help="left images, a glob such as 'calib/left*.jpg'")
+    cal.add_argument("--right", required=True, help="right images, a glob (paired in sorted order)")
+    cal.add_argument("--board", type=_size_wh, default=(9, 6), metavar="COLSxROWS",
+                     help="inner corners of the checkerboard (default 9x6)")
+    cal.add_argument("--square-m", type=float, required=True, help="square side in metres")
+    cal.add_argument("--out", type=Path, required=True, help="rig file to write (.yaml or .xml)")
+
     demo = sub.add_parser("demo", help="render a scene, locate its apples, compare with the truth")
     demo.add_argument("--out", type=Path, default=Path("demo_out"), help="output folder")
     demo.add_argument("--seed", type=int, default=3, help="scene seed (default 3)")
@@ -243,6 +251,22 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import glob
+
+    from fruitloc.camera import calibrate_stereo
+
+    lefts, rights = sorted(glob.glob(args.left)), sorted(glob.glob(args.right))
+    rig, report = calibrate_stereo(lefts, rights, board_inner=args.board, square_m=args.square_m)
+    rig.save(args.out)
+    for pair in report.skipped:
+        print(f"skipped (board not found in both views): {pair}", file=sys.stderr)
+    rect = rig.rectification
+    print(f"calibrated from {len(report.used)} pairs: RMS reprojection {report.rms_px:.3f} px, "
+          f"baseline {rect.baseline_m * 1e3:.1f} mm, rectified f {rect.fx_px:.1f} px; wrote {args.out}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from fruitloc._io import write_image, write_json
     from fruitloc.metrics._localization import match_to_truth
@@ -304,7 +328,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     raise InputError(f"expected an eval kind among ['stereo'], got {args.eval_kind!r}")
 
 
-COMMANDS = {"locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval}
+COMMANDS = {"calibrate": cmd_calibrate, "locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

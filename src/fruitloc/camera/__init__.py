@@ -1,5 +1,6 @@
-"""Cameras: the stereo rig (load, save, rectify)."""
+"""Cameras: the stereo rig (load, save, rectify) and its calibration from checkerboards."""
 
+from fruitloc.camera._calibrate import CalibrationReport, calibrate_stereo
 from fruitloc.camera._rig import Rectification, StereoRig, load_rig
 
-__all__ = ["Rectification", "StereoRig", "load_rig"]
+__all__ = ["CalibrationReport", "Rectification", "StereoRig", "calibrate_stereo", "load_rig"]
