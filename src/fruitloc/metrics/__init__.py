@@ -3,7 +3,7 @@ localization accuracy against ground truth (:class:`LocalizationEval`, :func:`ev
 
 from fruitloc.metrics._detection import DetectionCounts, box_iou
 from fruitloc.metrics._localization import (DISTANCE_BINS_M, LOCALIZABLE_MIN_VISIBLE,
-                                            MATCH_GATE_M, LocalizationEval, markdown,
+                                            MATCH_GATE_M, LocalizationEval, bin_label, markdown,
                                             match_to_truth, plot_report)
 from fruitloc.metrics._spread import (DepthSpread, coefficient_of_variation, depth_sd,
                                       depth_spread, localization_precision,
@@ -12,7 +12,7 @@ from fruitloc.metrics._stereo_eval import (evaluate_stereo, find_scene_dirs, rep
                                            write_eval_report)
 
 __all__ = ["DISTANCE_BINS_M", "DetectionCounts", "LOCALIZABLE_MIN_VISIBLE", "LocalizationEval",
-           "MATCH_GATE_M", "box_iou", "DepthSpread", "coefficient_of_variation", "depth_sd",
-           "depth_spread", "evaluate_stereo", "find_scene_dirs", "localization_precision",
-           "markdown", "match_to_truth", "plot_report", "positioning_accuracy", "report_paths",
-           "write_eval_report"]
+           "MATCH_GATE_M", "bin_label", "box_iou", "DepthSpread", "coefficient_of_variation",
+           "depth_sd", "depth_spread", "evaluate_stereo", "find_scene_dirs",
+           "localization_precision", "markdown", "match_to_truth", "plot_report",
+           "positioning_accuracy", "report_paths", "write_eval_report"]
