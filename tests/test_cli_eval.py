@@ -73,3 +73,12 @@ def test_eval_stereo_bad_data_exits_2(tmp_path, capsys, make):
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and err.startswith("fruitloc: error: expected")
     assert not (tmp_path / "r.json").exists()
+
+
+def test_eval_stereo_every_scene_bad_exits_1(tmp_path, capsys):
+    (tmp_path / "data" / "scene_0000").mkdir(parents=True)
+    rc = main(["eval", "stereo", "--data", str(tmp_path / "data"), "--report", str(tmp_path / "r")])
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert json.loads((tmp_path / "r.json").read_text())["n_failed"] == 1
+    assert "skipped scene_0000" in captured.err and "Failed scenes" in captured.out

@@ -110,7 +110,8 @@ def bin_label(lo: float, hi: float) -> str:
 
 
 def _truth_apples(truth_apples: object) -> list[dict]:
-    """Validated ``(id, center (3,), vis_left, vis_right, occlusion_class)`` of truth.json apples."""
+    """truth.json apples checked, as dicts ``id, center_m (3,), visible_left, visible_right,
+    occlusion_class``."""
     expect(isinstance(truth_apples, Sequence) and not isinstance(truth_apples, (str, bytes)),
            "truth apples as a list of truth.json apple dicts", type(truth_apples).__name__)
     out = []

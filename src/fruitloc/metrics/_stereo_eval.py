@@ -1,7 +1,7 @@
 """Evaluate :class:`~fruitloc.pipeline.StereoLocator` on rendered scenes against their truth.
 
 >>> report = evaluate_stereo(find_scene_dirs("scenes"), StereoConfig())   # doctest: +SKIP
->>> write_eval_report(report, "out/eval")      # out/eval.json, out/eval.md, out/eval.png  # doctest: +SKIP
+>>> write_eval_report(report, "out/eval")   # out/eval.json, .md, .png    # doctest: +SKIP
 
 Report fields (``report_version`` "1.0"; JSON-ready, ``null`` for undefined statistics): the
 fields of :meth:`LocalizationEval.compute` —
@@ -31,10 +31,15 @@ import sys
 from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fruitloc.errors import FruitlocError, InputError
 from fruitloc.metrics._localization import LocalizationEval, markdown, plot_report
+
+if TYPE_CHECKING:
+    from fruitloc.pipeline import StereoConfig
+    from fruitloc.synth import LoadedScene
+    from fruitloc.types import Instances
 
 # What a bad scene folder raises: our own errors, unreadable files, malformed truth.json
 # (JSONDecodeError is a ValueError; a missing key a KeyError).
@@ -61,10 +66,10 @@ def find_scene_dirs(data_dir: str | os.PathLike) -> list[Path]:
     return dirs
 
 
-def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: Any = None, *,
-                    progress: bool = True,
-                    segmenter_for_scene: Callable[[Any], Callable] | None = None
-                    ) -> dict[str, Any]:
+def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfig | None = None,
+                    *, progress: bool = True,
+                    segmenter_for_scene: Callable[[LoadedScene], Callable[..., Instances]]
+                    | None = None) -> dict[str, Any]:
     """Run :class:`~fruitloc.pipeline.StereoLocator` on every scene and compare with its truth.
 
     Parameters
