@@ -86,7 +86,8 @@ def test_visible_labels_match_truth(cluttered):
                 assert apple[f"amodal_box_{view}"] == [u.min(), v.min(), u.max() + 1, v.max() + 1]
             frac = apple["visible_fraction"][view]
             assert 0.0 <= frac <= 1.0
-            assert frac == (vis.sum() / amodal[i].sum() if amodal[i].any() else 0.0)
+            in_frame = apple[f"in_frame_fraction_{view}"]
+            assert frac == pytest.approx(vis.sum() / amodal[i].sum() * in_frame if amodal[i].any() else 0.0)
             assert apple["occlusion"][view] == occlusion_class(frac)
         worst = max(apple["occlusion"].values(), key=("slight", "moderate", "severe",
                                                       "complete").index)
@@ -111,11 +112,24 @@ def test_apple_outside_one_view_is_complete():
     center = z * np.linalg.solve(K, [0.0, K[1, 2], 1.0])
     r = render_stereo(_with_apple(base, center, 0.035), 1)
     apple = r.truth["apples"][0]
-    assert apple["visible_fraction"]["left"] == 1.0 and apple["box_left"][0] == 0
+    # the image border hides half of it: visible fractions count the whole apple
+    assert apple["visible_fraction"]["left"] == pytest.approx(0.5, abs=0.02)
+    assert apple["in_frame_fraction_left"] == pytest.approx(0.5, abs=0.02) and apple["box_left"][0] == 0
     assert apple["visible_fraction"]["right"] == 0.0 and apple["box_right"] is None
     assert apple["amodal_box_right"] is None and not r.right_amodal[0].any()
-    assert apple["occlusion"] == {"left": "slight", "right": "complete"}
+    assert apple["occlusion"] == {"left": "moderate", "right": "complete"}
     assert apple["occlusion_class"] == "complete"
+
+
+def test_whole_silhouette_area_matches_the_rendered_one():
+    from fruitloc.synth._truth import silhouette_area_px
+
+    base = sample_stereo_scene(1, image_wh=WH, n_apples=1, rectified=True, occluders=False)
+    for center in ([0.0, 0.0, 0.6], [0.08, -0.05, 0.7]):  # on and off the optical axis
+        r = render_stereo(_with_apple(base, center, 0.035), 1)
+        area = silhouette_area_px(np.array(center), 0.035, base.rig.K1)
+        assert area == pytest.approx(r.left_amodal[0].sum(), rel=0.02)
+        assert r.truth["apples"][0]["in_frame_fraction_left"] == pytest.approx(1.0, abs=0.02)
 
 
 @pytest.fixture(scope="module")

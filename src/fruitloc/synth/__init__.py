@@ -25,7 +25,8 @@ Generator), ``image_wh``, ``lighting``, ``rig_rectified``, ``n_leaves``, ``n_bra
 ``apples``, a list with ids 0..N-1, each with ``center_m`` [x, y, z] and ``calyx_axis`` (unit,
 centre toward the calyx) in the physical left camera's optical frame (x right, y down,
 z forward, metres), ``radius_m``, ``visible_fraction`` {"left", "right"} = visible pixels /
-amodal pixels (0 for an apple outside a view), ``occlusion`` {"left", "right"} and
+pixels of the whole apple's image, including what the image border cuts off (0 for an apple
+outside a view; ``in_frame_fraction_<view>`` is the share inside the image), ``occlusion`` {"left", "right"} and
 ``occlusion_class`` (the worse view) in paper 002's classes ``slight`` (< 30 % hidden),
 ``moderate`` (30-60 %), ``severe`` (60-90 %), ``complete`` (> 90 %), ``box_left``/``box_right``
 (tight visible box ``[x1, y1, x2, y2]``, pixel edges: columns c0..c1 give x1 = c0, x2 = c1 + 1;

@@ -48,11 +48,31 @@ def _box(mask: np.ndarray) -> list[int] | None:
     return [int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1]
 
 
+def silhouette_area_px(center_in_cam_m: np.ndarray, radius_m: float, K: np.ndarray) -> float:
+    """Area in pixels of a sphere's whole image through a pinhole camera, inside the image or not.
+
+    The silhouette is the conic ``x^T M x = 0`` with ``M = p p^T - (|p|^2 - r^2) I`` in normalised
+    coordinates ``x = (x, y, 1)``; an ellipse ``(x - x0)^T A (x - x0) = k`` has area
+    ``pi k / sqrt(det A)``. Lens distortion is ignored (it changes the area by a few per cent at
+    the image corners at most).
+    """
+    p = np.asarray(center_in_cam_m, np.float64)
+    M = np.outer(p, p) - (p @ p - radius_m**2) * np.eye(3)
+    A, b, c = M[:2, :2], M[:2, 2], M[2, 2]
+    det = np.linalg.det(A)
+    if p[2] <= radius_m or det <= 0:  # the camera is inside or beside the sphere: no ellipse
+        return float("inf")
+    k = b @ np.linalg.solve(A, b) - c
+    return float(np.pi * abs(k) / np.sqrt(det) * K[0, 0] * K[1, 1])
+
+
 def build_truth(scene: StereoScene, left_visible: np.ndarray, right_visible: np.ndarray,
                 left_amodal: np.ndarray, right_amodal: np.ndarray) -> dict:
     """The ``truth.json`` dictionary of a rendered scene."""
     visible = {"left": left_visible, "right": right_visible}
     amodal = {"left": left_amodal, "right": right_amodal}
+    rig = scene.rig
+    cameras = {"left": (np.eye(3), np.zeros(3), rig.K1), "right": (rig.R, rig.T, rig.K2)}
     apples = []
     for i, apple in enumerate(scene.apples):
         entry: dict = {"id": i, "center_m": [float(v) for v in apple.center_m],
@@ -63,7 +83,11 @@ def build_truth(scene: StereoScene, left_visible: np.ndarray, right_visible: np.
             vis = visible[view] == i + 1
             n_amodal = int(amodal[view][i].sum())
             n_visible = int(vis.sum())
-            fractions[view] = n_visible / n_amodal if n_amodal else 0.0
+            R, T, K = cameras[view]
+            # Hidden includes cut off by the image border: the share of the *whole* apple seen.
+            n_whole = max(silhouette_area_px(R @ apple.center_m + T, apple.radius_m, K), n_amodal)
+            fractions[view] = n_visible / n_whole if n_amodal else 0.0
+            entry[f"in_frame_fraction_{view}"] = n_amodal / n_whole if n_amodal else 0.0
             classes[view] = occlusion_class(fractions[view])
             entry[f"box_{view}"] = _box(vis)
             entry[f"amodal_box_{view}"] = _box(amodal[view][i])
