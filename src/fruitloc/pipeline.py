@@ -38,12 +38,18 @@ class StereoConfig:
     points : feature-point method (``two`` paper 001, ``four`` papers 000/002).
     max_match_cost : refuse template matches above this TM_SQDIFF_NORMED cost.
     min_iou : refuse associating a matched box with a right detection below this IoU.
+    masked_template : compare only the apple's own pixels when template matching (False: the
+        whole box, as paper 000; leaves and background inside the box then raise the cost).
+    two_way : match the right apples left over back into the left image (False: the paper's
+        single left-to-right pass).
     """
 
     segmenter: str = DEFAULT_SEGMENTER
     points: str = DEFAULT_POINTS
     max_match_cost: float = DEFAULT_MAX_COST
     min_iou: float = DEFAULT_MIN_IOU
+    masked_template: bool = True
+    two_way: bool = True
 
     def __post_init__(self) -> None:
         _point_method(self.points)  # unknown names fail here, listing the valid ones
@@ -125,7 +131,10 @@ class StereoLocator:
             left, right = self._apples(left_rect), self._apples(right_rect)
         with clock.stage("match"):
             matches = match_apples(left_rect, right_rect, left.boxes_xyxy, right.boxes_xyxy,
-                                   max_cost=self.config.max_match_cost, min_iou=self.config.min_iou)
+                                   max_cost=self.config.max_match_cost, min_iou=self.config.min_iou,
+                                   left_masks=left.masks if self.config.masked_template else None,
+                                   right_masks=right.masks if self.config.masked_template else None,
+                                   two_way=self.config.two_way)
         rect = self.rig.rectification
         fruits, failed = [], []
         with clock.stage("localize"):

@@ -163,3 +163,54 @@ def test_bad_inputs_raise(synth_pair):
         match_apples(p.left, p.right, p.left_boxes, [[0, 0, 400, 10]])
     with pytest.raises(InputError, match="downscale"):
         match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=0)
+
+
+# --- beyond the paper: masked templates and the right-to-left pass ------------------------------
+
+def _leaf(image, box, colour=(40, 160, 60)):
+    """Paint a flat green leaf over the left third of a box."""
+    x1, y1, x2, y2 = (int(v) for v in box)
+    image[y1:y2, x1:x1 + (x2 - x1) // 3] = colour
+
+
+def test_masked_template_ignores_a_leaf_inside_the_box(synth_pair):
+    p = synth_pair(APPLES)
+    left = p.left.copy()
+    _leaf(left, p.left_boxes[1])
+    masks = p.left_masks.copy()
+    x1, y1, x2, y2 = (int(v) for v in p.left_boxes[1])
+    masks[1][:, x1:x1 + (x2 - x1) // 3] = False   # the segmenter sees the apple without the leaf
+    plain = match_apples(left, p.right, p.left_boxes, p.right_boxes)
+    masked = match_apples(left, p.right, p.left_boxes, p.right_boxes, left_masks=masks)
+    assert masked.costs[1] < plain.costs[1]
+    assert masked.costs[1] < 0.05
+    assert p.left_boxes[1, 0] - masked.matched_boxes_xyxy[1, 0] == p.disparities[1]
+
+
+def test_two_way_recovers_an_apple_partly_hidden_in_the_right_view(synth_pair):
+    p = synth_pair(APPLES)
+    right = p.right.copy()
+    right_masks = p.right_masks.copy()
+    # a leaf hides the right half of apple 1 in the right view only
+    x1, y1, x2, y2 = (int(v) for v in p.right_boxes[1])
+    xm = (x1 + x2) // 2
+    right[y1:y2, xm:x2] = (40, 160, 60)
+    right_masks[1][:, xm:x2] = False
+    from fruitloc.types import boxes_from_masks
+    right_boxes = boxes_from_masks(right_masks)
+    one_way = match_apples(p.left, right, p.left_boxes, right_boxes, left_masks=p.left_masks)
+    assert 1 in one_way.left_only and 1 in one_way.right_only
+    two_way = match_apples(p.left, right, p.left_boxes, right_boxes, left_masks=p.left_masks,
+                           right_masks=right_masks, two_way=True)
+    assert [(q.left, q.right) for q in two_way.pairs] == [(0, 0), (1, 1), (2, 2)]
+    assert (two_way.n_left_only, two_way.n_right_only, two_way.n_unmatched) == (0, 0, 0)
+    q = two_way.pairs[1]
+    assert p.left_boxes[1, 0] - q.matched_box_xyxy[0] == p.disparities[1]
+
+
+def test_two_way_does_not_pair_an_apple_missing_from_the_left_view(synth_pair):
+    p = synth_pair(APPLES, hidden_right=(1,))
+    # drop apple 1 from the left side instead: the right detection of it has no left partner
+    m = match_apples(p.left, p.right, p.left_boxes[[0, 2]], p.right_boxes, left_masks=p.left_masks[[0, 2]],
+                     right_masks=p.right_masks[[0, 2]], two_way=True)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1)]

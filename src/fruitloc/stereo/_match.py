@@ -164,11 +164,14 @@ def _as_boxes(boxes: object, name: str, wh: tuple[int, int]) -> np.ndarray:
 
 
 def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int, y_lo: int,
-                   y_hi: int) -> tuple[int, int, float]:
-    """Minimum TM_SQDIFF_NORMED over template top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]``."""
+                   y_hi: int, mask: np.ndarray | None = None) -> tuple[int, int, float]:
+    """Minimum TM_SQDIFF_NORMED over template top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]``
+    (only the template pixels where ``mask`` is non-zero count, when a mask is given)."""
     th, tw = template.shape[:2]
     region = image[y_lo:y_hi + th, x_lo:x_hi + tw]
-    costs = cv2.matchTemplate(region, template, cv2.TM_SQDIFF_NORMED)
+    if mask is not None and mask.all():
+        mask = None  # same cost, faster path
+    costs = cv2.matchTemplate(region, template, cv2.TM_SQDIFF_NORMED, mask=mask)
     min_cost, _, (bx, by), _ = cv2.minMaxLoc(costs)
     return x_lo + bx, y_lo + by, float(min_cost) if math.isfinite(min_cost) else math.nan
 
@@ -176,9 +179,14 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
 def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
                            box_xyxy: np.ndarray, slack_px: int = DEFAULT_BAND_SLACK_PX,
                            max_disparity_px: float | None = None,
-                           coarse: tuple[np.ndarray, np.ndarray, int] | None = None
+                           coarse: tuple[np.ndarray, np.ndarray, int] | None = None,
+                           template_mask: np.ndarray | None = None
                            ) -> tuple[np.ndarray, float]:
     """Best TM_SQDIFF_NORMED match of one left box crop inside its epipolar band.
+
+    ``template_mask`` (H, W) bool, the apple's left mask: when given, only the apple's own
+    pixels are compared, so a leaf or the background inside the box (at another disparity)
+    does not raise the cost (beyond the paper, which compares the whole box).
 
     Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
     factor)``, the pair shrunk by an integer ``factor``: the band is then searched on the small
@@ -192,6 +200,7 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     box = np.asarray(box_xyxy, np.float64)
     c0, r0, c1, r1 = _int_box(box)
     template = left_image[r0:r1, c0:c1]
+    mask = None if template_mask is None else template_mask[r0:r1, c0:c1].view(np.uint8)
     th, tw = template.shape[:2]
     x0, x1, y0, y1 = search_band(box, (w, h), slack_px, max_disparity_px)
     # Template top-left positions that keep the template inside the band (inclusive).
@@ -204,18 +213,21 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
         sc0, sr0, sc1, sr1 = _int_box(sbox)
         sc1, sr1 = min(sc1, left_small.shape[1]), min(sr1, left_small.shape[0])
         stemplate = left_small[sr0:sr1, sc0:sc1]
+        smask = None if mask is None else cv2.resize(mask, stemplate.shape[1::-1],
+                                                     interpolation=cv2.INTER_NEAREST)
         sx0, sx1, sy0, sy1 = search_band(sbox, right_small.shape[1::-1], math.ceil(slack_px / f),
                                          None if max_disparity_px is None else max_disparity_px / f)
         sth, stw = stemplate.shape[:2]
         if sx1 - stw >= sx0 and sy1 - sth >= sy0:
-            bx, by, _ = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth)
+            bx, by, _ = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth,
+                                       smask)
             # Offset at full resolution, then a window of f px around it, inside the band.
             gx, gy = c0 + (bx - sc0) * f, r0 + (by - sr0) * f
             px_lo, px_hi = max(px_lo, gx - f), min(px_hi, gx + f)
             py_lo, py_hi = max(py_lo, gy - f), min(py_hi, gy + f)
             if px_hi < px_lo or py_hi < py_lo:
                 return np.full(4, np.nan), math.nan
-    bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi)
+    bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi, mask)
     dx, dy = bx - c0, by - r0
     return box + np.array([dx, dy, dx, dy], np.float64), cost
 
@@ -268,13 +280,65 @@ def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
     return pairs, sorted(unmatched), right_only
 
 
+def _flip_boxes(boxes_xyxy: np.ndarray, width: int) -> np.ndarray:
+    """Boxes of the horizontally mirrored image (pixel edges: x -> W - x)."""
+    flipped = np.array(boxes_xyxy, np.float64).reshape(-1, 4)
+    flipped[:, [0, 2]] = width - flipped[:, [2, 0]]
+    return flipped
+
+
+def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
+                   left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
+                   band_slack_px: int, max_cost: float, min_iou: float
+                   ) -> list[tuple[int, int, tuple, float, float]]:
+    """Match leftover *right* apples back into the left image, for leftover left apples.
+
+    An apple whole in the left view but partly hidden in the right one fails the forward match
+    (its template holds pixels the right view cannot show); its right mask, matched into the
+    left image, shows only pixels both views see. Mirroring both images turns the right-to-left
+    search into the forward one (in the mirror the right view's points lie right of the left
+    view's). Returns ``(left, right, matched_right_box, cost, iou)`` pairs, one to one.
+    """
+    w = left.shape[1]
+    mirror_left, mirror_right = left[:, ::-1], right[:, ::-1]
+    boxes_in_left, costs = [], []
+    for j in right_idx:
+        box = _flip_boxes(rboxes[j], w)[0]
+        mask = None if right_masks is None else np.ascontiguousarray(right_masks[j][:, ::-1])
+        found, cost = match_template_in_band(np.ascontiguousarray(mirror_right),
+                                             np.ascontiguousarray(mirror_left), box,
+                                             band_slack_px, None, None, mask)
+        boxes_in_left.append(_flip_boxes(found, w)[0] if np.isfinite(found).all() else found)
+        costs.append(cost)
+    boxes_in_left, costs = np.array(boxes_in_left).reshape(-1, 4), np.array(costs)
+    ok = np.isfinite(costs) & (costs <= max_cost)
+    pairs, taken = [], set()
+    if ok.any():
+        iou = np.nan_to_num(box_iou(boxes_in_left, lboxes[left_idx]))
+        for k in np.argsort(costs):
+            if not ok[k]:
+                continue
+            best = int(np.argmax(iou[k]))
+            i = left_idx[best]
+            if iou[k, best] >= min_iou and i not in taken:
+                taken.add(i)
+                shift = rboxes[right_idx[k]] - boxes_in_left[k]
+                matched = tuple(float(v) for v in lboxes[i] + shift)  # left box moved into right
+                pairs.append((i, right_idx[k], matched, float(costs[k]), float(iou[k, best])))
+                iou[:, best] = -1
+    return pairs
+
+
 def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  left_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray, *,
                  max_cost: float = DEFAULT_MAX_COST, min_iou: float = DEFAULT_MIN_IOU,
                  band_slack_px: int = DEFAULT_BAND_SLACK_PX,
                  max_disparity_px: float | None = None,
                  grayscale: bool = False,
-                 downscale: int = DEFAULT_DOWNSCALE) -> StereoMatches:
+                 downscale: int = DEFAULT_DOWNSCALE,
+                 left_masks: np.ndarray | None = None,
+                 right_masks: np.ndarray | None = None,
+                 two_way: bool = False) -> StereoMatches:
     """Match left apples to right detections (paper 000 s2.5; see the module docstring).
 
     Parameters
@@ -286,6 +350,13 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         (:data:`DEFAULT_MAX_COST`).
     min_iou : refuse an association below this IoU (:data:`DEFAULT_MIN_IOU`).
     band_slack_px : extra rows above and below the left box in the search band.
+    left_masks : optional ndarray (N, H, W) bool, the left apples' masks: each template then
+        compares only its apple's pixels (see :func:`match_template_in_band`); None compares
+        the whole box, as paper 000 does.
+    right_masks : optional ndarray (M, H, W) bool, the right apples' masks, for ``two_way``.
+    two_way : after the paper's left-to-right pass, match the right apples nobody took back
+        into the left image and pair them with the left apples left over (beyond the paper:
+        recovers apples partly hidden in the right view only).
     max_disparity_px : optional limit on the search band's width (None: search from column 0).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
     downscale : search the band first on the pair shrunk by this integer factor, then refine
@@ -321,11 +392,24 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             coarse = (cv2.resize(left, small_wh, interpolation=cv2.INTER_AREA),
                       cv2.resize(right, small_wh, interpolation=cv2.INTER_AREA), downscale)
         for i, box in enumerate(lboxes):
+            mask = None if left_masks is None else left_masks[i]
             matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
-                                                          max_disparity_px, coarse)
+                                                          max_disparity_px, coarse, mask)
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)
-    pairs = tuple(StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
-                  for i, j, iou in pairs_ijv)
+    pairs = [StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
+             for i, j, iou in pairs_ijv]
+    leftover = sorted(set(left_only) | set(unmatched))
+    if two_way and leftover and right_only:
+        for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
+                                                   list(right_only), right_masks, band_slack_px,
+                                                   max_cost, min_iou):
+            pairs.append(StereoPair(i, j, box, cost, iou))
+            matched[i], costs[i] = box, cost
+        paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
+        left_only = tuple(i for i in left_only if i not in paired_left)
+        unmatched = [i for i in unmatched if i not in paired_left]
+        right_only = [j for j in right_only if j not in paired_right]
+    pairs = tuple(sorted(pairs, key=lambda p: p.left))
     return StereoMatches(pairs, left_only, tuple(right_only), tuple(unmatched), matched, costs)
