@@ -16,6 +16,8 @@ Scene folder layout (``write_scene``; ``synth_stereo`` writes ``scene_0000``, ..
     truth.json                       scene and per-apple truth (below)
     left_visible.png, right_visible.png
                                      uint16 label maps: 0 = no apple, i + 1 = apple id i (visible)
+    left_calyx.png, right_calyx.png  uint16 label maps: 0 = no calyx, i + 1 = apple id i's visible
+                                     calyx basin (surface within 0.38 rad of its calyx axis)
     left_amodal/ID.png, right_amodal/ID.png
                                      uint8 0/255, apple ID's silhouette with no occluder, clipped
                                      to the image; one file per apple that projects into the view

@@ -51,6 +51,9 @@ class StereoRender:
     left_amodal, right_amodal : ndarray (N, H, W) bool, apple ``i``'s pixels with no occluder
         (its silhouette clipped to the image).
     truth : dict, the content of ``truth.json`` (see :mod:`fruitloc.synth`).
+    left_calyx, right_calyx : ndarray (H, W) uint16, 0 = no calyx, ``i + 1`` = apple ``i``'s
+        calyx basin: its visible pixels (pixel-centre rays) whose surface point lies within
+        ``CALYX_BASIN_RAD`` of the calyx axis (the basin :func:`_shade_apples` darkens).
     """
 
     left: np.ndarray
@@ -60,6 +63,8 @@ class StereoRender:
     left_amodal: np.ndarray
     right_amodal: np.ndarray
     truth: dict
+    left_calyx: np.ndarray
+    right_calyx: np.ndarray
 
 
 # ---------------------------------------------------------------------------------- rays
@@ -510,7 +515,25 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
         flat = np.zeros(len(view.dirs), bool)
         flat[idx] = True
         amodal[i] = _to_image(flat, view)
-    return image, visible, amodal
+    return image, visible, amodal, _calyx_labels(scene, view, visible, t_img, dirs_img)
+
+
+def _calyx_labels(scene, view: _View, visible, t_flat, dirs_flat) -> np.ndarray:
+    """uint16 (H, W) calyx label map: visible apple pixels whose surface point is within the
+    basin's angular radius ``CALYX_BASIN_RAD`` of the apple's calyx axis."""
+    calyx = np.zeros(visible.shape, np.uint16)
+    sel = np.flatnonzero(visible.reshape(-1))
+    if len(sel) == 0:
+        return calyx
+    label = visible.reshape(-1)[sel].astype(np.int64)
+    centres = np.array([a.center_m for a in scene.apples])[label - 1]
+    radii = np.array([a.radius_m for a in scene.apples])[label - 1]
+    axes = np.array([a.calyx_axis for a in scene.apples])[label - 1]
+    p = view.origin + t_flat[sel, None] * dirs_flat[sel]
+    cos_t = np.einsum("mk,mk->m", (p - centres) / radii[:, None], axes)
+    inside = cos_t > np.cos(CALYX_BASIN_RAD)
+    calyx.reshape(-1)[sel[inside]] = label[inside]
+    return calyx
 
 
 def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = None) -> StereoRender:
@@ -540,7 +563,9 @@ def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = No
     noise = _Noise(scene.texture_seed)
     left_view = _make_view(rig.K1, rig.D1, np.eye(3), np.zeros(3), rig.image_wh)
     right_view = _make_view(rig.K2, rig.D2, rig.R.T, -rig.R.T @ rig.T, rig.image_wh)
-    left, left_visible, left_amodal = _render_view(scene, prims, noise, left_view, rng)
-    right, right_visible, right_amodal = _render_view(scene, prims, noise, right_view, rng)
+    left, left_visible, left_amodal, left_calyx = _render_view(scene, prims, noise, left_view, rng)
+    right, right_visible, right_amodal, right_calyx = _render_view(scene, prims, noise,
+                                                                   right_view, rng)
     truth = build_truth(scene, left_visible, right_visible, left_amodal, right_amodal)
-    return StereoRender(left, right, left_visible, right_visible, left_amodal, right_amodal, truth)
+    return StereoRender(left, right, left_visible, right_visible, left_amodal, right_amodal, truth,
+                        left_calyx, right_calyx)

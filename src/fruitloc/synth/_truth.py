@@ -123,6 +123,8 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
         _write_png(tmp / "right.png", render.right)
         _write_png(tmp / "left_visible.png", render.left_visible)
         _write_png(tmp / "right_visible.png", render.right_visible)
+        _write_png(tmp / "left_calyx.png", render.left_calyx)
+        _write_png(tmp / "right_calyx.png", render.right_calyx)
         for view, masks in (("left", render.left_amodal), ("right", render.right_amodal)):
             (tmp / f"{view}_amodal").mkdir()
             for i, mask in enumerate(masks):
@@ -146,7 +148,8 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
 @dataclass(frozen=True, eq=False)
 class LoadedScene:
     """A scene folder read back: images (BGR uint8), rig, truth dict, uint16 label maps and
-    amodal masks (N, H, W) bool (all False for an apple that misses a view)."""
+    amodal masks (N, H, W) bool (all False for an apple that misses a view). The calyx label
+    maps are None for a folder written before they existed (no ``left_calyx.png``)."""
 
     scene_dir: Path
     left: np.ndarray
@@ -157,6 +160,8 @@ class LoadedScene:
     right_visible: np.ndarray
     left_amodal: np.ndarray
     right_amodal: np.ndarray
+    left_calyx: np.ndarray | None = None
+    right_calyx: np.ndarray | None = None
 
 
 def _read(path: Path, flags: int) -> np.ndarray:
@@ -184,6 +189,8 @@ def load_scene(scene_dir: str | os.PathLike) -> LoadedScene:
             if path.is_file():
                 masks[i] = _read(path, cv2.IMREAD_GRAYSCALE) > 127
         amodal[view] = masks
+    calyx = {view: _read(scene_dir / f"{view}_calyx.png", cv2.IMREAD_UNCHANGED)
+             if (scene_dir / f"{view}_calyx.png").is_file() else None for view in VIEWS}
     return LoadedScene(
         scene_dir=scene_dir,
         left=_read(scene_dir / "left.png", cv2.IMREAD_COLOR),
@@ -191,7 +198,8 @@ def load_scene(scene_dir: str | os.PathLike) -> LoadedScene:
         rig=load_rig(scene_dir / "rig.yaml"), truth=truth,
         left_visible=_read(scene_dir / "left_visible.png", cv2.IMREAD_UNCHANGED),
         right_visible=_read(scene_dir / "right_visible.png", cv2.IMREAD_UNCHANGED),
-        left_amodal=amodal["left"], right_amodal=amodal["right"])
+        left_amodal=amodal["left"], right_amodal=amodal["right"],
+        left_calyx=calyx["left"], right_calyx=calyx["right"])
 
 
 def scene_seed(seed: int, index: int) -> int:
