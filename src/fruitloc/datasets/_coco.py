@@ -1,0 +1,206 @@
+"""COCO JSON (detection / instance segmentation): boxes, polygons and RLE masks.
+
+::
+
+    {"images": [{"id": 1, "file_name": "IMG.jpg", "width": 640, "height": 480}],
+     "categories": [{"id": 1, "name": "apple"}],
+     "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [x, y, w, h],
+                      "segmentation": [[u1, v1, u2, v2, ...]]   # or {"size": [h, w], "counts"}
+                      , "area": a, "iscrowd": 0}]}
+
+``file_name`` is relative to ``image_root`` (default: the JSON's folder; ``images/`` beside it
+is tried too). A one-part polygon is kept as a polygon; several parts or an RLE become a mask
+(pycocotools decodes them). Class names follow category ids in increasing order.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from fruitloc._io import write_json
+from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, SkippedFile,
+                                      box_from_points, file_error, files_in, get_field, load_json,
+                                      new_dataset, numbers, relative, type_name)
+from fruitloc.errors import InputError
+
+
+def _mask_api():
+    try:
+        from pycocotools import mask as mask_api
+    except ImportError:  # pragma: no cover - pycocotools is in the eval/dev extras
+        raise InputError("expected pycocotools for COCO masks (pip install fruitloc[eval]), "
+                         "got none installed") from None
+    return mask_api
+
+
+def rle_encode(mask: np.ndarray) -> dict:
+    """COCO compressed RLE ``{"size": [h, w], "counts": str}`` of a bool (H, W) mask."""
+    rle = _mask_api().encode(np.asfortranarray(np.asarray(mask).astype(np.uint8)))
+    return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
+
+
+def rle_decode(rle: dict) -> np.ndarray:
+    """A bool (H, W) mask from a COCO RLE (compressed ``counts`` str or uncompressed list)."""
+    api = _mask_api()
+    h, w = rle["size"]
+    if isinstance(rle["counts"], list):
+        rle = api.frPyObjects(rle, h, w)
+    else:
+        rle = {"size": [h, w], "counts": rle["counts"].encode("ascii")}
+    return api.decode(rle).astype(bool)
+
+
+def _segmentation(seg: object, size_wh: tuple[int, int], path: Path, where: str):
+    """``(polygon, mask)`` from a COCO segmentation (one of them None)."""
+    w, h = size_wh
+    if isinstance(seg, list):
+        parts = [numbers(p, None, path, f"'segmentation' of {where}") for p in seg]
+        if not parts or any(len(p) < 6 or len(p) % 2 for p in parts):
+            raise file_error(path, f"'segmentation' of {where} to be polygons of >= 3 [x, y] "
+                             "pairs", [len(p) for p in parts])
+        if len(parts) == 1:
+            return parts[0].reshape(-1, 2), None
+        api = _mask_api()
+        return None, api.decode(api.merge(api.frPyObjects([p.tolist() for p in parts], h, w))
+                                ).astype(bool)
+    if isinstance(seg, dict):
+        size = numbers(seg.get("size"), 2, path, f"'segmentation.size' of {where}")
+        if tuple(size.astype(int)) != (h, w):
+            raise file_error(path, f"'segmentation.size' of {where} to be the image's [{h}, {w}]",
+                             size.astype(int).tolist())
+        counts = seg.get("counts")
+        if not isinstance(counts, (str, list)):
+            raise file_error(path, f"'segmentation.counts' of {where} to be a string or list",
+                             type_name(counts))
+        try:
+            return None, rle_decode({"size": [h, w], "counts": counts})
+        except (ValueError, TypeError, UnicodeError) as exc:
+            raise file_error(path, f"a valid RLE in {where}", exc) from None
+    raise file_error(path, f"'segmentation' of {where} to be a list or an RLE object",
+                     type_name(seg))
+
+
+def _resolve_image(file_name: str, json_path: Path, image_root: Path | None) -> Path:
+    roots = [image_root] if image_root is not None else [json_path.parent,
+                                                         json_path.parent / "images"]
+    candidates = [r / file_name for r in roots]
+    return next((c for c in candidates if c.is_file()), candidates[0])
+
+
+def _read_file(path: Path, image_root: Path | None, check_images: bool, images: list,
+               skipped: list) -> list[tuple[int, str]]:
+    doc = load_json(path)
+    if not isinstance(doc, dict):
+        raise file_error(path, "a COCO JSON object", type_name(doc))
+    entries = get_field(doc, "images", list, path)
+    anns = get_field(doc, "annotations", list, path)
+    cats = get_field(doc, "categories", list, path)
+    names: dict[int, str] = {}
+    for i, c in enumerate(cats):
+        names[get_field(c, "id", int, path, f"categories[{i}]")] = \
+            get_field(c, "name", str, path, f"categories[{i}]")
+    by_image: dict[int, list[tuple[int, dict]]] = {}
+    for i, a in enumerate(anns):
+        by_image.setdefault(a.get("image_id") if isinstance(a, dict) else None, []).append((i, a))
+    image_ids = set()
+    for k, entry in enumerate(entries):
+        where = f"images[{k}]"
+        try:
+            image_id = get_field(entry, "id", int, path, where)
+            image_ids.add(image_id)
+            image_path = _resolve_image(get_field(entry, "file_name", str, path, where), path,
+                                        image_root)
+            w = get_field(entry, "width", int, path, where)
+            h = get_field(entry, "height", int, path, where)
+            if w <= 0 or h <= 0:
+                raise file_error(path, f"positive 'width' and 'height' in {where}", f"{w}x{h}")
+            if check_images and not image_path.is_file():
+                raise InputError(f"expected the image {image_path} named in {path} ({where}), "
+                                 "got no file")
+            out = []
+            for i, a in by_image.get(image_id, []):
+                awhere = f"annotations[{i}]"
+                cat = get_field(a, "category_id", int, path, awhere)
+                if cat not in names:
+                    raise file_error(path, f"'category_id' of {awhere} among {sorted(names)}", cat)
+                x, y, bw, bh = numbers(get_field(a, "bbox", list, path, awhere), 4, path,
+                                       f"'bbox' of {awhere}")
+                polygon = mask = None
+                if a.get("segmentation"):
+                    polygon, mask = _segmentation(a["segmentation"], (w, h), path, awhere)
+                box = box_from_points(np.array([[x, y], [x + bw, y + bh]]), (w, h), path, awhere)
+                out.append(Annotation(names[cat], box, polygon, mask))
+            images.append(LabelledImage(image_path, (w, h), tuple(out)))
+        except InputError as exc:
+            skipped.append(SkippedFile(f"{path}:{where}", str(exc)))
+    orphans = sorted(k for k in by_image if k not in image_ids)
+    if orphans:
+        skipped.append(SkippedFile(str(path), str(file_error(
+            path, "every annotation's 'image_id' among the images' ids", orphans[:5]))))
+    return sorted(names.items())
+
+
+def read_coco(path: str | os.PathLike, *, class_names=None,
+              image_root: str | os.PathLike | None = None, check_images: bool = True) -> Dataset:
+    """A COCO JSON file (or every ``*.json`` of a folder) as a :class:`Dataset`.
+
+    A malformed image entry or annotation skips that image (recorded in ``skipped``, with the
+    file and field); a file that is not COCO JSON is recorded and skipped as a whole.
+    """
+    images: list[LabelledImage] = []
+    skipped: list[SkippedFile] = []
+    cats: dict[int, str] = {}
+    root = Path(image_root) if image_root is not None else None
+    for file in files_in(path, ".json", "a COCO JSON"):
+        try:
+            cats.update(_read_file(file, root, check_images, images, skipped))
+        except InputError as exc:
+            skipped.append(SkippedFile(str(file), str(exc)))
+    if class_names is None:
+        class_names = tuple(dict.fromkeys(n for _, n in sorted(cats.items())))
+    return new_dataset(images, class_names, skipped)
+
+
+def _area(ann: Annotation) -> float:
+    if ann.mask is not None:
+        return float(ann.mask.sum())
+    if ann.polygon is not None:
+        x, y = ann.polygon[:, 0], ann.polygon[:, 1]
+        return float(0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1))))
+    x1, y1, x2, y2 = ann.box_xyxy
+    return float((x2 - x1) * (y2 - y1))
+
+
+def coco_document(dataset: Dataset, json_dir: Path) -> dict:
+    """The COCO JSON object of a dataset: image ids and category ids count from 1."""
+    cat_id = {n: i + 1 for i, n in enumerate(dataset.class_names)}
+    images, anns = [], []
+    for k, image in enumerate(dataset.images, start=1):
+        w, h = image.size_wh
+        images.append({"id": k, "file_name": relative(image.image_path, json_dir),
+                       "width": int(w), "height": int(h)})
+        for ann in image.annotations:
+            x1, y1, x2, y2 = (round(float(v), 3) for v in ann.box_xyxy)
+            entry = {"id": len(anns) + 1, "image_id": k, "category_id": cat_id[ann.label],
+                     "bbox": [x1, y1, round(x2 - x1, 3), round(y2 - y1, 3)],
+                     "area": round(_area(ann), 3), "iscrowd": 0}
+            if ann.polygon is not None:
+                entry["segmentation"] = [np.round(ann.polygon, 3).reshape(-1).tolist()]
+            elif ann.mask is not None:
+                entry["segmentation"] = rle_encode(ann.mask)
+            anns.append(entry)
+    return {"info": {"description": "written by fruitloc"}, "images": images,
+            "annotations": anns,
+            "categories": [{"id": i, "name": n, "supercategory": ""} for n, i in cat_id.items()]}
+
+
+def write_coco(dataset: Dataset, out_path: str | os.PathLike) -> Path:
+    """Write a COCO JSON (``out_path``, or ``out_path/annotations.json`` for a folder)."""
+    out_path = Path(out_path)
+    if out_path.suffix.lower() != ".json":
+        out_path = out_path / "annotations.json"
+    write_json(out_path, coco_document(dataset, out_path.parent))
+    return out_path
