@@ -1,4 +1,4 @@
-"""Command line: ``fruitloc locate | synth stereo | demo | eval stereo``.
+"""Command line: ``fruitloc locate | synth stereo | demo | eval stereo|detect | data convert|show | segment``.
 
 A thin layer: arguments become frozen config dataclasses at once and go to
 :mod:`fruitloc.pipeline`. A :class:`~fruitloc.errors.FruitlocError` becomes one line on stderr
@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     from fruitloc.pipeline import DEFAULT_POINTS
     from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS
     from fruitloc.stereo import POINT_METHODS
+
+    DATA_FORMATS = ("labelme", "via", "voc", "coco", "yolo")  # = fruitloc.datasets.FORMATS
 
     parser = argparse.ArgumentParser(prog="fruitloc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"fruitloc {__version__}")
@@ -114,6 +116,40 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--report", type=Path, required=True, metavar="OUT",
                     help="report path stem (or OUT.json): writes OUT.json, OUT.md, OUT.png")
     stereo_options(es)
+    ed = eval_sub.add_parser("detect", help="COCO AP, P/R/F1, IoU and time of a segmenter on "
+                             "labelled images", description="Run a segmenter on every image of "
+                             "a labelled dataset and compare with its annotations: COCO AP, AP50, "
+                             "AP75 (boxes; masks where the data has polygons or masks), precision, "
+                             "recall and F1 at IoU 0.5, mean IoU of matches, ms per image.")
+    ed.add_argument("--data", type=Path, required=True, help="dataset folder or file")
+    ed.add_argument("--format", required=True, choices=DATA_FORMATS, help="annotation format")
+    ed.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+                    help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+    ed.add_argument("--report", type=Path, default=Path("eval_detect"), metavar="OUT",
+                    help="report path stem: writes OUT.json, OUT.md, OUT.png (default eval_detect)")
+    ed.add_argument("--split", type=Path, help="image-list file (e.g. val.txt), relative to --data "
+                    "or to the current folder")
+
+    data = sub.add_parser("data", help="annotation files: convert between formats, draw them")
+    data_sub = data.add_subparsers(dest="data_kind", required=True)
+    dc = data_sub.add_parser("convert", help="convert annotations between formats")
+    dc.add_argument("--from", dest="source_format", required=True, choices=DATA_FORMATS)
+    dc.add_argument("--to", dest="target_format", required=True, choices=DATA_FORMATS)
+    dc.add_argument("--input", type=Path, required=True, help="annotation file or folder")
+    dc.add_argument("--output", type=Path, required=True,
+                    help="output folder (coco/via: also a .json file path)")
+    ds = data_sub.add_parser("show", help="draw the labels on the images (PNG per image)")
+    ds.add_argument("--format", required=True, choices=DATA_FORMATS)
+    ds.add_argument("--input", type=Path, required=True, help="annotation file or folder")
+    ds.add_argument("--out", type=Path, required=True, help="output folder (NAME.png each)")
+    ds.add_argument("--limit", type=int, help="draw at most N images")
+
+    seg = sub.add_parser("segment", help="apple instances of an image or a folder -> NAME.json "
+                         "each (boxes, scores, COCO RLE masks)")
+    seg.add_argument("--image", type=Path, required=True, help="image file or folder of images")
+    seg.add_argument("--out", type=Path, required=True, help="output folder")
+    seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+                     help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
     return parser
 
 
@@ -325,10 +361,31 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(markdown(report))
         print(f"wrote {', '.join(str(p) for p in paths.values())}")
         return 0 if report["n_scenes"] or not report["n_failed"] else 1
-    raise InputError(f"expected an eval kind among ['stereo'], got {args.eval_kind!r}")
+    if args.eval_kind == "detect":
+        from fruitloc._cli_data import DetectEvalJob, run_eval_detect
+        return run_eval_detect(DetectEvalJob(args.data, args.format, args.segmenter, args.report,
+                                             args.split))
+    raise InputError(f"expected an eval kind among ['stereo', 'detect'], got {args.eval_kind!r}")
 
 
-COMMANDS = {"calibrate": cmd_calibrate, "locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval}
+def cmd_data(args: argparse.Namespace) -> int:
+    from fruitloc._cli_data import ConvertJob, ShowJob, run_convert, run_show
+
+    if args.data_kind == "convert":
+        return run_convert(ConvertJob(args.source_format, args.target_format, args.input,
+                                      args.output))
+    if args.data_kind == "show":
+        return run_show(ShowJob(args.format, args.input, args.out, args.limit))
+    raise InputError(f"expected a data command among ['convert', 'show'], got {args.data_kind!r}")
+
+
+def cmd_segment(args: argparse.Namespace) -> int:
+    from fruitloc._cli_data import SegmentJob, run_segment
+    return run_segment(SegmentJob(args.image, args.out, args.segmenter))
+
+
+COMMANDS = {"calibrate": cmd_calibrate, "locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval,
+            "data": cmd_data, "segment": cmd_segment}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -77,3 +77,58 @@ def stereo_result_to_json(result, *, segmenter: str, points: str) -> dict[str, A
         "rejected": result.rejected,
         "timing_ms": dict(result.timing_ms),
     }
+
+
+# ----------------------------------------------------------------------------- segment JSON
+SEGMENT_SCHEMA_VERSION = "1.0"
+"""Version of the JSON ``fruitloc segment`` writes per image (NAME.json)::
+
+    {"schema_version": "1.0", "image": str, "size_wh": [w, h], "segmenter": str,
+     "instances": [{"label": str, "score": float,
+                    "box_xyxy": [x1, y1, x2, y2],                 # pixel edges
+                    "mask_rle": {"size": [h, w], "counts": str}}]} # COCO compressed RLE
+
+``mask_rle`` is what ``pycocotools.mask.encode`` gives (``counts`` decoded to str), so
+``pycocotools.mask.decode({"size": ..., "counts": counts.encode()})`` reads it back.
+Fields may be added in later versions; none is renamed or removed.
+"""
+
+
+def segment_result_to_json(instances, *, image: str, segmenter: str) -> dict[str, Any]:
+    """An :class:`~fruitloc.types.Instances` as the ``segment`` JSON document."""
+    from fruitloc.datasets import rle_encode
+
+    h, w = instances.image_hw
+    return {
+        "schema_version": SEGMENT_SCHEMA_VERSION,
+        "image": image,
+        "size_wh": [int(w), int(h)],
+        "segmenter": segmenter,
+        "instances": [
+            {"label": instances.label_names[int(label)],
+             "score": _num(score, 4),
+             "box_xyxy": _nums(box, 2),
+             "mask_rle": rle_encode(mask)}
+            for box, mask, score, label in zip(instances.boxes_xyxy, instances.masks,
+                                               instances.scores, instances.labels)],
+    }
+
+
+def instances_from_segment_json(doc: dict[str, Any]):
+    """The :class:`~fruitloc.types.Instances` of a ``segment`` JSON document (masks decoded)."""
+    from fruitloc.datasets import rle_decode
+    from fruitloc.errors import InputError
+    from fruitloc.types import APPLE_LABEL_NAMES, Instances
+
+    try:
+        w, h = (int(v) for v in doc["size_wh"])
+        items = doc["instances"]
+        names = tuple(APPLE_LABEL_NAMES) + tuple(sorted({i["label"] for i in items}
+                                                        - set(APPLE_LABEL_NAMES)))
+        masks = np.array([rle_decode(i["mask_rle"]) for i in items], bool).reshape(-1, h, w)
+        return Instances(np.array([i["box_xyxy"] for i in items], np.float64).reshape(-1, 4),
+                         masks, np.array([i["score"] for i in items], np.float64),
+                         np.array([names.index(i["label"]) for i in items], np.int64), names)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"expected a segment JSON document (schema {SEGMENT_SCHEMA_VERSION}), "
+                         f"got {type(exc).__name__}: {exc}") from None

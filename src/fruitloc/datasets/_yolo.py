@@ -109,6 +109,15 @@ def _parse_labels(text: str, path: Path, size_wh: tuple[int, int]
     return out
 
 
+def read_image_list(path: str | os.PathLike) -> list[Path]:
+    """The image paths of a list file such as ``val.txt`` (one a line, relative to the list
+    file's folder; ``#`` comments and blank lines skipped)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"expected an image-list file, got no file at {path}")
+    return _image_list(path)[0]
+
+
 def _image_list(path: Path) -> tuple[list[Path], Path]:
     """Image paths and the dataset folder of a folder or a list file."""
     if path.is_file():

@@ -1,0 +1,188 @@
+"""The ``data convert``, ``data show``, ``segment`` and ``eval detect`` commands.
+
+Part of the CLI layer (it prints): :mod:`fruitloc.cli` parses the arguments into the frozen
+jobs below and calls ``run_*``, which return the exit code. Batch rule (DESIGN.md): a bad
+file or image is reported on stderr, skipped and counted, and the rest go on; a run where
+everything failed exits 1.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from fruitloc.errors import FruitlocError, InputError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+DEFAULT_DETECT_REPORT = Path("eval_detect")
+
+
+@dataclass(frozen=True)
+class ConvertJob:
+    source_format: str
+    target_format: str
+    input: Path
+    output: Path
+
+
+@dataclass(frozen=True)
+class ShowJob:
+    format: str
+    input: Path
+    out: Path
+    limit: int | None
+
+
+@dataclass(frozen=True)
+class SegmentJob:
+    image: Path
+    out: Path
+    segmenter: str
+
+
+@dataclass(frozen=True)
+class DetectEvalJob:
+    data: Path
+    format: str
+    segmenter: str
+    report: Path
+    split: Path | None
+
+
+def _report_skipped(dataset) -> None:
+    for s in dataset.skipped:
+        print(f"fruitloc: skipped {s.path}: {s.error}", file=sys.stderr)
+
+
+def _bar(items, desc: str, unit: str):
+    from tqdm import tqdm
+    return tqdm(items, desc=desc, unit=unit, disable=not sys.stderr.isatty())
+
+
+def _warn(text: str) -> None:
+    from tqdm import tqdm
+    tqdm.write(text, file=sys.stderr)
+
+
+def run_convert(job: ConvertJob) -> int:
+    from fruitloc.datasets import read_dataset, write_dataset
+
+    dataset = read_dataset(job.source_format, job.input)
+    _report_skipped(dataset)
+    if not dataset.images:
+        print(f"fruitloc: error: no readable {job.source_format} annotations in {job.input} "
+              f"({len(dataset.skipped)} skipped)", file=sys.stderr)
+        return 1
+    write_dataset(job.target_format, dataset, job.output)
+    print(f"converted {len(dataset)} images ({dataset.n_annotations} objects, classes "
+          f"{list(dataset.class_names)}) from {job.source_format} to {job.target_format}; "
+          f"{len(dataset.skipped)} skipped; wrote {job.output}")
+    return 0
+
+
+def run_show(job: ShowJob) -> int:
+    from fruitloc._io import read_image, write_image
+    from fruitloc.datasets import read_dataset
+    from fruitloc.viz import draw_labels
+
+    if job.limit is not None and job.limit < 1:
+        raise InputError(f"expected --limit >= 1, got {job.limit}")
+    dataset = read_dataset(job.format, job.input)
+    _report_skipped(dataset)
+    images = dataset.images[: job.limit] if job.limit else dataset.images
+    written, failed = 0, 0
+    for labelled in _bar(images, "show", "image"):
+        try:
+            picture = draw_labels(read_image(labelled.image_path), labelled, dataset.class_names)
+            write_image(job.out / f"{labelled.name}.png", picture)
+            written += 1
+        except FruitlocError as exc:
+            failed += 1
+            _warn(f"fruitloc: skipped {labelled.image_path}: {exc}")
+    print(f"drew {written} of {len(images)} images ({failed} failed, {len(dataset.skipped)} "
+          f"annotation files skipped); wrote {job.out}")
+    return 0 if written or not (failed or dataset.skipped) else 1
+
+
+def _images_of(path: Path) -> list[Path]:
+    if path.is_file():
+        return [path]
+    if not path.is_dir():
+        raise InputError(f"expected an image file or a folder of images, got no file at {path}")
+    images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+                    and p.is_file())
+    if not images:
+        raise InputError(f"expected images ({', '.join(IMAGE_SUFFIXES)}) in {path}, got none")
+    return images
+
+
+def run_segment(job: SegmentJob) -> int:
+    from fruitloc._io import read_image, write_json
+    from fruitloc.schema import segment_result_to_json
+    from fruitloc.segmentation import make_segmenter
+
+    segmenter = make_segmenter(job.segmenter)
+    images = _images_of(job.image)
+    if job.image.is_file():  # one image: an error is the command's error (exit 2)
+        instances = segmenter(read_image(job.image))
+        out = job.out / f"{job.image.stem}.json"
+        write_json(out, segment_result_to_json(instances, image=str(job.image),
+                                               segmenter=job.segmenter))
+        print(f"{len(instances)} instances in {job.image}; wrote {out}")
+        return 0
+    done, failures, n_instances = 0, [], 0
+    for path in _bar(images, f"segment {job.segmenter}", "image"):
+        try:
+            instances = segmenter(read_image(path))
+            write_json(job.out / f"{path.stem}.json",
+                       segment_result_to_json(instances, image=str(path), segmenter=job.segmenter))
+            done += 1
+            n_instances += len(instances)
+        except FruitlocError as exc:
+            failures.append({"image": str(path), "error": str(exc)})
+            _warn(f"fruitloc: skipped {path}: {exc}")
+    write_json(job.out / "summary.json", {"images": len(images), "segmented": done,
+                                          "failed": len(failures), "instances": n_instances,
+                                          "segmenter": job.segmenter, "failures": failures})
+    print(f"segmented {done} of {len(images)} images, {n_instances} instances, "
+          f"{len(failures)} failed; results in {job.out}")
+    return 0 if done or not failures else 1
+
+
+def _split_path(data: Path, split: Path) -> Path:
+    inside = data / split
+    return inside if inside.is_file() or not split.is_file() else split
+
+
+def run_eval_detect(job: DetectEvalJob) -> int:
+    from fruitloc.datasets import read_dataset, read_image_list
+    from fruitloc.metrics import evaluate_detection, markdown_detection, write_detection_report
+    from fruitloc.segmentation import make_segmenter
+
+    segmenter = make_segmenter(job.segmenter)
+    split = _split_path(job.data, job.split) if job.split is not None else None
+    if split is not None and job.format == "yolo":
+        dataset = read_dataset("yolo", split)
+    else:
+        if not job.data.exists():
+            raise InputError(f"expected a dataset folder or file, got no file at {job.data}")
+        dataset = read_dataset(job.format, job.data)
+        if split is not None:
+            dataset = dataset.subset(read_image_list(split))
+    if not dataset.images:
+        raise InputError(f"expected labelled images in {split or job.data} ({job.format}), got "
+                         f"none ({len(dataset.skipped)} skipped)")
+    t0 = time.perf_counter()
+    report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
+    report["config"].update({"data": str(job.data), "format": job.format,
+                             "split": str(split) if split else None,
+                             "wall_s": round(time.perf_counter() - t0, 2)})
+    for failure in report["failures"]:
+        print(f"fruitloc: skipped {failure['image']}: {failure['error']}", file=sys.stderr)
+    paths = write_detection_report(report, job.report)
+    print(markdown_detection(report))
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0 if report["n_images"] or not report["n_failed"] else 1
+
