@@ -16,6 +16,7 @@ is tried too). A one-part polygon is kept as a polygon; several parts or an RLE 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -49,8 +50,12 @@ def rle_decode(rle: dict) -> np.ndarray:
     if isinstance(rle["counts"], list):
         rle = api.frPyObjects(rle, h, w)
     else:
-        rle = {"size": [h, w], "counts": rle["counts"].encode("ascii")}
-    return api.decode(rle).astype(bool)
+        counts = rle["counts"]
+        rle = {"size": [h, w], "counts": counts if isinstance(counts, bytes)
+               else counts.encode("ascii")}
+    with warnings.catch_warnings():  # pycocotools' decode predates numpy 2's copy keyword
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return api.decode(rle).astype(bool)
 
 
 def _segmentation(seg: object, size_wh: tuple[int, int], path: Path, where: str):
@@ -64,8 +69,7 @@ def _segmentation(seg: object, size_wh: tuple[int, int], path: Path, where: str)
         if len(parts) == 1:
             return parts[0].reshape(-1, 2), None
         api = _mask_api()
-        return None, api.decode(api.merge(api.frPyObjects([p.tolist() for p in parts], h, w))
-                                ).astype(bool)
+        return None, rle_decode(api.merge(api.frPyObjects([p.tolist() for p in parts], h, w)))
     if isinstance(seg, dict):
         size = numbers(seg.get("size"), 2, path, f"'segmentation.size' of {where}")
         if tuple(size.astype(int)) != (h, w):

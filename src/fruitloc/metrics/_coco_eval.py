@@ -76,14 +76,15 @@ def _mask_iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _truth_mask(ann, size_wh) -> np.ndarray:
-    import cv2
+    """The annotation's mask; a polygon is rasterised by pycocotools, as COCOeval does."""
+    from fruitloc.datasets import rle_decode
+    from pycocotools import mask as mask_api
 
     if ann.mask is not None:
         return ann.mask
     w, h = size_wh
-    canvas = np.zeros((h, w), np.uint8)
-    cv2.fillPoly(canvas, [np.round(ann.polygon).astype(np.int32)], 1)
-    return canvas.astype(bool)
+    rle = mask_api.frPyObjects([np.asarray(ann.polygon, np.float64).reshape(-1).tolist()], h, w)
+    return rle_decode(mask_api.merge(rle))
 
 
 class DetectionEval:
