@@ -6,7 +6,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from fruitloc.datasets import Annotation, Dataset, LabelledImage
+
+from fruitloc.datasets import LabelledImage
 
 IMAGE_WH = (64, 48)
 

@@ -9,7 +9,6 @@ import pytest
 from dataset_helpers import same_annotations, write_png
 
 from fruitloc.datasets import read_via, write_via
-from fruitloc.errors import InputError
 
 
 def region(shape, label="apple"):

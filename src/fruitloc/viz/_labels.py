@@ -10,6 +10,7 @@ from fruitloc.viz._annotate import _colour, _label
 
 FILL_ALPHA = 0.35  # opacity of polygon and mask tints
 REFERENCE_WIDTH_PX = 640  # line widths and text scale grow with the image from this width
+COLOUR_OFFSET = 2  # class 0 gets _colour(2), a cyan-blue that reads on red apples and leaves
 
 
 def draw_labels(image_bgr: np.ndarray, labelled: LabelledImage,
@@ -26,18 +27,18 @@ def draw_labels(image_bgr: np.ndarray, labelled: LabelledImage,
     for ann in labelled.annotations:
         if ann.label not in names:
             names.append(ann.label)
-        colour = _colour(names.index(ann.label))
+        colour = _colour(names.index(ann.label) + COLOUR_OFFSET)
         if ann.mask is not None and ann.mask.shape == (h, w):
             tint[ann.mask] = colour
         elif ann.polygon is not None:
             cv2.fillPoly(tint, [np.round(ann.polygon).astype(np.int32)], colour)
     cv2.addWeighted(tint, FILL_ALPHA, canvas, 1 - FILL_ALPHA, 0, dst=canvas)
     for ann in labelled.annotations:
-        colour = _colour(names.index(ann.label))
+        colour = _colour(names.index(ann.label) + COLOUR_OFFSET)
         if ann.polygon is not None:
             cv2.polylines(canvas, [np.round(ann.polygon).astype(np.int32)], True, colour, thick,
                           cv2.LINE_AA)
         x1, y1, x2, y2 = (int(round(v)) for v in ann.box_xyxy)
-        cv2.rectangle(canvas, (x1, y1), (x2 - 1, y2 - 1), colour, max(1, thick // 2))
+        cv2.rectangle(canvas, (x1, y1), (x2 - 1, y2 - 1), colour, thick)
         _label(canvas, ann.label, (x1, y1 - 3), colour, 0.4 * scale)
     return canvas
