@@ -50,14 +50,14 @@ SYNTH_SEED = 0
 
 # Values tried by --tune: the color rule's keyword parameters and split_instances'.
 TUNE_GRID: dict[str, tuple] = {
-    "hue_low_max": (8, 10, 12, 15, 18),
-    "hue_high_min": (150, 160, 170),
-    "saturation_min": (40, 60, 80, 100, 130),
+    "hue_low_max": (8, 10, 12, 15),
+    "hue_high_min": (130, 140, 150, 160),
+    "saturation_min": (20, 30, 40, 60, 80, 100),
     "value_min": (20, 40, 60, 90),
-    "open_radius_px": (1, 2, 3),
-    "close_radius_px": (2, 3, 5, 7),
-    "saddle_fraction": (0.5, 0.6, 0.7, 0.8, 0.9),
-    "min_area_px": (80, 150, 300),
+    "open_radius_px": (1, 2, 3, 4, 5),
+    "close_radius_px": (3, 5, 7, 9, 11),
+    "saddle_fraction": (0.5, 0.6, 0.7, 0.8, 0.9, 1.0),
+    "min_area_px": (300, 450, 600, 800, 1000, 1300),
 }
 TUNE_PASSES = 2  # coordinate-descent sweeps over TUNE_GRID
 
@@ -103,19 +103,16 @@ def evaluate(segmenter, items: list[Item], images: dict[Path, np.ndarray] | None
 
 
 def synth_items(out_dir: Path) -> list[Item] | None:
-    """Left images and per-apple ``box_left`` of synthetic scenes, or None without fruitloc.synth."""
+    """Left images and visible ``box_left`` truths of synthetic scenes; None without fruitloc.synth."""
     try:
         from fruitloc.synth import synth_stereo  # written in parallel; guarded
     except ImportError:
         return None
-    synth_stereo(out_dir, SYNTH_SCENES, SYNTH_SEED)
     items = []
-    for truth_path in sorted(out_dir.rglob("truth.json")):
-        truth = json.loads(truth_path.read_text())
-        apples = truth.get("apples", truth.get("fruit", []))
-        boxes = np.array([a["box_left"] for a in apples if a.get("box_left") is not None],
-                         np.float64).reshape(-1, 4)
-        items.append(Item(truth_path.parent / "left.png", boxes))
+    for folder in synth_stereo(out_dir, SYNTH_SCENES, SYNTH_SEED, progress=False):
+        truth = json.loads((folder / "truth.json").read_text())
+        boxes = [a["box_left"] for a in truth["apples"] if a.get("box_left") is not None]
+        items.append(Item(folder / "left.png", np.array(boxes, np.float64).reshape(-1, 4)))
     return items
 
 

@@ -55,6 +55,12 @@ def test_otsu_threshold_two_level_image_lies_between_levels():
     assert 50 <= otsu_threshold(channel) < 200
 
 
+def test_otsu_on_constant_channel_takes_nothing():
+    image = np.full((3, 3, 3), 90, np.uint8)
+    assert otsu_threshold(image[..., 2]) == 90
+    assert not otsu_r_mask(image).any() and not otsu_a_mask(image).any()
+
+
 def test_otsu_r_mask_two_level_image():
     image = np.zeros((4, 8, 3), np.uint8)
     image[..., 2] = 50
@@ -101,7 +107,7 @@ def test_chromatic_mask_no_overflow_on_extremes():
 
 
 def test_hsv_window_mask_known_answers():
-    image = row((30, 30, 200), (150, 150, 160), (0, 255, 255), (5, 5, 30))  # red, grey, yellow, dark
+    image = row((30, 30, 200), (150, 150, 160), (0, 255, 255), (5, 5, 15))  # red, grey, yellow, dark
     assert hsv_window_mask(image)[0].tolist() == [True, False, False, False]
     assert hsv_window_mask(image[:, 3:], value_min=0)[0].tolist() == [True]
 

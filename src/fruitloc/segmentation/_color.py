@@ -32,9 +32,9 @@ PAPER_MIN_RG_RB_RATIO: float = 1.0
 
 # Default rule (hsv_window_mask): tuned on applebbch81 train, see bench/segmentation.py.
 TUNED_HUE_LOW_MAX: int = 10
-TUNED_HUE_HIGH_MIN: int = 160
-TUNED_SATURATION_MIN: int = 100
-TUNED_VALUE_MIN: int = 60
+TUNED_HUE_HIGH_MIN: int = 150
+TUNED_SATURATION_MIN: int = 40
+TUNED_VALUE_MIN: int = 20
 
 
 def check_image_bgr(image_bgr: object) -> np.ndarray:
@@ -91,8 +91,15 @@ def otsu_threshold(channel: np.ndarray) -> float:
     """Otsu's threshold (paper 001 Eq. 1) of a ``uint8`` channel: pixels ``> t`` are one class.
 
     Uses OpenCV's implementation (``cv2.THRESH_OTSU``), which maximises the between-class
-    variance ``g = w0 * w1 * (u0 - u1)^2``.
+    variance ``g = w0 * w1 * (u0 - u1)^2``. A constant channel has no two classes (OpenCV
+    would return 0 and put every nonzero pixel above it); its value is returned instead, so
+    no pixel lies above the threshold.
+
+    >>> otsu_threshold(np.array([[50, 50, 50, 200, 200]], np.uint8))
+    50.0
     """
+    if channel.min() == channel.max():
+        return float(channel.max())
     threshold, _ = cv2.threshold(np.ascontiguousarray(channel), 0, 255,
                                  cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     return float(threshold)

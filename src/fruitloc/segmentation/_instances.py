@@ -29,10 +29,10 @@ from fruitloc.types import APPLE_LABEL_NAMES, Instances
 # Defaults for applebbch81-sized fruit (640 x 640 tiles, apples about 30..90 px across; see
 # the data folder's labels) unless stated otherwise; tuned on its train split, see
 # bench/segmentation.py.
-DEFAULT_MIN_AREA_PX: int = 150
-DEFAULT_OPEN_RADIUS_PX: int = 2
-DEFAULT_CLOSE_RADIUS_PX: int = 3
-DEFAULT_SADDLE_FRACTION: float = 0.7
+DEFAULT_MIN_AREA_PX: int = 1000
+DEFAULT_OPEN_RADIUS_PX: int = 3
+DEFAULT_CLOSE_RADIUS_PX: int = 7
+DEFAULT_SADDLE_FRACTION: float = 0.8
 _SADDLE_SAMPLES: int = 16  # points sampled on the segment between two seeds
 
 
@@ -203,15 +203,17 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
     labels = np.where(clean, markers, 0)
 
     areas = np.bincount(labels.ravel(), minlength=n_seeds + 1)
-    masks, scores = [], []
+    masks, boxes, scores = [], [], []
     for k, window in enumerate(ndimage.find_objects(labels), start=1):
         if window is None or areas[k] < max(min_area_px, 1):
             continue
+        rows, cols = window  # the tight bounding slices of piece k
         piece = np.zeros(image_hw, bool)
         piece[window] = labels[window] == k
         masks.append(piece)
+        boxes.append((cols.start, rows.start, cols.stop, rows.stop))
         scores.append(_circularity(piece[window]))
     if not masks:
         return Instances.empty(image_hw, APPLE_LABEL_NAMES)
-    return Instances.from_masks(np.stack(masks), np.asarray(scores),
-                                np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
+    return Instances(np.asarray(boxes, np.float64), np.stack(masks), np.asarray(scores),
+                     np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)

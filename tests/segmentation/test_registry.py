@@ -1,0 +1,103 @@
+"""The segmenter registry, every registered segmenter end to end, and the default on real photos."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fruitloc.errors import InputError
+from fruitloc.metrics import DetectionCounts, box_iou
+from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS, make_segmenter
+from fruitloc.types import Instances
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "applebbch81"
+NAMES = ["chromatic", "color", "hue", "otsu-a", "otsu-r"]
+
+
+def red_disc_on_leaves(shape_hw=(80, 100), centre_uv=(50, 40), radius_px=20):
+    image = np.zeros((*shape_hw, 3), np.uint8)
+    image[:] = (40, 150, 60)  # leaf green (B, G, R)
+    v, u = np.mgrid[: shape_hw[0], : shape_hw[1]]
+    image[(u - centre_uv[0]) ** 2 + (v - centre_uv[1]) ** 2 <= radius_px**2] = (50, 30, 190)
+    return image
+
+
+def test_registry_names_and_default():
+    assert set(NAMES) <= set(SEGMENTERS)
+    assert DEFAULT_SEGMENTER == "color"
+
+
+def test_unknown_name_lists_valid_names():
+    with pytest.raises(InputError) as info:
+        make_segmenter("no-such-rule")
+    assert "'no-such-rule'" in str(info.value)
+    for name in SEGMENTERS:
+        assert name in str(info.value)
+
+
+def test_unknown_parameter_raises():
+    with pytest.raises(InputError, match="min_ratio"):
+        make_segmenter("hue", min_ratio=2.0)
+
+
+def test_parameters_reach_rule_and_split():
+    seg = make_segmenter("chromatic", min_ratio=3.0, min_area_px=10)
+    assert seg.rule_params == {"min_ratio": 3.0}
+    assert seg.split_params == {"min_area_px": 10}
+    # (50, 30, 190): ratio 160 / 140 < 3, so nothing is found.
+    assert len(seg(red_disc_on_leaves())) == 0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_segmenter_finds_a_red_disc(name):
+    found = make_segmenter(name)(red_disc_on_leaves())
+    assert isinstance(found, Instances)
+    assert len(found) == 1
+    assert found.image_hw == (80, 100)
+    assert box_iou(found.boxes_xyxy, np.array([[30, 20, 71, 61]])).item() > 0.9
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_segmenter_on_empty_scene(name):
+    found = make_segmenter(name)(np.full((30, 40, 3), (40, 150, 60), np.uint8))
+    assert len(found) == 0 and found.image_hw == (30, 40)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((8, 8, 3), np.float64), np.zeros((8, 8), np.uint8),
+                                 np.zeros((8, 8, 4), np.uint8)], ids=["float", "2d", "4ch"])
+def test_segmenter_rejects_bad_images(bad):
+    with pytest.raises(InputError, match="expected"):
+        make_segmenter()(bad)
+
+
+# Real photos: three val tiles chosen by name before the default was tuned (train only), and
+# each holding several labelled apples. Over all of val the default finds about 0.4 of the
+# labelled apples at IoU 0.5 (bench/results/segmentation.md); the bound below is a floor well
+# under that, so the test guards against regressions, not a tuned pass.
+REAL_TILES = ["DSC_1048_17kv1r22k_10", "DSC_1048_17kv1r22k_11", "DSC_1048_17kv1r22k_12"]
+REAL_MIN_RECALL = 0.25
+
+
+def load_tile(name):
+    image = cv2.imread(str(DATA / "images" / f"{name}.jpg"))
+    rows = [line.split() for line in (DATA / "labels" / f"{name}.txt").read_text().splitlines()
+            if line.strip()]
+    cx, cy, w, h = np.array([[float(x) for x in r[1:5]] for r in rows]).T
+    scale = np.array([image.shape[1], image.shape[0]] * 2)
+    return image, np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1) * scale
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"applebbch81 photos not found at {DATA}")
+def test_default_finds_labelled_apples_in_real_tiles():
+    counts = DetectionCounts()
+    segment = make_segmenter()
+    for name in REAL_TILES:
+        image, truth = load_tile(name)
+        found = segment(image)
+        assert found.image_hw == image.shape[:2]
+        counts.update(found.boxes_xyxy, truth, 0.5)
+    result = counts.compute()
+    assert result["recall"] >= REAL_MIN_RECALL, result
