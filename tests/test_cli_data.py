@@ -57,7 +57,8 @@ def labelme_folder(tmp_path):
     doc = {"version": "5.4.1", "imagePath": "a.png", "imageWidth": W, "imageHeight": H,
            "shapes": [{"label": "apple", "shape_type": "polygon",
                        "points": [[54, 74], [127, 74], [127, 147], [54, 147]]},
-                      {"label": "calyx", "shape_type": "rectangle", "points": [[200, 70], [261, 131]]}]}
+                      {"label": "calyx", "shape_type": "rectangle",
+                       "points": [[200, 70], [261, 131]]}]}
     (folder / "a.json").write_text(json.dumps(doc))
     (folder / "broken.json").write_text(json.dumps({**doc, "shapes": {"oops": 1}}))
     return folder

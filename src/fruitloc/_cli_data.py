@@ -13,9 +13,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from fruitloc.datasets._types import IMAGE_SUFFIXES
 from fruitloc.errors import FruitlocError, InputError
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 DEFAULT_DETECT_REPORT = Path("eval_detect")
 
 

@@ -71,6 +71,6 @@ def write_dataset(fmt: str, dataset: Dataset, out_path: str | os.PathLike) -> An
 
 __all__ = ["Annotation", "Dataset", "FORMATS", "LabelledImage", "READERS", "SkippedFile",
            "WRITERS", "coco_document", "label_path_for", "mask_polygon", "read_class_names",
-           "read_coco", "read_dataset", "read_image_list", "read_labelme", "read_labelme_file", "read_via",
-           "read_voc", "read_voc_file", "read_yolo", "rle_decode", "rle_encode", "write_coco",
+           "read_coco", "read_dataset", "read_image_list", "read_labelme",
+           "read_labelme_file", "read_via", "read_voc", "read_voc_file", "read_yolo", "rle_decode", "rle_encode", "write_coco",
            "write_dataset", "write_labelme", "write_via", "write_voc", "write_yolo"]

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc._io import write_json
-from fruitloc.datasets._types import (check_unique_names, Annotation, Dataset, LabelledImage, box_from_points,
+from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, box_from_points,
+                                      check_unique_names,
                                       check_image, file_error, files_in, get_field, load_json,
                                       numbers, polygon_array, read_each, relative, shape_polygon)
 

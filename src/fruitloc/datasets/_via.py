@@ -10,7 +10,8 @@ the same map under ``_via_img_metadata`` (and the attribute definitions under
                                                         "all_points_y": [...]},
                                    "region_attributes": {"label": "apple"}}]}}
 
-Region shapes read: ``polygon``, ``rect`` (x, y, width, height), ``circle`` (cx, cy, r) and
+Region shapes read: ``polygon`` (and ``polyline``, closed), ``rect`` (x, y, width, height),
+``circle`` (cx, cy, r) and
 ``ellipse`` (cx, cy, rx, ry, theta), the last two as 32-gons. VIA stores no image size, so the
 reader opens each image; ``filename`` is relative to ``image_root`` (default: the JSON's
 folder). The label is the region attribute ``label_key``; by default the first of
@@ -58,8 +59,11 @@ def _label(attrs: object, label_key: str | None, path: Path, where: str) -> str:
 
 def _polygon(shape: dict, path: Path, where: str) -> np.ndarray | None:
     name = get_field(shape, "name", str, path, where)
-    num = lambda key: float(numbers([get_field(shape, key, (int, float), path, where)], 1,  # noqa: E731
-                                    path, f"'{key}' of {where}")[0])
+
+    def num(key: str) -> float:
+        value = get_field(shape, key, (int, float), path, where)
+        return float(numbers([value], 1, path, f"'{key}' of {where}")[0])
+
     if name in ("polygon", "polyline"):
         xs = numbers(get_field(shape, "all_points_x", list, path, where), None, path,
                      f"'all_points_x' of {where}")

@@ -18,7 +18,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from fruitloc._io import _atomic
-from fruitloc.datasets._types import (check_unique_names, Annotation, Dataset, LabelledImage, box_from_xyxy,
+from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, box_from_xyxy,
+                                      check_unique_names,
                                       file_error, files_in, read_each, relative)
 from fruitloc.errors import InputError
 

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc._io import _atomic
-from fruitloc.datasets._types import (check_unique_names, IMAGE_SUFFIXES, Annotation, Dataset, LabelledImage,
+from fruitloc.datasets._types import (IMAGE_SUFFIXES, Annotation, Dataset, LabelledImage,
+                                      check_unique_names,
                                       SkippedFile, box_from_points, check_class_names,
                                       file_error, image_size_wh, new_dataset, shape_polygon)
 from fruitloc.errors import InputError
