@@ -17,6 +17,7 @@ from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 from fruitloc.errors import InputError, ModelError  # noqa: E402
 from fruitloc.segmentation._yolo_onnx import (  # noqa: E402
     Letterbox,
+    MaskInterpolation,
     ModelSpec,
     OutputLayout,
     YoloOnnxSegmenter,
@@ -127,13 +128,14 @@ def test_box_mapped_back_with_box_filled_mask(tmp_path, image):
     np.testing.assert_array_equal(inst.masks[0], expected)
 
 
-def test_mask_region_at_full_resolution(tmp_path, image):
+@pytest.mark.parametrize("interpolation", ["logit", "probability"])
+def test_mask_region_at_full_resolution(tmp_path, image, interpolation):
     # Prototype rows 30..49, cols 10..29 (of 160) = input y 120..200, x 40..120 = image
     # y (120 - 80) / 0.5 = 80 .. 240, x 80 .. 240: exact pixel edges at full resolution.
     protos = np.full((1, 1, 160, 160), -BIG, np.float32)
     protos[0, 0, 30:50, 10:30] = BIG
     path = save_model(tmp_path / "m.onnx", raw_head([[320, 320, 640, 480, 0.8, 0, 1]]), protos)
-    inst = YoloOnnxSegmenter(path)(image)
+    inst = YoloOnnxSegmenter(path, mask_interpolation=interpolation)(image)
     np.testing.assert_allclose(inst.boxes_xyxy, [[0, 0, 1280, 960]])
     expected = np.zeros(IMAGE_HW, bool)
     expected[80:240, 80:240] = True
@@ -160,20 +162,24 @@ def test_mask_cut_to_box_by_pixel_centres(tmp_path, image):
     assert (cols.min(), cols.max(), rows.min(), rows.max()) == (201, 399, 140, 340)
 
 
-def test_masks_in_image_matches_two_resizes():
-    """One bilinear sample equals Ultralytics' upsample-to-input, unpad, resize (away from
+@pytest.mark.parametrize("interpolation", list(MaskInterpolation))
+def test_masks_in_image_matches_two_resizes(interpolation):
+    """One bilinear sample equals upsample-to-input, unpad, resize to the image (away from
     ties), here on a smooth random prototype map."""
     rng = np.random.default_rng(0)
     protos = cv2.resize(rng.normal(0, 3, (1, 8, 8)).astype(np.float32)[0], (16, 16))[None]
     lb = letterbox_geometry((30, 50), (64, 64))
-    mask = masks_in_image(np.ones((1, 1)), protos, np.array([[0.0, 0, 50, 30]]), lb)[0]
-    prob = 1 / (1 + np.exp(-protos[0]))
+    mask = masks_in_image(np.ones((1, 1)), protos, np.array([[0.0, 0, 50, 30]]), lb,
+                          interpolation)[0]
+    prob, threshold, tie = protos[0], 0.0, 0.1  # logits span about +-6 here
+    if interpolation is MaskInterpolation.PROBABILITY:
+        prob, threshold, tie = 1 / (1 + np.exp(-protos[0])), 0.5, 0.02
     up = cv2.resize(prob, (64, 64), interpolation=cv2.INTER_LINEAR)
     crop = up[lb.pad_top:lb.pad_top + lb.resized_hw[0], lb.pad_left:lb.pad_left + 64]
     ref = cv2.resize(crop, (50, 30), interpolation=cv2.INTER_LINEAR)
-    clear = np.abs(ref - 0.5) > 0.02
+    clear = np.abs(ref - threshold) > tie
     assert clear.mean() > 0.8
-    np.testing.assert_array_equal(mask[clear], (ref > 0.5)[clear])
+    np.testing.assert_array_equal(mask[clear], (ref > threshold)[clear])
 
 
 def test_nms_suppresses_duplicate_of_same_class(tmp_path, image):
@@ -351,6 +357,8 @@ def test_factory_validates_parameters(tmp_path, image):
         make_yolo_segmenter(model_path=str(path), confidence=0.5)
     with pytest.raises(InputError, match="conf in"):
         YoloOnnxSegmenter(path, conf=2)
+    with pytest.raises(InputError, match="mask_interpolation"):
+        YoloOnnxSegmenter(path, mask_interpolation="nearest")
     with pytest.raises(ModelError, match="providers"):
         YoloOnnxSegmenter(path, providers=("NoSuchExecutionProvider",))
 

@@ -13,12 +13,18 @@ inference needs only ``onnxruntime`` (the ``deep`` extra), not torch or ultralyt
    (suppress IoU > ``iou`` within a class), the ``max_det`` best.
 4. Boxes back to image pixels (:meth:`Letterbox.image_from_input`), clipped; boxes with no area
    left are dropped.
-5. :func:`masks_in_image`: ``sigmoid(coeffs @ protos)`` sampled bilinearly at every full-resolution
-   pixel centre inside the box, thresholded at 0.5. One bilinear sample from the prototype grid
+5. :func:`masks_in_image`: the mask logits ``coeffs @ protos`` sampled bilinearly at every
+   full-resolution pixel centre inside the box and thresholded at 0 (Ultralytics 8.4's
+   ``process_mask_native``; :attr:`MaskInterpolation.PROBABILITY` samples ``sigmoid`` and
+   thresholds at 0.5, as Ultralytics 8.0-8.3 did). One bilinear sample from the prototype grid
    is what "upsample to the letterboxed input, remove the padding, resize to the image" computes,
    without the full-size intermediates; cropping only at full resolution (not also in prototype
-   space, as Ultralytics does at 1/4 input resolution) keeps the mask's extreme points on the
-   box edges exactly. A detection whose mask comes out empty is dropped.
+   space, as Ultralytics <= 8.3 did at 1/4 input resolution) keeps the mask's extreme points on
+   the box edges exactly. A detection whose mask comes out empty is dropped.
+
+Checked against ultralytics 8.4.190 on the same YOLO11n-seg export (random weights, a 1000 x 750
+image, 100 detections): boxes within 5e-4 px, scores within 2e-5, same classes, mask IoU median
+0.991, min 0.967 (LOGIT; 0.894 / 0.49 with PROBABILITY, noisy random prototypes).
 
 A ``.pt`` checkpoint is run with ultralytics itself when it is installed (offline); otherwise
 export it: ``yolo export model=best.pt format=onnx imgsz=640``.
@@ -59,7 +65,8 @@ MAX_NMS_CANDIDATES: int = 30000
 """Most boxes entering NMS, highest scores first (Ultralytics ``max_nms``)."""
 
 MASK_THRESHOLD: float = 0.5
-"""Probability above which a pixel belongs to the mask (Ultralytics ``masks.gt_(0.5)``)."""
+"""Probability above which a pixel belongs to the mask (Ultralytics ``masks.gt_(0.5)``); the
+same as mask logit > 0."""
 
 DEEP_HINT = "pip install 'fruitloc[deep]'"
 EXPORT_HINT = ("export it to ONNX with ultralytics (`yolo export model=best.pt format=onnx "
@@ -75,6 +82,15 @@ class OutputLayout(enum.Enum):
     """(1, K, 6 + nm): ``x1, y1, x2, y2, score, class``, coefficients; NMS done in the model."""
     AUTO = "auto"
     """Not known from the graph's static shapes; told apart on each call from the shapes."""
+
+
+class MaskInterpolation(enum.Enum):
+    """What is interpolated from the prototype grid to full resolution before thresholding."""
+
+    LOGIT = "logit"
+    """``coeffs @ protos``, then > 0 (Ultralytics >= 8.4)."""
+    PROBABILITY = "probability"
+    """``sigmoid(coeffs @ protos)``, then > 0.5 (Ultralytics 8.0-8.3)."""
 
 
 @dataclass(frozen=True)
@@ -305,7 +321,8 @@ def _bilinear_taps(pos: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, 
 
 
 def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.ndarray,
-                   lb: Letterbox) -> np.ndarray:
+                   lb: Letterbox,
+                   interpolation: MaskInterpolation = MaskInterpolation.LOGIT) -> np.ndarray:
     """Full-resolution masks of detections from their coefficients and the prototypes.
 
     Parameters
@@ -314,19 +331,24 @@ def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.nd
     protos : ndarray (nm, mh, mw), float, prototypes over the whole letterboxed input
     boxes_in_image : ndarray (N, 4), ``(x1, y1, x2, y2)`` image pixels (clipped)
     lb : Letterbox, geometry of the input
+    interpolation : MaskInterpolation, sample the logits (then > 0) or the probabilities
+        (then > 0.5)
 
     Returns
     -------
     ndarray (N, H, W), bool: pixel ``(v, u)`` is set when its centre lies in the box
-    (``x1 <= u + 0.5 < x2``, likewise v) and the mask probability, ``sigmoid(coeffs @ protos)``
-    sampled bilinearly at the centre's place in the prototype grid, is > 0.5.
+    (``x1 <= u + 0.5 < x2``, likewise v) and the mask logit ``coeffs @ protos`` (or its
+    sigmoid), sampled bilinearly at the centre's place in the prototype grid, is > 0 (> 0.5).
     """
     h, w = lb.image_hw
     nm, mh, mw = protos.shape
     masks = np.zeros((len(coeffs), h, w), bool)
     if not len(coeffs):
         return masks
-    prob = expit(np.asarray(coeffs, np.float32) @ protos.reshape(nm, -1).astype(np.float32))
+    prob = np.asarray(coeffs, np.float32) @ protos.reshape(nm, -1).astype(np.float32)
+    threshold = 0.0
+    if interpolation is MaskInterpolation.PROBABILITY:
+        prob, threshold = expit(prob), MASK_THRESHOLD
     prob = prob.reshape(-1, mh, mw)
     sx, sy = lb.scale_xy
     # prototype pixels per input pixel (mh = input_h / 4 in every Ultralytics export)
@@ -342,7 +364,7 @@ def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.nd
         ya, yb, fy = _bilinear_taps(yp, mh)
         cols = prob[k][:, xa] * (1 - fx) + prob[k][:, xb] * fx  # (mh, box width)
         roi = cols[ya] * (1 - fy)[:, None] + cols[yb] * fy[:, None]
-        masks[k, r0:r1, c0:c1] = roi > MASK_THRESHOLD
+        masks[k, r0:r1, c0:c1] = roi > threshold
     return masks
 
 
@@ -355,7 +377,8 @@ def _detect_layout(shape0: tuple, num_classes: int, nm: int) -> OutputLayout:
 
 
 def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbox,
-                           spec: ModelSpec, *, conf: float, iou: float, max_det: int
+                           spec: ModelSpec, *, conf: float, iou: float, max_det: int,
+                           interpolation: MaskInterpolation = MaskInterpolation.LOGIT
                            ) -> Instances:
     """Turn the two outputs of a YOLO-seg export into :class:`Instances` in image pixels.
 
@@ -381,7 +404,7 @@ def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbo
     boxes = lb.image_from_input(det.boxes_in_input)
     keep = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
     det, boxes = det.select(np.flatnonzero(keep)), boxes[keep]
-    masks = masks_in_image(det.coeffs, protos[0], boxes, lb)
+    masks = masks_in_image(det.coeffs, protos[0], boxes, lb, interpolation)
     keep = masks.any(axis=(1, 2))
     return Instances(boxes[keep], masks[keep], det.scores[keep], det.labels[keep],
                      spec.class_names)
@@ -400,10 +423,10 @@ def _import_onnxruntime() -> Any:
 
 
 def _parse_metadata(meta: dict[str, str]) -> dict[str, Any]:
-    """Ultralytics writes ``names`` ("{0: 'apple', ...}"), ``imgsz`` ("[640, 640]"), ``stride``
-    and ``task`` as Python literals in the ONNX metadata_props."""
+    """Ultralytics writes ``names`` ("{0: 'apple', ...}"), ``imgsz`` ("[640, 640]"), ``stride``,
+    ``task`` and (8.4) ``end2end`` as Python literals in the ONNX metadata_props."""
     out: dict[str, Any] = {}
-    for key in ("names", "imgsz", "stride", "task"):
+    for key in ("names", "imgsz", "stride", "task", "end2end"):
         if key in meta:
             try:
                 out[key] = ast.literal_eval(meta[key])
@@ -472,6 +495,8 @@ def model_spec_from_session(session: Any, path: Path, *, imgsz: int | tuple[int,
     nm = out_shapes[4][1]
     layout = (_detect_layout(tuple(out_shapes[3]), len(names), nm) if isinstance(nm, int)
               else OutputLayout.AUTO)
+    if layout is OutputLayout.AUTO and isinstance(meta.get("end2end"), bool):
+        layout = OutputLayout.END2END if meta["end2end"] else OutputLayout.RAW
     shape0 = tuple(out_shapes[3])
     expect(layout is not OutputLayout.AUTO or not all(isinstance(s, int) for s in (*shape0, nm)),
            f"output0 of shape (1, 4 + {len(names)} classes + {nm}, anchors) or (1, K, 6 + {nm})",
@@ -496,6 +521,7 @@ class YoloOnnxSegmenter:
     class_names : names of the classes in order; default the metadata's ``names``
     providers : onnxruntime execution providers, in order of preference
     threads : onnxruntime intra-op threads (None: onnxruntime's default, all cores)
+    mask_interpolation : MaskInterpolation or its value (``"logit"``, ``"probability"``)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut
@@ -513,7 +539,12 @@ class YoloOnnxSegmenter:
                  max_det: int = 100, imgsz: int | tuple[int, int] | None = None,
                  class_names: tuple[str, ...] | list[str] | None = None,
                  providers: tuple[str, ...] | list[str] = ("CPUExecutionProvider",),
-                 threads: int | None = None) -> None:
+                 threads: int | None = None,
+                 mask_interpolation: MaskInterpolation | str = MaskInterpolation.LOGIT) -> None:
+        valid = [m.value for m in MaskInterpolation]
+        expect(isinstance(mask_interpolation, MaskInterpolation) or mask_interpolation in valid,
+               f"mask_interpolation among {valid}", repr(mask_interpolation))
+        self.mask_interpolation = MaskInterpolation(mask_interpolation)
         expect(0.0 <= conf <= 1.0, "conf in [0, 1]", conf)
         expect(0.0 <= iou <= 1.0, "iou in [0, 1]", iou)
         expect(int(max_det) >= 1, "max_det >= 1", max_det)
@@ -563,7 +594,8 @@ class YoloOnnxSegmenter:
         protos = np.asarray(outputs[self._proto_index])
         output0 = np.asarray(outputs[1 - self._proto_index])
         return instances_from_outputs(output0, protos, lb, self.spec, conf=self.conf,
-                                      iou=self.iou, max_det=self.max_det)
+                                      iou=self.iou, max_det=self.max_det,
+                                      interpolation=self.mask_interpolation)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -648,14 +680,15 @@ def make_yolo_segmenter(**params: Any) -> YoloOnnxSegmenter | UltralyticsSegment
         if importlib.util.find_spec("ultralytics") is None:
             raise ModelError(f"{str(path)!r} is a PyTorch checkpoint and ultralytics is not "
                              f"installed: {EXPORT_HINT}")
-        params.pop("providers", None)
-        params.pop("threads", None)
+        for key in ("providers", "threads", "mask_interpolation"):
+            params.pop(key, None)
         return UltralyticsSegmenter(path, **params)
     return YoloOnnxSegmenter(path, **params)
 
 
 __all__ = [
     "Letterbox",
+    "MaskInterpolation",
     "ModelSpec",
     "OutputLayout",
     "UltralyticsSegmenter",
