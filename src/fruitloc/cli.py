@@ -1,4 +1,4 @@
-"""Command line: ``fruitloc locate | synth stereo | demo | eval stereo|detect | data convert|show | segment``.
+"""Command line: ``fruitloc locate | synth stereo | demo | eval stereo|detect | data convert|show | segment | train``.
 
 A thin layer: arguments become frozen config dataclasses at once and go to
 :mod:`fruitloc.pipeline`. A :class:`~fruitloc.errors.FruitlocError` becomes one line on stderr
@@ -150,6 +150,24 @@ def build_parser() -> argparse.ArgumentParser:
     seg.add_argument("--out", type=Path, required=True, help="output folder")
     seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
                      help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+
+    from fruitloc.train._yolo import TrainBackend
+    tr = sub.add_parser("train", help="train a segmentation model (needs the train extra)",
+                        description="Train an instance segmenter (apple, calyx) offline from a "
+                        "recipe, then export it to ONNX. Resumes from OUT's last checkpoint.")
+    tr.add_argument("--backend", default=TrainBackend.YOLO.value,
+                    choices=[b.value for b in TrainBackend],
+                    help="training backend (default yolo; maskrcnn is not implemented yet)")
+    tr.add_argument("--data", type=Path, required=True, metavar="CONFIG_OR_DIR",
+                    help="recipe YAML (default: src/fruitloc/train/yolo_default.yaml), a built "
+                    "dataset (folder with data.yaml) or a real set (folder with train.txt)")
+    tr.add_argument("--out", type=Path, required=True, help="output folder (dataset, run, "
+                    "model.onnx, train.json)")
+    tr.add_argument("--epochs", type=int, help="override the recipe's epochs")
+    tr.add_argument("--imgsz", type=int, help="input size (default: recipe's imgsz on a GPU, "
+                    "imgsz_cpu on the CPU)")
+    tr.add_argument("--batch", type=int, help="override the recipe's batch size")
+    tr.add_argument("--device", help="cpu or a CUDA index such as 0 (default: the GPU if any)")
     return parser
 
 
@@ -384,8 +402,26 @@ def cmd_segment(args: argparse.Namespace) -> int:
     return run_segment(SegmentJob(args.image, args.out, args.segmenter))
 
 
+def cmd_train(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from fruitloc.train._yolo import TrainBackend, recipe_for_data, train_yolo
+
+    backend = TrainBackend.parse(args.backend)
+    if backend is not TrainBackend.YOLO:
+        raise InputError(f"expected --backend yolo, got {backend.value!r}: not implemented yet")
+    config = recipe_for_data(args.data)
+    overrides = {k: v for k, v in (("epochs", args.epochs), ("batch", args.batch)) if v is not None}
+    config = dataclasses.replace(config, **overrides)
+    result = train_yolo(config, args.out, device=args.device, imgsz=args.imgsz)
+    s = result.summary
+    print(f"trained {s['model']} for {s['epochs_run']} epochs at {s['imgsz']} px on {s['device']}; "
+          f"wrote {result.onnx_path} (from {result.best_pt})")
+    return 0
+
+
 COMMANDS = {"calibrate": cmd_calibrate, "locate": cmd_locate, "synth": cmd_synth, "demo": cmd_demo, "eval": cmd_eval,
-            "data": cmd_data, "segment": cmd_segment}
+            "data": cmd_data, "segment": cmd_segment, "train": cmd_train}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,9 @@
+"""Training recipes: datasets for them (:mod:`fruitloc.train._data`, numpy/OpenCV only) and
+the Ultralytics YOLO-seg recipe (:mod:`fruitloc.train._yolo`, needs the ``train`` extra and is
+imported only when called, so ``import fruitloc.train`` never imports torch)."""
+
+from fruitloc.train._data import (CLASS_NAMES, YoloSegDataConfig, build_yolo_seg_dataset,
+                                  polygon_line, simplified_polygon)
+
+__all__ = ["CLASS_NAMES", "YoloSegDataConfig", "build_yolo_seg_dataset", "polygon_line",
+           "simplified_polygon"]

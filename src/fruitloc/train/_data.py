@@ -1,0 +1,297 @@
+"""A YOLO-seg training set from real box-labelled tiles (pseudo-masks) and synthetic views.
+
+:func:`build_yolo_seg_dataset` writes an Ultralytics dataset folder::
+
+    OUT/data.yaml                 path (absolute), train: images/train, val: images/val,
+                                  names: {0: apple, 1: calyx}
+    OUT/images/{train,val}/NAME   real tiles as symbolic links to the source (copied where
+                                  links fail), synthetic views as JPEG
+    OUT/labels/{train,val}/NAME.txt
+                                  one line per instance: ``cls x1 y1 x2 y2 ...``, polygon
+                                  vertices normalised to the image (0..1)
+    OUT/build.json                the config it was built from (a build is reused only when
+                                  this matches)
+
+Sources:
+
+- **real** (``real_root``, an applebbch81-style folder: ``train.txt``/``val.txt`` list
+  ``images/NAME.jpg``, ``labels/NAME.txt`` hold YOLO boxes ``0 cx cy w h``): the ``train.txt``
+  tiles go to ``train`` and the ``val.txt`` tiles to ``val`` (for monitoring only; the split is
+  the source's, by photo, never re-split by tile). Each box becomes an ``apple`` polygon from
+  its pseudo-mask (:func:`fruitloc.datasets._pseudo_masks.pseudo_masks`). Real tiles have no
+  calyx labels.
+- **synthetic** (``synthetic_count`` scenes from :func:`fruitloc.synth.sample_stereo_scene`,
+  seeds ``scene_seed(synthetic_seed, k)``): the left view only, rendered directly at
+  ``tile_px`` x ``tile_px`` (the sampler scales the focal length with the width, so apples
+  come out 30-90 px across, like applebbch81's boxes: 37-79 px from the 10th to the 90th
+  percentile), with exact ``apple`` (visible mask) and ``calyx`` (visible basin) polygons. They
+  go to ``train``; ``synthetic_val_count`` more (seeds after the training ones) go to ``val``.
+
+Real tiles are read with :func:`fruitloc.datasets.read_yolo`. Polygons: the largest outer
+contour of each mask (:func:`fruitloc.datasets.mask_polygon`, ``cv2.findContours``),
+simplified by ``cv2.approxPolyDP`` with ``POLYGON_EPSILON_PX``. A visible part split in two by an occluder
+keeps only its larger piece (a limit of the one-polygon-per-line format as used here).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from fruitloc.errors import InputError, expect
+
+CLASS_NAMES = ("apple", "calyx")
+APPLE_CLASS, CALYX_CLASS = 0, 1
+# Light polygon simplification: vertices may move this far (pixels) off the contour.
+POLYGON_EPSILON_PX = 1.0
+# Instances smaller than this many pixels are not labelled (a few-pixel sliver of an apple or
+# a calyx seen edge-on is no training signal; the real boxes' 1st percentile is ~20 px across).
+MIN_APPLE_PIXELS = 30
+MIN_CALYX_PIXELS = 12
+SYNTH_JPEG_QUALITY = 92
+LIGHTINGS = ("day", "overcast", "night")
+BUILD_FILE = "build.json"
+
+
+@dataclass(frozen=True)
+class YoloSegDataConfig:
+    """What goes into a YOLO-seg dataset.
+
+    Attributes
+    ----------
+    real_root : folder of the real tiles (``train.txt``, ``val.txt``, ``images/``,
+        ``labels/``), or None for synthetic only.
+    real_train_limit, real_val_limit : use only the first N tiles of ``train.txt`` /
+        ``val.txt`` (None: all), for quick runs.
+    synthetic_count : synthetic training views; ``synthetic_val_count`` more for ``val``.
+    synthetic_seed : batch seed of the synthetic scenes.
+    tile_px : side of the synthetic views, pixels (the real tiles are 640).
+    pseudo_mask_method : ``grabcut``, ``colour`` or ``ellipse``.
+    """
+
+    real_root: str | None = None
+    real_train_limit: int | None = None
+    real_val_limit: int | None = None
+    synthetic_count: int = 0
+    synthetic_val_count: int = 0
+    synthetic_seed: int = 0
+    tile_px: int = 640
+    pseudo_mask_method: str = "grabcut"
+    sampling_options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("synthetic_count", "synthetic_val_count", "synthetic_seed", "tile_px"):
+            v = getattr(self, name)
+            expect(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+                   f"{name} as an integer >= 0", repr(v))
+        for name in ("real_train_limit", "real_val_limit"):
+            v = getattr(self, name)
+            expect(v is None or (isinstance(v, int) and v >= 0), f"{name} as None or an "
+                   "integer >= 0", repr(v))
+        expect(self.tile_px >= 32, "tile_px >= 32", self.tile_px)
+
+
+# ------------------------------------------------------------------------------ polygons
+
+def simplified_polygon(mask: np.ndarray,
+                       epsilon_px: float = POLYGON_EPSILON_PX) -> np.ndarray | None:
+    """The outer contour of a bool (H, W) mask's largest blob
+    (:func:`fruitloc.datasets.mask_polygon`) simplified by ``cv2.approxPolyDP(epsilon_px)``:
+    float (K, 2) pixel vertices ``(u, v)``, or None when fewer than 3 remain."""
+    from fruitloc.datasets import mask_polygon
+
+    poly = mask_polygon(mask)
+    if poly is None:
+        return None
+    poly = cv2.approxPolyDP(poly.astype(np.float32).reshape(-1, 1, 2), epsilon_px, True)
+    poly = poly.reshape(-1, 2).astype(np.float64)
+    return poly if len(poly) >= 3 else None
+
+
+def polygon_line(cls: int, polygon: np.ndarray, size_wh: tuple[int, int]) -> str:
+    """One YOLO-seg label line ``cls x1 y1 ...``, vertices ``(u, v)`` divided by the image size
+    ``(W, H)`` and clipped to [0, 1] (Ultralytics multiplies back and fills the polygon with
+    ``cv2.fillPoly``, which covers the contour's own pixels)."""
+    w, h = size_wh
+    xy = polygon / np.array([w, h], np.float64)
+    xy = np.clip(xy, 0.0, 1.0)
+    return f"{cls} " + " ".join(f"{v:.6f}" for v in xy.reshape(-1))
+
+
+def _label_lines(masks: Iterable[np.ndarray], cls: int, min_pixels: int,
+                 size_wh: tuple[int, int]) -> list[str]:
+    lines = []
+    for m in masks:
+        if m.sum() < min_pixels:
+            continue
+        poly = simplified_polygon(m)
+        if poly is not None:
+            lines.append(polygon_line(cls, poly, size_wh))
+    return lines
+
+
+# ------------------------------------------------------------------------------ sources
+
+def _real_split(root: Path, list_name: str, limit: int | None):
+    """The labelled images of ``root/list_name`` (the datasets package's YOLO reader), the
+    first ``limit`` of them; a file it could not read raises."""
+    from fruitloc.datasets import read_yolo
+
+    path = root / list_name
+    expect(path.is_file(), f"a split list {list_name} in {root}", "no such file")
+    dataset = read_yolo(path)
+    if dataset.skipped:
+        bad = dataset.skipped[0]
+        raise InputError(f"expected every tile of {path} readable, got {len(dataset.skipped)} "
+                         f"not, e.g. {bad.path}: {bad.error}")
+    images = list(dataset.images)
+    return images if limit is None else images[:limit]
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    try:
+        os.symlink(src.resolve(), dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def _write_real(images: list, split: str, out: Path, method: str, progress: bool) -> int:
+    from fruitloc.datasets._pseudo_masks import pseudo_masks
+
+    n_lines = 0
+    for labelled in tqdm(images, desc=f"real {split}", unit="tile", disable=not progress):
+        img_path = Path(labelled.image_path)
+        image = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(f"expected an image at {img_path}, got a missing or unreadable file")
+        h, w = image.shape[:2]
+        boxes = np.array([a.box_xyxy for a in labelled.annotations], np.float64).reshape(-1, 4)
+        masks = pseudo_masks(image, boxes, method=method)
+        lines = _label_lines(masks, APPLE_CLASS, 1, (w, h))
+        name = f"real_{img_path.stem}"
+        _link_or_copy(img_path, out / "images" / split / f"{name}{img_path.suffix}")
+        (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
+        n_lines += len(lines)
+    return n_lines
+
+
+def synthetic_view(seed: int, tile_px: int, lighting: str, **sampling_options):
+    """Render one synthetic scene; returns (left image BGR, apple masks list, calyx masks list)."""
+    from fruitloc.synth import render_stereo, sample_stereo_scene
+
+    scene = sample_stereo_scene(seed, image_wh=(tile_px, tile_px), lighting=lighting,
+                                **sampling_options)
+    render = render_stereo(scene, np.random.default_rng([seed, 1]))
+    ids = range(1, len(scene.apples) + 1)
+    return (render.left, [render.left_visible == i for i in ids],
+            [render.left_calyx == i for i in ids])
+
+
+def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataConfig,
+                     progress: bool) -> int:
+    from fruitloc.synth import scene_seed
+
+    n_lines = 0
+    size = (config.tile_px, config.tile_px)
+    for k in tqdm(indices, desc=f"synthetic {split}", unit="view", disable=not progress):
+        s = scene_seed(config.synthetic_seed, k)
+        image, apples, calyxes = synthetic_view(s, config.tile_px, LIGHTINGS[k % len(LIGHTINGS)],
+                                                **config.sampling_options)
+        lines = (_label_lines(apples, APPLE_CLASS, MIN_APPLE_PIXELS, size)
+                 + _label_lines(calyxes, CALYX_CLASS, MIN_CALYX_PIXELS, size))
+        name = f"synth_{k:05d}"
+        if not cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image,
+                           [cv2.IMWRITE_JPEG_QUALITY, SYNTH_JPEG_QUALITY]):
+            raise OSError(f"could not write {out / 'images' / split / name}.jpg")
+        (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
+        n_lines += len(lines)
+    return n_lines
+
+
+# ------------------------------------------------------------------------------ builder
+
+def data_yaml_text(root: Path) -> str:
+    """The Ultralytics ``data.yaml`` of a dataset folder ``root`` (absolute path)."""
+    names = "\n".join(f"  {i}: {n}" for i, n in enumerate(CLASS_NAMES))
+    return (f"# fruitloc YOLO-seg dataset (fruitloc.train._data)\npath: {root.resolve()}\n"
+            f"train: images/train\nval: images/val\nnames:\n{names}\n")
+
+
+def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig, *,
+                           progress: bool = True) -> Path:
+    """Write (or reuse) the YOLO-seg dataset of ``config`` in ``out_dir``; returns its
+    ``data.yaml``.
+
+    The folder is built in a temporary sibling and renamed into place, so an interrupted build
+    leaves nothing half-written; an existing folder whose ``build.json`` records the same
+    config is reused as it is, any other is replaced. A progress bar shows on a terminal only.
+
+    Raises
+    ------
+    InputError
+        When ``real_root`` lacks ``train.txt`` / ``val.txt`` or a listed tile is unreadable,
+        or when the config gives no images at all.
+    """
+    expect(isinstance(config, YoloSegDataConfig), "a YoloSegDataConfig", type(config).__name__)
+    out = Path(out_dir).absolute()
+    record = {"config": asdict(config), "class_names": list(CLASS_NAMES)}
+    if (out / BUILD_FILE).is_file() and (out / "data.yaml").is_file():
+        built = json.loads((out / BUILD_FILE).read_text())
+        if {k: built.get(k) for k in record} == json.loads(json.dumps(record)):
+            return out / "data.yaml"
+    real_train: list = []
+    real_val: list = []
+    if config.real_root is not None:
+        root = Path(config.real_root)
+        expect(root.is_dir(), "real_root as an existing folder", str(root))
+        real_train = _real_split(root, "train.txt", config.real_train_limit)
+        real_val = _real_split(root, "val.txt", config.real_val_limit)
+    expect(len(real_train) + config.synthetic_count > 0, "some training images (real tiles "
+           "or synthetic_count > 0)", "none")
+    show = progress and sys.stderr.isatty()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for split in ("train", "val"):
+            (tmp / "images" / split).mkdir(parents=True)
+            (tmp / "labels" / split).mkdir(parents=True)
+        counts = {
+            "real_train_instances": _write_real(real_train, "train", tmp,
+                                                config.pseudo_mask_method, show),
+            "real_val_instances": _write_real(real_val, "val", tmp,
+                                              config.pseudo_mask_method, show),
+            "synthetic_train_instances": _write_synthetic(
+                range(config.synthetic_count), "train", tmp, config, show),
+            "synthetic_val_instances": _write_synthetic(
+                range(config.synthetic_count, config.synthetic_count + config.synthetic_val_count),
+                "val", tmp, config, show),
+        }
+        if not any((tmp / "images" / "val").iterdir()):
+            # Ultralytics needs a val set; without one, validate on the training images.
+            (tmp / "images" / "val").rmdir()
+            (tmp / "labels" / "val").rmdir()
+            (tmp / "images" / "val").symlink_to("train")
+            (tmp / "labels" / "val").symlink_to("train")
+        (tmp / "data.yaml").write_text(data_yaml_text(out))
+        (tmp / BUILD_FILE).write_text(json.dumps({**record, "counts": counts}, indent=1) + "\n")
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            os.replace(out, old / out.name)
+            os.replace(tmp, out)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return out / "data.yaml"

@@ -1,0 +1,143 @@
+"""Tests of fruitloc.train._data: the YOLO-seg dataset builder (no torch needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+import fruitloc.train._data as data_mod
+from fruitloc.errors import InputError
+from fruitloc.train import YoloSegDataConfig, build_yolo_seg_dataset, polygon_line, simplified_polygon
+
+TILE = 96
+
+
+def _tile(path: Path, discs: list[tuple[int, int, int]]) -> list[str]:
+    """Green tile with red discs (cx, cy, r); writes it, returns its YOLO box lines."""
+    rng = np.random.default_rng(len(discs))
+    img = np.clip(np.array([40, 110, 50]) + rng.normal(0, 10, (TILE, TILE, 3)), 0, 255)
+    img = img.astype(np.uint8)
+    lines = []
+    for cx, cy, r in discs:
+        cv2.circle(img, (cx, cy), r, (35, 35, 190), -1)
+        lines.append(f"0 {cx / TILE:.6f} {cy / TILE:.6f} {(2 * r + 1) / TILE:.6f} "
+                     f"{(2 * r + 1) / TILE:.6f}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), img)
+    return lines
+
+
+@pytest.fixture
+def real_root(tmp_path) -> Path:
+    """Two train tiles (two apples; none) and one val tile, applebbch81 layout."""
+    root = tmp_path / "real"
+    for name, discs in (("p1_0", [(30, 30, 12), (66, 60, 14)]), ("p1_1", []),
+                        ("p2_0", [(48, 48, 16)])):
+        lines = _tile(root / "images" / f"{name}.jpg", discs)
+        (root / "labels").mkdir(exist_ok=True)
+        (root / "labels" / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
+    (root / "train.txt").write_text("images/p1_0.jpg\nimages/p1_1.jpg\n")
+    (root / "val.txt").write_text("images/p2_0.jpg\n")
+    return root
+
+
+def _fake_synthetic(seed, tile_px, lighting, **_):
+    img = np.full((tile_px, tile_px, 3), (40, 110, 50), np.uint8)
+    apple = np.zeros((tile_px, tile_px), np.uint8)
+    cv2.circle(apple, (40, 40), 15, 1, -1)
+    calyx = np.zeros_like(apple)
+    cv2.circle(calyx, (40, 40), 5, 1, -1)
+    return img, [apple > 0], [calyx > 0]
+
+
+def _labels(folder: Path) -> dict[str, list[list[float]]]:
+    return {p.stem: [[float(v) for v in ln.split()] for ln in p.read_text().splitlines()]
+            for p in sorted(folder.glob("*.txt"))}
+
+
+def _check_line(values: list[float]) -> None:
+    cls, coords = values[0], values[1:]
+    assert cls in (0.0, 1.0)
+    assert len(coords) >= 6 and len(coords) % 2 == 0
+    assert all(0.0 <= v <= 1.0 for v in coords)
+
+
+def test_builder_writes_polygons_and_data_yaml(tmp_path, real_root, monkeypatch):
+    monkeypatch.setattr(data_mod, "synthetic_view", _fake_synthetic)
+    config = YoloSegDataConfig(real_root=str(real_root), synthetic_count=1, tile_px=TILE)
+    data_yaml = build_yolo_seg_dataset(tmp_path / "ds", config, progress=False)
+    doc = yaml.safe_load(data_yaml.read_text())
+    assert doc["names"] == {0: "apple", 1: "calyx"}
+    assert Path(doc["path"]).is_absolute() and Path(doc["path"]) == (tmp_path / "ds").absolute()
+    assert (doc["train"], doc["val"]) == ("images/train", "images/val")
+    ds = Path(doc["path"])
+    train = _labels(ds / "labels" / "train")
+    val = _labels(ds / "labels" / "val")
+    assert set(train) == {"real_p1_0", "real_p1_1", "synth_00000"}
+    assert set(val) == {"real_p2_0"}                    # val.txt only in val
+    assert sorted(p.stem for p in (ds / "images" / "train").iterdir()) == sorted(train)
+    assert len(train["real_p1_0"]) == 2 and train["real_p1_1"] == []
+    assert [v[0] for v in train["real_p1_0"]] == [0.0, 0.0]          # real: apple only
+    assert sorted(v[0] for v in train["synth_00000"]) == [0.0, 1.0]  # synthetic: apple + calyx
+    for lines in (*train.values(), *val.values()):
+        for values in lines:
+            _check_line(values)
+    # The real apple's polygon hugs the disc: its centroid is the disc's centre.
+    xy = np.array(train["real_p1_0"][0][1:]).reshape(-1, 2) * TILE
+    assert np.allclose(xy.mean(axis=0), (30, 30), atol=1.5)
+
+
+def test_builder_reuses_a_matching_build_and_replaces_another(tmp_path, real_root, monkeypatch):
+    monkeypatch.setattr(data_mod, "synthetic_view", _fake_synthetic)
+    config = YoloSegDataConfig(real_root=str(real_root), tile_px=TILE)
+    path = build_yolo_seg_dataset(tmp_path / "ds", config, progress=False)
+    marker = path.parent / "labels" / "train" / "real_p1_0.txt"
+    marker.write_text("")
+    build_yolo_seg_dataset(tmp_path / "ds", config, progress=False)
+    assert marker.read_text() == ""                     # reused as it was
+    build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(
+        real_root=str(real_root), tile_px=TILE, real_train_limit=1), progress=False)
+    assert marker.read_text() != ""                     # rebuilt
+    assert not (path.parent / "labels" / "train" / "real_p1_1.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "real"]   # no temporaries
+
+
+def test_synthetic_only_validates_on_train(tmp_path, monkeypatch):
+    monkeypatch.setattr(data_mod, "synthetic_view", _fake_synthetic)
+    path = build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(synthetic_count=2,
+                                                                     tile_px=TILE), progress=False)
+    assert sorted(p.name for p in (path.parent / "images" / "val").iterdir()) == [
+        "synth_00000.jpg", "synth_00001.jpg"]
+
+
+def test_real_synthetic_view_has_calyx_masks():
+    image, apples, calyxes = data_mod.synthetic_view(3, 64, "day", n_apples=2)
+    assert image.shape == (64, 64, 3) and len(apples) == len(calyxes) == 2
+    for apple, calyx in zip(apples, calyxes):
+        assert not (calyx & ~apple).any()
+
+
+def test_polygon_helpers():
+    mask = np.zeros((50, 60), bool)
+    cv2.circle(mask.view(np.uint8), (30, 25), 12, 1, -1)
+    poly = simplified_polygon(mask)
+    assert poly is not None and 8 <= len(poly) < 60
+    assert abs(cv2.contourArea(poly.astype(np.float32)) - mask.sum()) < 0.15 * mask.sum()
+    line = polygon_line(1, np.array([[0.0, 0.0], [60.0, 0.0], [30.0, 50.0]]), (60, 50))
+    assert line == "1 0.000000 0.000000 1.000000 0.000000 0.500000 1.000000"
+    assert simplified_polygon(np.zeros((5, 5), bool)) is None
+
+
+def test_bad_configs_raise(tmp_path, real_root):
+    with pytest.raises(InputError, match="some training images"):
+        build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig())
+    (real_root / "val.txt").unlink()
+    with pytest.raises(InputError, match="val.txt"):
+        build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(real_root=str(real_root)))
+    with pytest.raises(InputError, match="synthetic_count"):
+        YoloSegDataConfig(synthetic_count=-1)
+    assert not (tmp_path / "ds").exists()
