@@ -12,10 +12,10 @@ import pytest
 
 ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed (fruitloc[deep])")
 onnx = pytest.importorskip("onnx", reason="onnx not installed (needed to build test models)")
-from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+from onnx import TensorProto, helper, numpy_helper
 
-from fruitloc.errors import InputError, ModelError  # noqa: E402
-from fruitloc.segmentation._yolo_onnx import (  # noqa: E402
+from fruitloc.errors import InputError, ModelError
+from fruitloc.segmentation._yolo_onnx import (
     Letterbox,
     MaskInterpolation,
     ModelSpec,
@@ -89,7 +89,7 @@ def test_letterbox_geometry_known_answer():
 
 def test_letterbox_pads_grey_and_resizes(image):
     image[:, :640] = (10, 20, 30)
-    padded, lb = letterbox(image, (640, 640))
+    padded, _ = letterbox(image, (640, 640))
     assert padded.shape == (640, 640, 3) and padded.dtype == np.uint8
     assert (padded[:80] == 114).all() and (padded[560:] == 114).all()
     expected = cv2.resize(image, (640, 480), interpolation=cv2.INTER_LINEAR)
@@ -267,6 +267,8 @@ def test_dynamic_input_size_from_metadata_then_argument(tmp_path, image):
     np.testing.assert_allclose(seg(image).boxes_xyxy, [[440, 380, 840, 580]])
     renamed = YoloOnnxSegmenter(path, imgsz=640, class_names=["apple", "calyx"])
     assert renamed.spec.input_hw == (640, 640) and renamed.spec.class_names == ("apple", "calyx")
+    with pytest.raises(InputError, match="stride 32"):
+        YoloOnnxSegmenter(path, imgsz=(480, 630))
 
 
 def test_defaults_without_metadata(tmp_path):

@@ -26,6 +26,9 @@ Checked against ultralytics 8.4.190 on the same YOLO11n-seg export (random weigh
 image, 100 detections): boxes within 5e-4 px, scores within 2e-5, same classes, mask IoU median
 0.991, min 0.967 (LOGIT; 0.894 / 0.49 with PROBABILITY, noisy random prototypes).
 
+Speed (that YOLO11n-seg export, 640 x 640 image, onnxruntime 1.32 CPU, 2 threads, 2-core Xeon,
+median of 20): ``session.run`` 66 ms; the whole call 88 ms with 10 detections, 131 ms with 100.
+
 A ``.pt`` checkpoint is run with ultralytics itself when it is installed (offline); otherwise
 export it: ``yolo export model=best.pt format=onnx imgsz=640``.
 """
@@ -175,9 +178,9 @@ def letterbox_geometry(image_hw: tuple[int, int], input_hw: tuple[int, int]) -> 
     h, w = image_hw
     in_h, in_w = input_hw
     r = min(in_h / h, in_w / w)
-    new_h, new_w = int(round(h * r)), int(round(w * r))
-    pad_top = int(round((in_h - new_h) / 2 - 0.1))
-    pad_left = int(round((in_w - new_w) / 2 - 0.1))
+    new_h, new_w = round(h * r), round(w * r)
+    pad_top = round((in_h - new_h) / 2 - 0.1)
+    pad_left = round((in_w - new_w) / 2 - 0.1)
     return Letterbox((h, w), (in_h, in_w), (new_h, new_w), pad_top, pad_left)
 
 
@@ -502,8 +505,12 @@ def model_spec_from_session(session: Any, path: Path, *, imgsz: int | tuple[int,
            f"output0 of shape (1, 4 + {len(names)} classes + {nm}, anchors) or (1, K, 6 + {nm})",
            f"shape {list(shape0)} in {path} (are the class names {names} right?)", ModelError)
     stride = meta.get("stride", 32)
+    stride = int(stride) if isinstance(stride, int) and stride > 0 else 32
+    if static_hw is None:
+        expect(input_hw[0] % stride == 0 and input_hw[1] % stride == 0,
+               f"an input size (h, w) in multiples of the model's stride {stride}", input_hw)
     return ModelSpec(path=path, input_hw=input_hw, class_names=names,
-                     stride=int(stride) if isinstance(stride, int) else 32, layout=layout)
+                     stride=stride, layout=layout)
 
 
 class YoloOnnxSegmenter:
@@ -563,6 +570,8 @@ class YoloOnnxSegmenter:
         if threads is not None:
             options.intra_op_num_threads = int(threads)
             options.inter_op_num_threads = 1
+        # no busy-waiting after a run: it takes the cores from the numpy post-processing
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         options.log_severity_level = 3  # errors only; nothing below cli.py prints
         try:
             session = ort.InferenceSession(str(path), sess_options=options,
