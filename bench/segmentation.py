@@ -6,8 +6,8 @@ of ``fruitloc.synth.synth_stereo`` when that module exists.
 
 Usage (from the repository root)::
 
-    .venv/bin/python bench/segmentation.py                  # val table -> bench/results/segmentation.md
-    .venv/bin/python bench/segmentation.py --tune           # grid-search the default on a train subsample
+    .venv/bin/python bench/segmentation.py         # tables -> bench/results/segmentation.md
+    .venv/bin/python bench/segmentation.py --tune  # tune the default on a train subsample
 
 ``--tune`` searches the ``color`` rule's thresholds (and ``min_area_px``) on a seeded random
 subsample of ``train.txt`` only, never on val, and prints the best settings by box F1; the
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import inspect
-import itertools
 import json
 import os
 import sys
@@ -62,6 +61,38 @@ TUNE_GRID: dict[str, tuple] = {
 TUNE_PASSES = 2  # coordinate-descent sweeps over TUNE_GRID
 
 
+# The paragraph proposed for README beside the tables (numbers from the tuning run, which
+# reads train only; the val and synthetic numbers are in the tables above it).
+README_TEXT = """\
+### Classical segmentation: which rule is the default, and why
+
+`fruitloc.segmentation` implements the four colour rules of paper 001 s2.3 exactly as the
+paper states them (`hue`: H in [0, 20] or [160, 179]; `otsu-r`: Otsu on R; `otsu-a`: Otsu
+on Lab a; `chromatic`: R - G > 0 and (R - G) / (R - B) > 1), each followed by the same
+instance split (`split_instances`: open, close, fill holes, distance-transform seeds that
+must be separated by a dip, watershed by steepest ascent, drop pieces under `min_area_px`,
+score = circularity). The default, `color`, is an HSV window: H <= 10 or H >= 150,
+S >= 40, V >= 20. Its four thresholds and the split settings (open radius 3 px, close
+radius 7 px, saddle fraction 0.8, min area 1000 px) were chosen by coordinate descent on box
+F1 at IoU 0.5 over 100 seeded tiles of applebbch81 `train.txt` only
+(`.venv/bin/python bench/segmentation.py --tune`: F1 0.607, recall 0.471, precision 0.850
+on those tiles; on a second 100-tile train sample min areas 600 and 1000 tie at F1 0.569,
+and 1000 was kept for its precision, 0.80 against 0.66). The paper's rules use the same split.
+
+On the real photos the paper's own choice, `chromatic`, is precise but finds few apples:
+with the paper's thresholds its two equations amount to R > G, R >= B and B > G, and sunlit
+apples with yellow flanks have G >= B. `hue` and `otsu-a` find more apples but also grey
+sky and bark (OpenCV gives grey hue 0; Otsu always splits off a class, apple or not, and
+grey has a higher a than leaves), and `otsu-r` mostly picks bright sky. The saturation
+floor of `color` removes the grey and brown background that defeats `hue`, hence the
+default. Limits: boxes hug visible apple
+parts and include partly hidden apples, which a colour rule splits into fragments or misses
+(recall stays below one half); `min_area_px` is in pixels for 640 x 640 tiles and should
+scale with image area; on the synthetic scenes (1280 x 960, saturated red apples on green)
+`hue` and `color` do about equally well.
+"""
+
+
 @dataclass(frozen=True)
 class Item:
     image_path: Path
@@ -103,7 +134,7 @@ def evaluate(segmenter, items: list[Item], images: dict[Path, np.ndarray] | None
 
 
 def synth_items(out_dir: Path) -> list[Item] | None:
-    """Left images and visible ``box_left`` truths of synthetic scenes; None without fruitloc.synth."""
+    """Left images and visible ``box_left`` truths of synthetic scenes (None without synth)."""
     try:
         from fruitloc.synth import synth_stereo  # written in parallel; guarded
     except ImportError:
@@ -174,8 +205,8 @@ def main(argv: list[str] | None = None) -> int:
         tune(root)
         return 0
 
-    command = "python bench/segmentation.py" + (f" --data {args.data}" if args.data != DEFAULT_DATA
-                                                else "")
+    command = ".venv/bin/python bench/segmentation.py" + (
+        f" --data {args.data}" if args.data != DEFAULT_DATA else "")
     val = load_yolo_split(root, "val.txt")
     n_boxes = sum(len(it.boxes_xyxy) for it in val)
     rows = []
@@ -195,8 +226,9 @@ def main(argv: list[str] | None = None) -> int:
             n_synth = sum(len(it.boxes_xyxy) for it in synth)
             parts += [f"### Synthetic scenes ({len(synth)} left images, seed {SYNTH_SEED}, "
                       f"{n_synth} apples)", "", table(synth_rows), ""]
-    parts += [f"Made by `{command}` on {time.strftime('%Y-%m-%d')} "
-              f"({os.cpu_count()} CPU cores, shared)."]
+    parts += [f"Made by `{command}` (from the repository root) on {time.strftime('%Y-%m-%d')}, "
+              f"{os.cpu_count()} CPU cores shared with other jobs, so the timings are indicative "
+              "only. Data: AppleBBCH81, LatHort / CC BY 4.0.", "", README_TEXT]
     text = "\n".join(parts) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)

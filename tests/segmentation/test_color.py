@@ -107,7 +107,8 @@ def test_chromatic_mask_no_overflow_on_extremes():
 
 
 def test_hsv_window_mask_known_answers():
-    image = row((30, 30, 200), (150, 150, 160), (0, 255, 255), (5, 5, 15))  # red, grey, yellow, dark
+    # red, grey, yellow, dark red
+    image = row((30, 30, 200), (150, 150, 160), (0, 255, 255), (5, 5, 15))
     assert hsv_window_mask(image)[0].tolist() == [True, False, False, False]
     assert hsv_window_mask(image[:, 3:], value_min=0)[0].tolist() == [True]
 

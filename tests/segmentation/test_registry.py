@@ -73,10 +73,10 @@ def test_segmenter_rejects_bad_images(bad):
         make_segmenter()(bad)
 
 
-# Real photos: three val tiles chosen by name before the default was tuned (train only), and
-# each holding several labelled apples. Over all of val the default finds about 0.4 of the
-# labelled apples at IoU 0.5 (bench/results/segmentation.md); the bound below is a floor well
-# under that, so the test guards against regressions, not a tuned pass.
+# Real photos: the first three val tiles of one photo (12 labelled apples), picked by name, not
+# by result. Over all of val the default finds 0.39 of the labelled apples at IoU 0.5
+# (bench/results/segmentation.md), 6 of the 12 here; the bound is a floor well under that, so
+# the test guards against regressions rather than being tuned to pass.
 REAL_TILES = ["DSC_1048_17kv1r22k_10", "DSC_1048_17kv1r22k_11", "DSC_1048_17kv1r22k_12"]
 REAL_MIN_RECALL = 0.25
 

@@ -65,8 +65,11 @@ class MaskSegmenter:
     split_params: dict[str, Any] = field(default_factory=dict)
 
     def mask(self, image_bgr: np.ndarray) -> np.ndarray:
-        """The rule's raw bool (H, W) mask, before cleaning and splitting."""
-        return self.rule(check_image_bgr(image_bgr), **self.rule_params)
+        """The rule's raw bool (H, W) mask, before cleaning and splitting.
+
+        The rule validates the image (:func:`check_image_bgr`), once.
+        """
+        return self.rule(image_bgr, **self.rule_params)
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
         return split_instances(self.mask(image_bgr), **self.split_params)
