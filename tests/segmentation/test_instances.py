@@ -111,3 +111,19 @@ def test_only_specks_gives_empty_instances():
 def test_bad_input_raises(bad, kwargs):
     with pytest.raises(InputError, match="expected"):
         split_instances(bad, **kwargs)
+
+
+def test_scaled_split_keeps_full_resolution_edges():
+    from fruitloc.segmentation import split_instances_scaled
+
+    yy, xx = np.mgrid[:480, :640]
+    discs = [((yy - 240) ** 2 + (xx - 200) ** 2 <= 90 ** 2), ((yy - 240) ** 2 + (xx - 370) ** 2 <= 90 ** 2)]
+    mask = discs[0] | discs[1]
+    full = split_instances(mask)
+    half = split_instances_scaled(mask, 0.5)
+    assert len(full) == len(half) == 2
+    for inst in half.masks:
+        j = max(range(2), key=lambda k: (inst & discs[k]).sum())
+        far = np.abs(xx - 285) > 40  # away from the neck, the outline is the full-resolution disc's
+        assert ((inst ^ discs[j]) & far).sum() == 0
+    assert len(split_instances_scaled(np.zeros((480, 640), bool), 0.5)) == 0

@@ -217,3 +217,49 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
         return Instances.empty(image_hw, APPLE_LABEL_NAMES)
     return Instances(np.asarray(boxes, np.float64), np.stack(masks), np.asarray(scores),
                      np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
+
+
+def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
+                           **split_params) -> Instances:
+    """:func:`split_instances` run on ``mask`` shrunk by ``scale``, with full-resolution edges.
+
+    Cleaning and splitting cost grows with the pixel count; at ``scale`` 0.5 they run on a
+    quarter of the pixels. Pixel sizes in ``split_params`` are given at full resolution and
+    scaled here. Each instance is then its shrunk mask enlarged back (nearest neighbour),
+    eroded by ``edge_px`` for its interior, plus the full-resolution ``mask`` pixels within
+    ``edge_px`` of it: the interior (holes filled, specks gone) comes from the coarse split, the
+    outline from the full-resolution rule, so the stereo stage still sees exact edges.
+    ``scale`` 1 is :func:`split_instances` itself.
+    """
+    expect(0 < scale <= 1, "scale in (0, 1]", scale)
+    if scale == 1:
+        return split_instances(mask, **split_params)
+    h, w = mask.shape
+    params = dict(split_params)
+    params["min_area_px"] = int(round(params.get("min_area_px", DEFAULT_MIN_AREA_PX) * scale**2))
+    for key, default in (("open_radius_px", DEFAULT_OPEN_RADIUS_PX),
+                         ("close_radius_px", DEFAULT_CLOSE_RADIUS_PX)):
+        params[key] = int(round(params.get(key, default) * scale))
+    small_wh = (max(1, round(w * scale)), max(1, round(h * scale)))
+    small = cv2.resize(mask.view(np.uint8), small_wh, interpolation=cv2.INTER_AREA) > 0
+    coarse = split_instances(small, **params)
+    if not len(coarse):
+        return Instances.empty((h, w), APPLE_LABEL_NAMES)
+    grow = _disc(edge_px)
+    masks, scores = [], []
+    for k, small_mask in enumerate(coarse.masks):
+        # Work inside the instance's box (grown by the edge band), not the whole image.
+        x1, y1, x2, y2 = coarse.boxes_xyxy[k] / scale
+        c0, r0 = max(0, int(x1) - 2 * edge_px - 2), max(0, int(y1) - 2 * edge_px - 2)
+        c1, r1 = min(w, int(np.ceil(x2)) + 2 * edge_px + 2), min(h, int(np.ceil(y2)) + 2 * edge_px + 2)
+        rows = np.minimum((np.arange(r0, r1) * scale).astype(int), small.shape[0] - 1)
+        cols = np.minimum((np.arange(c0, c1) * scale).astype(int), small.shape[1] - 1)
+        big = small_mask[np.ix_(rows, cols)].view(np.uint8)
+        inner = cv2.erode(big, grow).view(bool)
+        band = cv2.dilate(big, grow).view(bool)
+        full = np.zeros((h, w), bool)
+        full[r0:r1, c0:c1] = inner | (band & mask[r0:r1, c0:c1])
+        masks.append(full)
+        scores.append(coarse.scores[k])
+    return Instances.from_masks(np.array(masks), np.array(scores),
+                                np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
