@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test clean
+.PHONY: demo test clean train-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,13 @@ demo: $(VENV)/.core
 
 test: $(VENV)/.dev
 	$(BIN)/python -m pytest
+
+# Training (optional, heavy): a separate venv with torch and ultralytics, offline.
+train-venv: .venv-train/bin/python
+.venv-train/bin/python:
+	$(PYTHON) -m venv .venv-train
+	.venv-train/bin/pip install --quiet -e ".[train]"
+	.venv-train/bin/pip install --quiet --no-deps ultralytics
 
 clean:
 	rm -rf $(VENV) demo_out

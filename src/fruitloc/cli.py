@@ -48,6 +48,16 @@ def _size_wh(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _segmenter_name(text: str) -> str:
+    """``NAME`` or ``NAME:MODEL_FILE`` with NAME registered (argparse ``type``)."""
+    from fruitloc.segmentation import SEGMENTERS
+
+    if text.partition(":")[0] not in SEGMENTERS:
+        raise argparse.ArgumentTypeError(f"expected one of {sorted(SEGMENTERS)} (yolo may be "
+                                         f"yolo:MODEL.onnx), got {text!r}")
+    return text
+
+
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from fruitloc.pipeline import DEFAULT_POINTS
@@ -61,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def stereo_options(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+        p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
                        help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
         p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(POINT_METHODS),
                        help=f"feature-point method (default {DEFAULT_POINTS})")
@@ -123,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "recall and F1 at IoU 0.5, mean IoU of matches, ms per image.")
     ed.add_argument("--data", type=Path, required=True, help="dataset folder or file")
     ed.add_argument("--format", required=True, choices=DATA_FORMATS, help="annotation format")
-    ed.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+    ed.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
                     help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
     ed.add_argument("--report", type=Path, default=Path("eval_detect"), metavar="OUT",
                     help="report path stem: writes OUT.json, OUT.md, OUT.png (default eval_detect)")
@@ -148,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "each (boxes, scores, COCO RLE masks)")
     seg.add_argument("--image", type=Path, required=True, help="image file or folder of images")
     seg.add_argument("--out", type=Path, required=True, help="output folder")
-    seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, choices=sorted(SEGMENTERS),
+    seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
                      help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
 
     from fruitloc.train._yolo import TrainBackend

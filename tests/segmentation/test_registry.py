@@ -101,3 +101,20 @@ def test_default_finds_labelled_apples_in_real_tiles():
         counts.update(found.boxes_xyxy, truth, 0.5)
     result = counts.compute()
     assert result["recall"] >= REAL_MIN_RECALL, result
+
+
+def test_yolo_takes_a_model_after_a_colon(tmp_path):
+    from fruitloc.errors import ModelError
+    from fruitloc.segmentation import make_segmenter
+
+    pytest.importorskip("onnxruntime")
+    with pytest.raises(ModelError, match="missing.onnx"):
+        make_segmenter(f"yolo:{tmp_path / 'missing.onnx'}")
+
+
+def test_cli_refuses_an_unknown_segmenter_name(capsys):
+    from fruitloc.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["segment", "--image", "x.png", "--out", "o", "--segmenter", "nope:model.onnx"])
+    assert exc.value.code == 2 and "expected one of" in capsys.readouterr().err

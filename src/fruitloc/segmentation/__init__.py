@@ -11,6 +11,8 @@ name                    rule (then :func:`split_instances`)
 ``otsu-r``              :func:`otsu_r_mask`, paper 001 s2.3
 ``otsu-a``              :func:`otsu_a_mask`, paper 001 s2.3
 ``chromatic``           :func:`chromatic_mask`, paper 001 Eqs. 2, 3
+``yolo``                YOLO-seg with onnxruntime (:mod:`._yolo_onnx`), the shipped
+                        model or ``yolo:PATH.onnx`` (``pip install 'fruitloc[deep]'``)
 ======================  ==========================================================
 
 >>> seg = make_segmenter("chromatic", min_area_px=50)
@@ -21,13 +23,14 @@ name                    rule (then :func:`split_instances`)
 from __future__ import annotations
 
 import inspect
+from pathlib import Path
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from fruitloc.errors import InputError
+from fruitloc.errors import InputError, ModelError
 from fruitloc.segmentation._color import (
     check_image_bgr,
     chromatic_mask,
@@ -102,12 +105,29 @@ def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
     return make
 
 
+#: The model shipped inside the package (see README's model card); absent in a source tree
+#: where it has not been trained yet.
+DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_yolo11n_seg.onnx"
+
+
+def _yolo(**params: Any) -> Segmenter:
+    """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given."""
+    from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
+
+    params.setdefault("model_path", DEFAULT_YOLO_MODEL)
+    if not Path(params["model_path"]).is_file() and Path(params["model_path"]) == DEFAULT_YOLO_MODEL:
+        raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
+                         "give your own as --segmenter yolo:PATH.onnx")
+    return make_yolo_segmenter(**params)
+
+
 SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "color": _factory(hsv_window_mask),
     "hue": _factory(hue_mask),
     "otsu-r": _factory(otsu_r_mask),
     "otsu-a": _factory(otsu_a_mask),
     "chromatic": _factory(chromatic_mask),
+    "yolo": _yolo,
 }
 """Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""
 
@@ -115,12 +135,19 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
 def make_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
     """The segmenter registered as ``name``, built with keyword ``params``.
 
+    ``name`` may carry a model file after a colon, ``"yolo:weights/apple.onnx"``, which is
+    the same as ``make_segmenter("yolo", model_path="weights/apple.onnx")``; this is how the
+    CLI's ``--segmenter`` takes a user's own model.
+
     Raises
     ------
     InputError
         If ``name`` is not registered (the message lists the valid names) or a parameter is
         not one the segmenter takes.
     """
+    name, _, model_path = name.partition(":")
+    if model_path:
+        params["model_path"] = model_path
     if name not in SEGMENTERS:
         raise InputError(f"expected a segmenter name among {sorted(SEGMENTERS)}, got {name!r}")
     return SEGMENTERS[name](**params)
@@ -128,6 +155,7 @@ def make_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
 
 __all__ = [
     "DEFAULT_SEGMENTER",
+    "DEFAULT_YOLO_MODEL",
     "MaskSegmenter",
     "SEGMENTERS",
     "Segmenter",
