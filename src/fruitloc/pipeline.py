@@ -27,7 +27,9 @@ from fruitloc.stereo import DEFAULT_MAX_COST, DEFAULT_MIN_IOU, StereoMatches, lo
 from fruitloc.stereo import point_method as _point_method
 from fruitloc.types import Fruit, Instances
 
-DEFAULT_POINTS = "four"
+# The silhouette sphere fit: measured best on the stereo benchmark (README), the papers'
+# two- and four-point methods stay selectable.
+DEFAULT_POINTS = "sphere"
 
 
 @dataclass(frozen=True)
