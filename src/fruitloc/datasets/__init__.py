@@ -69,8 +69,11 @@ def write_dataset(fmt: str, dataset: Dataset, out_path: str | os.PathLike) -> An
     return WRITERS[fmt](dataset, Path(out_path))
 
 
-__all__ = ["Annotation", "Dataset", "FORMATS", "LabelledImage", "READERS", "SkippedFile",
-           "WRITERS", "coco_document", "label_path_for", "mask_polygon", "read_class_names",
-           "read_coco", "read_dataset", "read_image_list", "read_labelme",
-           "read_labelme_file", "read_via", "read_voc", "read_voc_file", "read_yolo", "rle_decode", "rle_encode", "write_coco",
+from fruitloc.datasets._pseudo_masks import PseudoMaskMethod, ellipse_mask, pseudo_masks  # noqa: E402
+
+__all__ = ["Annotation", "Dataset", "FORMATS", "LabelledImage", "PseudoMaskMethod", "READERS",
+           "SkippedFile", "WRITERS", "coco_document", "ellipse_mask", "label_path_for",
+           "mask_polygon", "pseudo_masks", "read_class_names", "read_coco", "read_dataset",
+           "read_image_list", "read_labelme", "read_labelme_file", "read_via", "read_voc",
+           "read_voc_file", "read_yolo", "rle_decode", "rle_encode", "write_coco",
            "write_dataset", "write_labelme", "write_via", "write_voc", "write_yolo"]
