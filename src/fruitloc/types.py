@@ -110,7 +110,7 @@ class Instances:
         n = len(masks)
         scores = np.ones(n) if scores is None else np.asarray(scores, np.float64)
         labels = np.zeros(n, np.int64) if labels is None else np.asarray(labels, np.int64)
-        keep = masks.reshape(n, -1).any(axis=1)
+        keep = masks.any(axis=(1, 2))
         return cls(boxes_from_masks(masks[keep]), masks[keep], scores[keep], labels[keep],
                    label_names)
 
