@@ -8,7 +8,6 @@ and exit code 2, never a traceback; in batch mode a bad pair is reported, skippe
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -61,7 +60,7 @@ def _segmenter_name(text: str) -> str:
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from fruitloc.pipeline import DEFAULT_POINTS
-    from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS
+    from fruitloc.segmentation import DEFAULT_SEGMENTER
     from fruitloc.stereo import POINT_METHODS
 
     DATA_FORMATS = ("labelme", "via", "voc", "coco", "yolo")  # = fruitloc.datasets.FORMATS
@@ -271,7 +270,7 @@ def _locate_batch(job: LocateJob, config) -> int:
     for name, left, right, rig_path in bar:
         try:
             if rig_path is None and shared_rig is None:
-                raise InputError(f"expected --rig or a rig.yaml beside the pair, got neither")
+                raise InputError("expected --rig or a rig.yaml beside the pair, got neither")
             key = rig_path if rig_path is not None else None
             if key not in locators:
                 rig = load_rig(rig_path) if rig_path is not None else shared_rig
@@ -417,7 +416,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from fruitloc.train._yolo import TrainBackend, recipe_for_data, train_yolo
 
-    backend = TrainBackend.parse(args.backend)
+    backend = TrainBackend.parse(args.backend, "backend")
     if backend is not TrainBackend.YOLO:
         raise InputError(f"expected --backend yolo, got {backend.value!r}: not implemented yet")
     config = recipe_for_data(args.data)

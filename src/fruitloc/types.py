@@ -9,12 +9,25 @@ metres in the physical left camera's optical frame (x right, y down, z forward).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
 from fruitloc.errors import InputError, expect
 
 APPLE_LABEL_NAMES: tuple[str, ...] = ("apple", "calyx")
+
+
+class Choice(str, Enum):
+    """A named option (a ``str`` enum). ``parse(value, what)`` turns a user's string into a
+    member, or raises :class:`InputError` "expected {what} in [names], got ..."."""
+
+    @classmethod
+    def parse(cls, value: Choice | str, what: str = "a value") -> Choice:
+        try:
+            return cls(value)
+        except ValueError:
+            raise InputError(f"expected {what} in {[m.value for m in cls]}, got {value!r}") from None
 
 
 def boxes_from_masks(masks: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fruitloc.errors import InputError
-from fruitloc.synth import (Apple, StereoRender, StereoScene, occlusion_class, pixel_rays,
+from fruitloc.synth import (StereoRender, StereoScene, occlusion_class, pixel_rays,
                             render_stereo, sample_stereo_scene)
 
 WH = (320, 240)

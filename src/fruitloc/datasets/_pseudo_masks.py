@@ -29,12 +29,12 @@ How good these masks are, against exact synthetic truth: ``bench/pseudo_masks.py
 
 from __future__ import annotations
 
-import enum
 
 import cv2
 import numpy as np
 
-from fruitloc.errors import InputError, expect
+from fruitloc.errors import expect
+from fruitloc.types import Choice
 
 # The ellipse's core (fruit colour samples, GC_FGD seeds): this share of each semi-axis.
 CORE_SCALE = 0.5
@@ -56,20 +56,13 @@ MIN_IOU_WITH_ELLIPSE = 0.45
 COVARIANCE_FLOOR = 4.0
 
 
-class PseudoMaskMethod(str, enum.Enum):
+class PseudoMaskMethod(Choice):
     """``ELLIPSE``: the inscribed ellipse only; ``COLOUR``: ellipse AND fruit colour;
     ``GRABCUT``: the full recipe (default)."""
 
     ELLIPSE = "ellipse"
     COLOUR = "colour"
     GRABCUT = "grabcut"
-
-    @classmethod
-    def parse(cls, value: PseudoMaskMethod | str) -> PseudoMaskMethod:
-        try:
-            return cls(value)
-        except ValueError:
-            raise InputError(f"expected method in {[m.value for m in cls]}, got {value!r}") from None
 
 
 def _check_boxes(boxes_xyxy: object, image_hw: tuple[int, int]) -> np.ndarray:
@@ -170,7 +163,7 @@ def pseudo_masks(image_bgr: np.ndarray, boxes_xyxy, *,
            and image_bgr.shape[2] == 3 and image_bgr.dtype == np.uint8,
            "a BGR uint8 image of shape (H, W, 3)",
            getattr(image_bgr, "shape", type(image_bgr).__name__))
-    method = PseudoMaskMethod.parse(method)
+    method = PseudoMaskMethod.parse(method, "method")
     h, w = image_bgr.shape[:2]
     boxes = _check_boxes(boxes_xyxy, (h, w))
     masks = np.zeros((len(boxes), h, w), bool)

@@ -13,6 +13,11 @@ name                    rule (then :func:`split_instances`)
 ``chromatic``           :func:`chromatic_mask`, paper 001 Eqs. 2, 3
 ``yolo``                YOLO-seg with onnxruntime (:mod:`._yolo_onnx`), the shipped
                         model or ``yolo:PATH.onnx`` (``pip install 'fruitloc[deep]'``)
+``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
+                        inside each box (``rule="chromatic"``), paper 001 s2.2-2.3
+                        (:mod:`._boxes_color`); ``boxes+color:PATH.onnx``
+``maskrcnn``            torchvision Mask R-CNN, ``maskrcnn:WEIGHTS.pth`` (own or COCO
+                        state_dict; :mod:`._maskrcnn`, ``pip install 'fruitloc[train]'``)
 ======================  ==========================================================
 
 >>> seg = make_segmenter("chromatic", min_area_px=50)
@@ -121,6 +126,20 @@ def _yolo(**params: Any) -> Segmenter:
     return make_yolo_segmenter(**params)
 
 
+def _boxes_color(**params: Any) -> Segmenter:
+    """Boxes of a detector, colour inside each box (:mod:`._boxes_color`)."""
+    from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
+
+    return make_boxes_color_segmenter(**params)
+
+
+def _maskrcnn(**params: Any) -> Segmenter:
+    """torchvision Mask R-CNN from a local state_dict (:mod:`._maskrcnn`)."""
+    from fruitloc.segmentation._maskrcnn import make_maskrcnn_segmenter
+
+    return make_maskrcnn_segmenter(**params)
+
+
 SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "color": _factory(hsv_window_mask),
     "hue": _factory(hue_mask),
@@ -128,6 +147,8 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "otsu-a": _factory(otsu_a_mask),
     "chromatic": _factory(chromatic_mask),
     "yolo": _yolo,
+    "boxes+color": _boxes_color,
+    "maskrcnn": _maskrcnn,
 }
 """Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""
 

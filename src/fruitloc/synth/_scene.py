@@ -7,7 +7,6 @@ images and truth.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 
 import cv2
@@ -15,6 +14,7 @@ import numpy as np
 
 from fruitloc.camera import StereoRig
 from fruitloc.errors import InputError, expect
+from fruitloc.types import Choice
 
 # Apple diameters of common dessert cultivars, 60-90 mm (the issue's range).
 APPLE_DIAMETER_RANGE_M = (0.060, 0.090)
@@ -39,20 +39,13 @@ IMAGE_MARGIN_FRACTION = 0.05
 DEFAULT_APPLE_COUNT_RANGE = (3, 12)   # inclusive
 
 
-class Lighting(str, enum.Enum):
+class Lighting(Choice):
     """How a scene is lit: ``DAY`` sun + ambient, ``OVERCAST`` soft sky light, ``NIGHT`` a
     flash at the left camera (1/r^2 falloff, dark background)."""
 
     DAY = "day"
     OVERCAST = "overcast"
     NIGHT = "night"
-
-    @classmethod
-    def parse(cls, value: Lighting | str) -> Lighting:
-        try:
-            return cls(value)
-        except ValueError:
-            raise InputError(f"expected lighting in {[m.value for m in cls]}, got {value!r}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -355,7 +348,7 @@ def sample_stereo_scene(
         raise InputError(f"expected distance_range_m as (near, far) in metres, got {distance_range_m!r}") from None
     expect(0.1 <= near <= far and np.isfinite(far),
            "distance_range_m (near, far) with 0.1 <= near <= far, finite", repr(distance_range_m))
-    light = Lighting.parse(lighting) if lighting is not None else \
+    light = Lighting.parse(lighting, "lighting") if lighting is not None else \
         list(Lighting)[int(rng.choice(3, p=[0.5, 0.3, 0.2]))]
     if rectified is None:
         rectified = bool(rng.random() < 0.5)

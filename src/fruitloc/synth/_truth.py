@@ -5,9 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import shutil
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +14,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fruitloc.camera import StereoRig, load_rig
+from fruitloc._io import atomic_dir
 from fruitloc.errors import InputError, expect
 from fruitloc.synth._scene import StereoScene, check_image_wh, sample_stereo_scene
 
@@ -116,9 +115,7 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
     expect(isinstance(render, StereoRender), "a StereoRender", type(render).__name__)
     expect(isinstance(scene, StereoScene), "a StereoScene", type(scene).__name__)
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir) as tmp:
         _write_png(tmp / "left.png", render.left)
         _write_png(tmp / "right.png", render.right)
         _write_png(tmp / "left_visible.png", render.left_visible)
@@ -132,16 +129,6 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
                     _write_png(tmp / f"{view}_amodal" / f"{i}.png", mask.astype(np.uint8) * 255)
         scene.rig.save(tmp / "rig.yaml")
         (tmp / "truth.json").write_text(json.dumps(render.truth, indent=1) + "\n")
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old.", dir=out_dir.parent))
-            os.replace(out_dir, old / out_dir.name)
-            os.replace(tmp, out_dir)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, out_dir)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return out_dir
 
 

@@ -39,7 +39,6 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -48,6 +47,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from fruitloc._io import atomic_dir
 from fruitloc.errors import InputError, expect
 
 CLASS_NAMES = ("apple", "calyx")
@@ -259,9 +259,7 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
     expect(len(real_train) + config.synthetic_count > 0, "some training images (real tiles "
            "or synthetic_count > 0)", "none")
     show = progress and sys.stderr.isatty()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_dir(out) as tmp:
         for split in ("train", "val"):
             (tmp / "images" / split).mkdir(parents=True)
             (tmp / "labels" / split).mkdir(parents=True)
@@ -284,14 +282,4 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
             (tmp / "labels" / "val").symlink_to("train")
         (tmp / "data.yaml").write_text(data_yaml_text(out))
         (tmp / BUILD_FILE).write_text(json.dumps({**record, "counts": counts}, indent=1) + "\n")
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return out / "data.yaml"

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import enum
 import importlib.util
 import os
 import shutil
@@ -37,6 +36,7 @@ from pathlib import Path
 import yaml
 
 from fruitloc.errors import InputError, ModelError, expect
+from fruitloc.types import Choice
 from fruitloc.train._data import YoloSegDataConfig, build_yolo_seg_dataset
 
 DEFAULT_RECIPE = Path(__file__).with_name("yolo_default.yaml")
@@ -48,19 +48,12 @@ RUN_NAME = "run"
 INTEGRATIONS_OFF = ("clearml", "comet", "dvc", "mlflow", "raytune", "tensorboard", "wandb")
 
 
-class TrainBackend(str, enum.Enum):
+class TrainBackend(Choice):
     """Training backends of ``fruitloc train``: ``yolo`` (Ultralytics YOLO-seg);
     ``maskrcnn`` (torchvision Mask R-CNN) is not implemented yet."""
 
     YOLO = "yolo"
     MASKRCNN = "maskrcnn"
-
-    @classmethod
-    def parse(cls, value: TrainBackend | str) -> TrainBackend:
-        try:
-            return cls(value)
-        except ValueError:
-            raise InputError(f"expected backend in {[m.value for m in cls]}, got {value!r}") from None
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,319 @@
+"""Mask R-CNN (torchvision ``maskrcnn_resnet50_fpn``) with local weights: paper 002 s2.3.
+
+Paper 002 segments apples with Mask R-CNN whose RPN uses three anchor scales (16, 64, 128 px)
+and three aspect ratios (1:1, 1:2, 2:1). This module runs torchvision's ResNet-50-FPN Mask R-CNN
+on a BGR image and returns :class:`~fruitloc.types.Instances`. Nothing downloads: the network
+is built with ``weights=None, weights_backbone=None`` and its weights come from a local file,
+either
+
+- **your own**: a ``state_dict`` saved with ``torch.save(model.state_dict(), "apple.pth")``
+  (or a torchvision-references checkpoint ``{"model": state_dict, ...}``); the number of
+  classes is read from the file, and ``class_names`` (default ``("background", "apple",
+  "calyx")``) name its class indices; classes named ``apple`` or ``calyx`` become fruitloc's
+  labels, any other class is dropped; or
+- **COCO-trained**: torchvision's ``maskrcnn_resnet50_fpn_coco`` file (91 classes) copied to
+  disk; only the COCO ``apple`` category (id :data:`COCO_APPLE_ID`) is kept, as "apple".
+
+Anchors (:class:`AnchorPreset`): ``default`` is torchvision's (sizes 32, 64, 128, 256, 512 on
+the FPN levels P2-P6, ratios 0.5, 1, 2). ``paper002`` is paper 002's. The paper puts its 3
+scales x 3 ratios = 9 anchors on one feature map; an FPN has 5 levels and torchvision's RPN head
+shares one set of weights over them, so each level takes one size: **16, 32, 64, 128, 256 px on
+P2 (stride 4) .. P6**, i.e. the paper's 16, 64 and 128 on P2, P4 and P5, with 32 and 256 filling
+the gaps at the same doubling per level as torchvision's default (half its sizes). Ratios (h/w)
+are 0.5, 1, 2, the paper's 1:2, 1:1, 2:1. That keeps 3 anchors per location, so the RPN head has
+the same shape as with the default anchors and a COCO file still loads (its RPN was trained on
+the default sizes, so fine-tune before relying on it).
+
+Input size: torchvision resizes every image so that its short side is 800 px (capped at 1333 px
+on the long side), which makes small images about 4x slower on a CPU. Here ``min_size=None``
+(default) runs each image at its own size, only shrunk when it is bigger than that (short side
+over 800 or long side over 1333); give ``min_size`` (and ``max_size``) to resize as torchvision
+does. Boxes and masks come back at the image's full resolution (torchvision pastes the 28 x 28
+mask probabilities into the box), and masks are thresholded at :data:`MASK_THRESHOLD`.
+
+torch and torchvision are imported when a segmenter is built, not when fruitloc is: they are
+the ``train`` extra (``pip install 'fruitloc[train]'`` or ``make train-venv``).
+"""
+
+from __future__ import annotations
+
+import enum
+import inspect
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fruitloc.errors import InputError, ModelError, expect
+from fruitloc.segmentation._color import check_image_bgr
+from fruitloc.types import APPLE_LABEL_NAMES, Instances
+
+TRAIN_HINT = "install the train extra: pip install 'fruitloc[train]' (or make train-venv)"
+
+COCO_NUM_CLASSES: int = 91
+"""Class indices of torchvision's COCO detection models (background + 90 category ids)."""
+COCO_APPLE_ID: int = 53
+"""COCO category id of ``apple`` (torchvision's ``_COCO_CATEGORIES[53]``)."""
+
+DEFAULT_CLASS_NAMES: tuple[str, ...] = ("background", "apple", "calyx")
+"""Class index -> name of user weights unless ``class_names`` says otherwise."""
+
+MASK_THRESHOLD: float = 0.5
+"""Mask probability above which a pixel belongs to the instance (torchvision's references)."""
+
+TORCHVISION_MIN_SIZE: int = 800
+"""torchvision's default short side; ``min_size=None`` never upsamples, shrinks above it."""
+TORCHVISION_MAX_SIZE: int = 1333
+"""torchvision's default cap on the long side."""
+
+_NUM_CLASSES_KEY = "roi_heads.box_predictor.cls_score.weight"
+
+
+class AnchorPreset(enum.Enum):
+    """RPN anchor sizes (px, one per FPN level P2..P6) and aspect ratios (h / w)."""
+
+    DEFAULT = "default"
+    """torchvision's: sizes 32, 64, 128, 256, 512; ratios 0.5, 1, 2."""
+    PAPER002 = "paper002"
+    """Paper 002 s2.3: scales 16, 64, 128 (on P2, P4, P5; 32, 256 fill P3, P6); ratios 1:2,
+    1:1, 2:1."""
+
+    @property
+    def sizes(self) -> tuple[tuple[int, ...], ...]:
+        if self is AnchorPreset.PAPER002:
+            return ((16,), (32,), (64,), (128,), (256,))
+        return ((32,), (64,), (128,), (256,), (512,))
+
+    @property
+    def aspect_ratios(self) -> tuple[tuple[float, ...], ...]:
+        return ((0.5, 1.0, 2.0),) * len(self.sizes)
+
+
+def _import_torchvision() -> tuple[Any, Any]:
+    try:
+        import torch
+        import torchvision
+    except ImportError as exc:
+        raise ModelError(f"torch and torchvision are needed for Mask R-CNN: {TRAIN_HINT}") from exc
+    return torch, torchvision
+
+
+def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
+                   min_size: int = TORCHVISION_MIN_SIZE, max_size: int = TORCHVISION_MAX_SIZE,
+                   score_threshold: float = 0.05, nms_iou: float = 0.5,
+                   max_det: int = 100) -> Any:
+    """A randomly initialised torchvision ``maskrcnn_resnet50_fpn`` (nothing downloads).
+
+    Parameters
+    ----------
+    num_classes : int, including the background (3 for background, apple, calyx)
+    anchors : AnchorPreset or its value (``"default"``, ``"paper002"``)
+    min_size, max_size : int, pixels, torchvision's ``GeneralizedRCNNTransform`` resize
+    score_threshold : float, ``box_score_thresh``
+    nms_iou : float, ``box_nms_thresh`` (per class)
+    max_det : int, ``box_detections_per_img``
+
+    Returns
+    -------
+    torch.nn.Module in train mode (call ``.eval()`` for inference), for training or loading.
+    """
+    valid = [a.value for a in AnchorPreset]
+    expect(isinstance(anchors, AnchorPreset) or anchors in valid, f"anchors among {valid}",
+           repr(anchors))
+    expect(int(num_classes) >= 2, "num_classes >= 2 (background and at least one class)",
+           num_classes)
+    preset = AnchorPreset(anchors)
+    _, torchvision = _import_torchvision()
+    from torchvision.models.detection import maskrcnn_resnet50_fpn
+    from torchvision.models.detection.anchor_utils import AnchorGenerator
+
+    generator = AnchorGenerator(sizes=preset.sizes, aspect_ratios=preset.aspect_ratios)
+    return maskrcnn_resnet50_fpn(
+        weights=None, weights_backbone=None, num_classes=int(num_classes),
+        rpn_anchor_generator=generator, min_size=min_size, max_size=max_size,
+        box_score_thresh=float(score_threshold), box_nms_thresh=float(nms_iou),
+        box_detections_per_img=int(max_det))
+
+
+def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
+    """The state_dict in a ``.pt``/``.pth`` file (plain, or under ``"model"``/``"state_dict"``).
+
+    Raises
+    ------
+    ModelError
+        If the file is missing, not a torch file, or holds no Mask R-CNN state_dict.
+    """
+    path = Path(path)
+    expect(path.is_file(), "an existing Mask R-CNN weights file (.pt/.pth state_dict)",
+           f"{str(path)!r} (not found)", ModelError)
+    torch, _ = _import_torchvision()
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # pickle, zip and torch errors alike
+        raise ModelError(f"expected a torch state_dict file, got {str(path)!r} which torch "
+                         f"cannot load: {str(exc).strip().splitlines()[0][:300]}") from exc
+    if isinstance(obj, dict):
+        for key in ("model", "state_dict"):
+            if key in obj and isinstance(obj[key], dict):
+                obj = obj[key]
+                break
+    expect(isinstance(obj, dict) and _NUM_CLASSES_KEY in obj,
+           f"a Mask R-CNN state_dict (with {_NUM_CLASSES_KEY!r})",
+           f"{type(obj).__name__} in {str(path)!r}", ModelError)
+    return obj
+
+
+class MaskRCNNSegmenter:
+    """torchvision Mask R-CNN (ResNet-50-FPN) from a local weights file: ``image_bgr -> Instances``.
+
+    Parameters
+    ----------
+    model_path : path of a ``state_dict`` file (``.pt``/``.pth``): your own weights or
+        torchvision's COCO-trained ones
+    num_classes : int, including the background; default: read from the file (an explicit
+        value must agree with it)
+    class_names : class index -> name, one per class; default ``("background", "apple",
+        "calyx")``, or COCO's (only ``apple`` kept) for a 91-class file. Classes named like a
+        fruitloc label (``"apple"``, ``"calyx"``) are returned, others dropped.
+    coco : bool or None, the file is torchvision's COCO model: keep only category 53 (apple).
+        None (default): when the file has 91 classes and no ``class_names`` are given.
+    anchors : AnchorPreset or its value, ``"default"`` (torchvision's) or ``"paper002"``
+    score_threshold : float in [0, 1], keep detections scoring at least this
+    nms_iou : float in [0, 1], per-class NMS IoU of the box head
+    max_det : int, most detections per image
+    min_size, max_size : int, pixels; None (default ``min_size``): each image at its own size,
+        shrunk only past torchvision's 800 / 1333 (see the module docstring)
+    device : str, torch device (``"cpu"``, ``"cuda"``)
+
+    I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image (converted to RGB
+    in [0, 1]; the model normalises with ImageNet mean/std) and returns :class:`Instances`
+    with ``label_names == ("apple", "calyx")``: boxes in image pixels (clipped), full-resolution
+    masks (probability > 0.5), scores in [0, 1], highest first. Detections of other classes,
+    with no box area or with an empty mask are dropped.
+
+    Raises
+    ------
+    ModelError
+        If torch/torchvision are missing, the file is missing or not a matching state_dict.
+    InputError
+        If a parameter is out of range or the class names do not fit the classes.
+    """
+
+    def __init__(self, model_path: str | os.PathLike, *, num_classes: int | None = None,
+                 class_names: Sequence[str] | None = None, coco: bool | None = None,
+                 anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
+                 score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
+                 min_size: int | None = None, max_size: int = TORCHVISION_MAX_SIZE,
+                 device: str = "cpu") -> None:
+        expect(0.0 <= score_threshold <= 1.0, "score_threshold in [0, 1]", score_threshold)
+        expect(0.0 <= nms_iou <= 1.0, "nms_iou in [0, 1]", nms_iou)
+        expect(int(max_det) >= 1, "max_det >= 1", max_det)
+        expect(min_size is None or int(min_size) >= 1, "min_size >= 1 or None", min_size)
+        expect(int(max_size) >= 1, "max_size >= 1", max_size)
+        state = load_state_dict(model_path)
+        file_classes = int(state[_NUM_CLASSES_KEY].shape[0])
+        expect(num_classes is None or int(num_classes) == file_classes,
+               f"num_classes matching the {file_classes} classes in {str(model_path)!r}",
+               num_classes, ModelError)
+        if coco is None:
+            coco = class_names is None and file_classes == COCO_NUM_CLASSES
+        if coco:
+            expect(file_classes == COCO_NUM_CLASSES, f"{COCO_NUM_CLASSES} classes in a COCO "
+                   "model file", f"{file_classes} in {str(model_path)!r}", ModelError)
+            names = tuple("apple" if k == COCO_APPLE_ID else f"coco-{k}"
+                          for k in range(COCO_NUM_CLASSES))
+        else:
+            names = tuple(DEFAULT_CLASS_NAMES if class_names is None else class_names)
+            expect(len(names) == file_classes, f"{file_classes} class names (one per class in "
+                   f"{str(model_path)!r}, background first)", list(names))
+        self.model_path = Path(model_path)
+        self.class_names = names
+        # model class index -> fruitloc label index, -1 where dropped
+        self._label_of_class = np.array(
+            [APPLE_LABEL_NAMES.index(n) if n in APPLE_LABEL_NAMES else -1 for n in names])
+        self.min_size = None if min_size is None else int(min_size)
+        self.max_size = int(max_size)
+        torch, _ = _import_torchvision()
+        model = build_maskrcnn(num_classes=file_classes, anchors=anchors,
+                               min_size=self.min_size or TORCHVISION_MIN_SIZE,
+                               max_size=self.max_size, score_threshold=score_threshold,
+                               nms_iou=nms_iou, max_det=max_det)
+        try:
+            # BatchNorm fills in the num_batches_tracked entries a FrozenBatchNorm file lacks
+            model.load_state_dict(state, strict=True)
+        except RuntimeError as exc:
+            raise ModelError(f"expected a state_dict of maskrcnn_resnet50_fpn with "
+                             f"{file_classes} classes and {AnchorPreset(anchors).value!r} "
+                             f"anchors, got {str(model_path)!r}: "
+                             f"{str(exc).strip().splitlines()[0][:300]}") from exc
+        self.anchors = AnchorPreset(anchors)
+        self.device = torch.device(device)
+        self.model = model.eval().to(self.device)
+        self._torch = torch
+
+    def __repr__(self) -> str:
+        return (f"MaskRCNNSegmenter({str(self.model_path)!r}, class_names={self.class_names[:4]}"
+                f"{'...' if len(self.class_names) > 4 else ''}, anchors={self.anchors.value!r}, "
+                f"min_size={self.min_size}, max_size={self.max_size})")
+
+    def _set_input_size(self, image_hw: tuple[int, int]) -> None:
+        transform = self.model.transform
+        if self.min_size is not None:
+            transform.min_size, transform.max_size = (self.min_size,), self.max_size
+            return
+        short, long = min(image_hw), max(image_hw)
+        scale = min(1.0, TORCHVISION_MIN_SIZE / short, self.max_size / long)
+        # torchvision scales by min(min_size / short, max_size / long): both are `scale` here
+        transform.min_size, transform.max_size = (short * scale,), long * scale
+
+    def __call__(self, image_bgr: np.ndarray) -> Instances:
+        image_bgr = check_image_bgr(image_bgr)
+        h, w = image_bgr.shape[:2]
+        torch = self._torch
+        rgb = np.ascontiguousarray(image_bgr[..., ::-1].transpose(2, 0, 1))
+        tensor = torch.from_numpy(rgb).to(self.device, torch.float32).div_(255.0)
+        self._set_input_size((h, w))
+        try:
+            with torch.inference_mode():
+                out = self.model([tensor])[0]
+        except RuntimeError as exc:
+            raise ModelError(f"Mask R-CNN failed on an image of shape {image_bgr.shape}: "
+                             f"{str(exc).strip().splitlines()[0][:300]}") from exc
+        classes = out["labels"].cpu().numpy().astype(np.int64)
+        labels = self._label_of_class[classes]  # torchvision's labels are in [1, classes)
+        boxes = np.clip(out["boxes"].cpu().numpy().astype(np.float64), 0.0, [w, h, w, h])
+        masks = (out["masks"][:, 0] > MASK_THRESHOLD).cpu().numpy().reshape(-1, h, w)
+        scores = out["scores"].cpu().numpy().astype(np.float64)
+        keep = ((labels >= 0) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+                & masks.any(axis=(1, 2)))
+        return Instances(boxes[keep], masks[keep], scores[keep], labels[keep], APPLE_LABEL_NAMES)
+
+
+_PARAMS = tuple(inspect.signature(MaskRCNNSegmenter.__init__).parameters)[1:]
+
+
+def make_maskrcnn_segmenter(**params: Any) -> MaskRCNNSegmenter:
+    """A :class:`MaskRCNNSegmenter` from keyword parameters (the registry's ``maskrcnn``).
+
+    Takes the parameters of :class:`MaskRCNNSegmenter`; ``model_path`` is required (the spec
+    ``maskrcnn:weights.pth`` gives it).
+
+    Raises
+    ------
+    InputError
+        If ``model_path`` is missing or a parameter is unknown.
+    ModelError
+        See :class:`MaskRCNNSegmenter`.
+    """
+    unknown = sorted(set(params) - set(_PARAMS))
+    expect(not unknown, f"parameters among {list(_PARAMS)} for the maskrcnn segmenter", unknown)
+    if "model_path" not in params:
+        raise InputError("expected a model_path parameter (a .pth state_dict; spec "
+                         f"'maskrcnn:PATH') for the maskrcnn segmenter, got {sorted(params)}")
+    return MaskRCNNSegmenter(params.pop("model_path"), **params)
+
+
+__all__ = ["AnchorPreset", "COCO_APPLE_ID", "DEFAULT_CLASS_NAMES", "MASK_THRESHOLD",
+           "MaskRCNNSegmenter", "build_maskrcnn", "load_state_dict", "make_maskrcnn_segmenter"]
