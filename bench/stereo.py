@@ -137,7 +137,7 @@ def oracle_instances(labels: np.ndarray) -> Instances:
     """One instance per apple id in a (rectified) label map (0 = background, id + 1 = apple)."""
     ids = [i for i in np.unique(labels) if i > 0]
     masks = np.array([labels == i for i in ids], bool).reshape(-1, *labels.shape)
-    masks = masks[masks.reshape(len(masks), -1).sum(axis=1) >= ORACLE_MIN_AREA_PX]
+    masks = masks[masks.sum(axis=(1, 2)) >= ORACLE_MIN_AREA_PX]
     return Instances.from_masks(masks)
 
 
