@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fruitloc.errors import InputError
+from fruitloc.errors import InputError, ModelError
 from fruitloc.segmentation import SEGMENTERS, make_segmenter
 from fruitloc.segmentation._boxes_color import (
     BoxesColorSegmenter,
@@ -200,3 +200,9 @@ def test_registry_builds_the_detector_by_name():
 def test_registry_rejects_bad_parameters(kwargs):
     with pytest.raises(InputError, match="expected"):
         make_segmenter("boxes+color", **kwargs)
+
+
+def test_spec_model_goes_to_the_yolo_detector(tmp_path):
+    # "boxes+color:PATH" is detector="yolo" with that model: a missing file is a ModelError
+    with pytest.raises(ModelError):
+        make_segmenter("boxes+color:" + str(tmp_path / "absent.onnx"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -9,26 +11,52 @@ from fruitloc.errors import InputError, ModelError
 from fruitloc.segmentation import SEGMENTERS, make_segmenter
 from fruitloc.types import Instances
 
-torch = pytest.importorskip("torch", reason="torch not installed (fruitloc[train], make train-venv)")
-pytest.importorskip("torchvision", reason="torchvision not installed (fruitloc[train])")
-
-from fruitloc.segmentation._maskrcnn import (  # noqa: E402
+from fruitloc.segmentation._maskrcnn import (
     COCO_APPLE_ID,
     AnchorPreset,
     MaskRCNNSegmenter,
     build_maskrcnn,
 )
 
-IMAGE_HW = (96, 128)
+
+def test_without_torch_raises_model_error_naming_the_extra(tmp_path, monkeypatch):
+    # runs in every venv: torch made unimportable
+    monkeypatch.setitem(sys.modules, "torch", None)
+    monkeypatch.setitem(sys.modules, "torchvision", None)
+    path = tmp_path / "weights.pth"
+    path.write_bytes(b"")
+    with pytest.raises(ModelError, match=r"fruitloc\[train\].*make train-venv"):
+        make_segmenter("maskrcnn:" + str(path))
 
 
 @pytest.fixture(scope="module")
-def weights_path(tmp_path_factory):
+def torch():
+    pytest.importorskip("torchvision", reason="torchvision not installed (fruitloc[train], "
+                        "make train-venv)")
+    import torch
+
+    return torch
+
+IMAGE_HW = (96, 128)
+# The box head's cost grows with the proposals and the mask head's (~1 GFLOP) with the
+# detections: few of each keep a call well under a second on 2 shared cores.
+FEW_PROPOSALS = 50
+
+
+@pytest.fixture(scope="module")
+def weights_path(tmp_path_factory, torch):
     torch.manual_seed(0)
     model = build_maskrcnn(num_classes=3, min_size=96, max_size=128)
     path = tmp_path_factory.mktemp("maskrcnn") / "random3.pth"
     torch.save(model.state_dict(), path)
     return path
+
+
+@pytest.fixture(scope="module")
+def seg(weights_path):
+    """Paper 002 anchors, no score threshold (random heads score about 1/3 a class)."""
+    return make_segmenter("maskrcnn:" + str(weights_path), anchors="paper002",
+                          score_threshold=0.0, max_det=3, max_proposals=FEW_PROPOSALS)
 
 
 @pytest.fixture(scope="module")
@@ -52,73 +80,87 @@ def check_instances(found, image_hw):
     assert np.all(np.diff(found.scores) <= 1e-9)
 
 
-def test_registry_spec_loads_weights_and_segments(weights_path, image):
+def test_registry_spec_loads_weights_and_segments(seg, image):
     assert "maskrcnn" in SEGMENTERS
-    seg = make_segmenter("maskrcnn:" + str(weights_path), score_threshold=0.0, max_det=5)
     assert isinstance(seg, MaskRCNNSegmenter)
     assert seg.class_names == ("background", "apple", "calyx")
     found = seg(image)
     check_instances(found, IMAGE_HW)
-    # random heads score about 1/3 per class: with no threshold there are detections
-    assert 1 <= len(found) <= 5
+    assert 1 <= len(found) <= 3  # no threshold: detections, at most max_det
     assert set(found.labels.tolist()) <= {0, 1}
-    # a threshold over every random score leaves a valid empty result
-    check_instances(MaskRCNNSegmenter(weights_path, score_threshold=1.0)(image), IMAGE_HW)
-
-
-def test_native_input_size_by_default(weights_path, image):
-    seg = MaskRCNNSegmenter(weights_path, score_threshold=0.0, max_det=1)
-    seg(image)
+    # run at the image's own size (no upscaling to torchvision's 800 px)
     assert seg.model.transform.min_size == (96.0,) and seg.model.transform.max_size == 128.0
-    # large images shrink to torchvision's 800 px short side
-    seg._set_input_size((1600, 2000))
-    assert seg.model.transform.min_size == (800.0,)
-    fixed = MaskRCNNSegmenter(weights_path, min_size=64, max_size=100)
-    fixed(image)
-    assert fixed.model.transform.min_size == (64,) and fixed.model.transform.max_size == 100
+    assert not any(p.is_meta for p in seg.model.parameters())
 
 
-def test_paper002_anchors_are_applied(weights_path):
-    seg = MaskRCNNSegmenter(weights_path, anchors="paper002")
+def test_large_images_shrink_to_torchvision_sizes(seg):
+    try:
+        seg._set_input_size((1600, 2000))  # short side 800
+        assert seg.model.transform.min_size == (800.0,)
+        assert seg.model.transform.max_size == 1000.0
+        seg._set_input_size((500, 2666))  # long side 1333
+        assert seg.model.transform.max_size == 1333.0
+    finally:
+        seg._set_input_size(IMAGE_HW)
+
+
+def test_paper002_anchors_are_applied(seg):
     generator = seg.model.rpn.anchor_generator
     assert generator.sizes == ((16,), (32,), (64,), (128,), (256,))
     assert generator.aspect_ratios == ((0.5, 1.0, 2.0),) * 5
     assert seg.anchors is AnchorPreset.PAPER002
-    default = build_maskrcnn(num_classes=2).rpn.anchor_generator
-    assert default.sizes == ((32,), (64,), (128,), (256,), (512,))
+    assert generator.num_anchors_per_location() == [3] * 5  # same RPN head as the default
 
 
-def test_class_names_map_to_fruitloc_labels(weights_path, image):
-    seg = MaskRCNNSegmenter(weights_path, class_names=("background", "calyx", "leaf"),
-                            score_threshold=0.0, max_det=20)
-    found = seg(image)
-    check_instances(found, IMAGE_HW)
+def test_default_anchors_fixed_size_and_class_names(weights_path, image):
+    other = MaskRCNNSegmenter(weights_path, class_names=("background", "calyx", "leaf"),
+                              score_threshold=0.0, max_det=4, max_proposals=FEW_PROPOSALS,
+                              min_size=64, max_size=100)
+    assert other.model.rpn.anchor_generator.sizes == AnchorPreset.DEFAULT.sizes
+    assert AnchorPreset.DEFAULT.sizes == ((32,), (64,), (128,), (256,), (512,))
+    found = other(image)
+    check_instances(found, IMAGE_HW)  # masks at full resolution although run at 64 px
     assert set(found.labels.tolist()) <= {1}  # "leaf" dropped, "calyx" is label 1
+    assert other.model.transform.min_size == (64,) and other.model.transform.max_size == 100
+    other.model.roi_heads.score_thresh = 1.0  # above every score: a valid empty result
+    empty = other(image[:32, :32])
+    check_instances(empty, (32, 32))
+    assert len(empty) == 0
 
 
-def test_coco_file_keeps_only_apple(tmp_path):
-    torch.manual_seed(0)
-    model = build_maskrcnn(num_classes=91, min_size=96, max_size=128)
+def test_coco_file_keeps_only_apple(tmp_path, weights_path, torch):
+    # a 91-class file made from the 3-class one (predictors widened), in a references checkpoint
+    state = torch.load(weights_path, weights_only=True)
+    for key, per_class in (("roi_heads.box_predictor.cls_score", 1),
+                           ("roi_heads.box_predictor.bbox_pred", 4),
+                           ("roi_heads.mask_predictor.mask_fcn_logits", 1)):
+        for part in ("weight", "bias"):
+            t = state[f"{key}.{part}"]
+            state[f"{key}.{part}"] = t[:per_class].repeat(91, *[1] * (t.ndim - 1))
     path = tmp_path / "coco.pth"
-    torch.save({"model": model.state_dict(), "epoch": 3}, path)  # references checkpoint
-    seg = MaskRCNNSegmenter(path)
-    assert seg.class_names[COCO_APPLE_ID] == "apple"
-    assert sum(name == "apple" for name in seg.class_names) == 1
-    assert seg._label_of_class.tolist().count(0) == 1 and seg._label_of_class[COCO_APPLE_ID] == 0
+    torch.save({"model": state, "epoch": 3}, path)
+    coco = MaskRCNNSegmenter(path, max_proposals=FEW_PROPOSALS)
+    assert coco.class_names[COCO_APPLE_ID] == "apple"
+    assert sum(name == "apple" for name in coco.class_names) == 1
+    assert coco._label_of_class.tolist().count(0) == 1 and coco._label_of_class[COCO_APPLE_ID] == 0
+    assert (coco._label_of_class >= 0).sum() == 1
 
 
-def test_missing_or_bad_file_raises_model_error(tmp_path, weights_path):
+def test_missing_or_bad_file_raises_model_error(tmp_path, weights_path, torch):
     with pytest.raises(ModelError, match="not found"):
         make_segmenter("maskrcnn:" + str(tmp_path / "absent.pth"))
     junk = tmp_path / "junk.pth"
     junk.write_bytes(b"not a torch file")
     with pytest.raises(ModelError, match="cannot load"):
         MaskRCNNSegmenter(junk)
+    torch.save({"weights": [1, 2]}, tmp_path / "other.pth")
+    with pytest.raises(ModelError, match="state_dict"):
+        MaskRCNNSegmenter(tmp_path / "other.pth")
     with pytest.raises(ModelError, match="num_classes"):
         MaskRCNNSegmenter(weights_path, num_classes=2)
 
 
-def test_bad_parameters_raise_input_error(weights_path):
+def test_bad_parameters_raise_input_error(weights_path, seg):
     with pytest.raises(InputError, match="no_such"):
         make_segmenter("maskrcnn:" + str(weights_path), no_such=1)
     with pytest.raises(InputError, match="model_path"):
@@ -127,5 +169,7 @@ def test_bad_parameters_raise_input_error(weights_path):
         MaskRCNNSegmenter(weights_path, anchors="paper001")
     with pytest.raises(InputError, match="class names"):
         MaskRCNNSegmenter(weights_path, class_names=("background", "apple"))
+    with pytest.raises(InputError, match="score_threshold"):
+        MaskRCNNSegmenter(weights_path, score_threshold=1.5)
     with pytest.raises(InputError, match="uint8"):
-        MaskRCNNSegmenter(weights_path)(np.zeros((8, 8, 3), np.float32))
+        seg(np.zeros((8, 8, 3), np.float32))

@@ -67,6 +67,9 @@ TORCHVISION_MIN_SIZE: int = 800
 """torchvision's default short side; ``min_size=None`` never upsamples, shrinks above it."""
 TORCHVISION_MAX_SIZE: int = 1333
 """torchvision's default cap on the long side."""
+TORCHVISION_PROPOSALS: int = 1000
+"""torchvision's RPN proposals per image at inference; the box head's cost grows with them
+(1000 proposals are most of a 128 x 96 image's CPU time)."""
 
 _NUM_CLASSES_KEY = "roi_heads.box_predictor.cls_score.weight"
 
@@ -103,7 +106,7 @@ def _import_torchvision() -> tuple[Any, Any]:
 def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
                    min_size: int = TORCHVISION_MIN_SIZE, max_size: int = TORCHVISION_MAX_SIZE,
                    score_threshold: float = 0.05, nms_iou: float = 0.5,
-                   max_det: int = 100) -> Any:
+                   max_det: int = 100, max_proposals: int = TORCHVISION_PROPOSALS) -> Any:
     """A randomly initialised torchvision ``maskrcnn_resnet50_fpn`` (nothing downloads).
 
     Parameters
@@ -114,6 +117,7 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
     score_threshold : float, ``box_score_thresh``
     nms_iou : float, ``box_nms_thresh`` (per class)
     max_det : int, ``box_detections_per_img``
+    max_proposals : int, RPN proposals kept after NMS at inference (``rpn_post_nms_top_n_test``)
 
     Returns
     -------
@@ -134,7 +138,7 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
         weights=None, weights_backbone=None, num_classes=int(num_classes),
         rpn_anchor_generator=generator, min_size=min_size, max_size=max_size,
         box_score_thresh=float(score_threshold), box_nms_thresh=float(nms_iou),
-        box_detections_per_img=int(max_det))
+        box_detections_per_img=int(max_det), rpn_post_nms_top_n_test=int(max_proposals))
 
 
 def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
@@ -183,6 +187,8 @@ class MaskRCNNSegmenter:
     score_threshold : float in [0, 1], keep detections scoring at least this
     nms_iou : float in [0, 1], per-class NMS IoU of the box head
     max_det : int, most detections per image
+    max_proposals : int, RPN proposals per image (torchvision's 1000); fewer is faster, and
+        ample for a few dozen apples
     min_size, max_size : int, pixels; None (default ``min_size``): each image at its own size,
         shrunk only past torchvision's 800 / 1333 (see the module docstring)
     device : str, torch device (``"cpu"``, ``"cuda"``)
@@ -205,11 +211,12 @@ class MaskRCNNSegmenter:
                  class_names: Sequence[str] | None = None, coco: bool | None = None,
                  anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
                  score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
-                 min_size: int | None = None, max_size: int = TORCHVISION_MAX_SIZE,
-                 device: str = "cpu") -> None:
+                 max_proposals: int = TORCHVISION_PROPOSALS, min_size: int | None = None,
+                 max_size: int = TORCHVISION_MAX_SIZE, device: str = "cpu") -> None:
         expect(0.0 <= score_threshold <= 1.0, "score_threshold in [0, 1]", score_threshold)
         expect(0.0 <= nms_iou <= 1.0, "nms_iou in [0, 1]", nms_iou)
         expect(int(max_det) >= 1, "max_det >= 1", max_det)
+        expect(int(max_proposals) >= 1, "max_proposals >= 1", max_proposals)
         expect(min_size is None or int(min_size) >= 1, "min_size >= 1 or None", min_size)
         expect(int(max_size) >= 1, "max_size >= 1", max_size)
         state = load_state_dict(model_path)
@@ -236,13 +243,20 @@ class MaskRCNNSegmenter:
         self.min_size = None if min_size is None else int(min_size)
         self.max_size = int(max_size)
         torch, _ = _import_torchvision()
-        model = build_maskrcnn(num_classes=file_classes, anchors=anchors,
-                               min_size=self.min_size or TORCHVISION_MIN_SIZE,
-                               max_size=self.max_size, score_threshold=score_threshold,
-                               nms_iou=nms_iou, max_det=max_det)
+        # Built on the meta device (no random init, no memory) and given the file's tensors.
+        with torch.device("meta"):
+            model = build_maskrcnn(num_classes=file_classes, anchors=anchors,
+                                   min_size=self.min_size or TORCHVISION_MIN_SIZE,
+                                   max_size=self.max_size, score_threshold=score_threshold,
+                                   nms_iou=nms_iou, max_det=max_det, max_proposals=max_proposals)
+        # torchvision's COCO file comes from a FrozenBatchNorm2d model, which has no
+        # num_batches_tracked; the BatchNorm2d built here (weights_backbone=None) needs one
+        # (unused in eval mode).
+        for key in model.state_dict():
+            if key.endswith(".num_batches_tracked") and key not in state:
+                state[key] = torch.tensor(0, dtype=torch.long)
         try:
-            # BatchNorm fills in the num_batches_tracked entries a FrozenBatchNorm file lacks
-            model.load_state_dict(state, strict=True)
+            model.load_state_dict(state, strict=True, assign=True)
         except RuntimeError as exc:
             raise ModelError(f"expected a state_dict of maskrcnn_resnet50_fpn with "
                              f"{file_classes} classes and {AnchorPreset(anchors).value!r} "
