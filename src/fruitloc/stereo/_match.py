@@ -200,7 +200,8 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     box = np.asarray(box_xyxy, np.float64)
     c0, r0, c1, r1 = _int_box(box)
     template = left_image[r0:r1, c0:c1]
-    mask = None if template_mask is None else template_mask[r0:r1, c0:c1].view(np.uint8)
+    mask = (None if template_mask is None
+            else np.ascontiguousarray(template_mask[r0:r1, c0:c1]).view(np.uint8))
     th, tw = template.shape[:2]
     x0, x1, y0, y1 = search_band(box, (w, h), slack_px, max_disparity_px)
     # Template top-left positions that keep the template inside the band (inclusive).
@@ -289,7 +290,7 @@ def _flip_boxes(boxes_xyxy: np.ndarray, width: int) -> np.ndarray:
 
 def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
-                   band_slack_px: int, max_cost: float, min_iou: float
+                   band_slack_px: int, max_cost: float, min_iou: float, downscale: int
                    ) -> list[tuple[int, int, tuple, float, float]]:
     """Match leftover *right* apples back into the left image, for leftover left apples.
 
@@ -299,15 +300,30 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     search into the forward one (in the mirror the right view's points lie right of the left
     view's). Returns ``(left, right, matched_right_box, cost, iou)`` pairs, one to one.
     """
-    w = left.shape[1]
-    mirror_left, mirror_right = left[:, ::-1], right[:, ::-1]
+    h, w = left.shape[:2]
+    mirror_left = np.ascontiguousarray(left[:, ::-1])
+    mirror_right = np.ascontiguousarray(right[:, ::-1])
+    coarse = None
+    if downscale > 1:
+        small_wh = (w // downscale, h // downscale)
+        coarse = (cv2.resize(mirror_right, small_wh, interpolation=cv2.INTER_AREA),
+                  cv2.resize(mirror_left, small_wh, interpolation=cv2.INTER_AREA), downscale)
     boxes_in_left, costs = [], []
+    lefts = lboxes[left_idx]
     for j in right_idx:
+        rx1, ry1, rx2, ry2 = rboxes[j]
+        # Only shifts that can reach a leftover left apple sharing its rows are worth searching:
+        # the band ends where the shifted box would pass the furthest such apple.
+        rows_shared = (np.minimum(lefts[:, 3], ry2) - np.maximum(lefts[:, 1], ry1)) > 0
+        reach_px = (lefts[rows_shared, 2] - rx1).max() if rows_shared.any() else 0.0
+        if reach_px <= 0:
+            boxes_in_left.append(np.full(4, np.nan))
+            costs.append(np.nan)
+            continue
         box = _flip_boxes(rboxes[j], w)[0]
-        mask = None if right_masks is None else np.ascontiguousarray(right_masks[j][:, ::-1])
-        found, cost = match_template_in_band(np.ascontiguousarray(mirror_right),
-                                             np.ascontiguousarray(mirror_left), box,
-                                             band_slack_px, None, None, mask)
+        mask = None if right_masks is None else right_masks[j][:, ::-1]  # a view; cropped later
+        found, cost = match_template_in_band(mirror_right, mirror_left, box, band_slack_px,
+                                             float(reach_px), coarse, mask)
         boxes_in_left.append(_flip_boxes(found, w)[0] if np.isfinite(found).all() else found)
         costs.append(cost)
     boxes_in_left, costs = np.array(boxes_in_left).reshape(-1, 4), np.array(costs)
@@ -404,7 +420,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     if two_way and leftover and right_only:
         for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
                                                    list(right_only), right_masks, band_slack_px,
-                                                   max_cost, min_iou):
+                                                   max_cost, min_iou, downscale):
             pairs.append(StereoPair(i, j, box, cost, iou))
             matched[i], costs[i] = box, cost
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
