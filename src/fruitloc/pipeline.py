@@ -75,12 +75,13 @@ class StereoResult:
     left_rect: np.ndarray
     right_rect: np.ndarray
     timing_ms: dict[str, float] = field(default_factory=dict)
-    failed: tuple[int, ...] = ()  # left indices paired but not triangulable (disparity <= 0)
+    failed: tuple[int, ...] = ()  # left indices paired but not localized (disparity <= 0, or
+    #                               silhouettes that are not one apple)
 
     @property
     def rejected(self) -> dict[str, int]:
         return {"left_only": self.matches.n_left_only, "right_only": self.matches.n_right_only,
-                "unmatched": self.matches.n_unmatched}
+                "unmatched": self.matches.n_unmatched, "unlocalized": len(self.failed)}
 
 
 class _Stopwatch:

@@ -8,7 +8,7 @@ Version 1.0::
                  "box_left", "box_right",            # [x1, y1, x2, y2], rectified pixels
                  "points_left", "points_right",      # [[u, v], ...], rectified pixels, paired
                  "depths_m", "sd_m", "lp", "cov", "pa", "match_cost"}],
-     "rejected": {"left_only", "right_only", "unmatched"},
+     "rejected": {"left_only", "right_only", "unmatched", "unlocalized"},
      "timing_ms": {stage: ms}}
 
 Non-finite numbers (an undefined spread) are written as ``null``: JSON has no NaN.

@@ -144,7 +144,7 @@ def test_occlusion_classes():
 def test_accumulates_drops_timing_spread_over_scenes():
     ev = LocalizationEval()
     ev.update([[0.0, 0.0, 1.0]], [apple(0, (0.0, 0.0, 1.0))],
-              rejected={"left_only": 1, "right_only": 2, "unmatched": 0, "not_triangulable": 1},
+              rejected={"left_only": 1, "right_only": 2, "unmatched": 0, "unlocalized": 1},
               timing_ms={"segment": 10.0, "total": 20.0},
               spread={"sd_m": [0.01], "lp": [0.9], "cov": [0.02], "pa": [0.8]}, scene="a")
     ev.update([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], [apple(0, (0.0, 0.0, 1.0))],
@@ -155,7 +155,7 @@ def test_accumulates_drops_timing_spread_over_scenes():
     assert r["n_scenes"] == 2 and r["n_reported"] == 3 and r["n_true"] == 2
     assert r["precision"] == pytest.approx(2 / 3) and r["recall"] == 1.0
     assert r["dropped"] == {"left_only": 1, "right_only": 3, "unmatched": 3,
-                            "not_triangulable": 1, "total": 7}
+                            "unlocalized": 1, "total": 7}
     assert r["timing_ms"]["segment"] == {"n": 2, "mean": 20.0, "median": 20.0}
     assert r["timing_ms"]["match"] == {"n": 1, "mean": 4.0, "median": 4.0}
     assert r["spread"]["sd_m"] == pytest.approx(0.02) and r["spread"]["n_sd_m"] == 2
@@ -177,7 +177,7 @@ def test_update_from_result():
     ev.update_from_result(result, [apple(0, (0.0, 0.0, 1.0))], scene="s")
     r = ev.compute()
     assert r["error_3d_mm"]["median"] == pytest.approx(3.0)
-    assert r["dropped"]["not_triangulable"] == 1 and r["dropped"]["total"] == 1
+    assert r["dropped"]["unlocalized"] == 1 and r["dropped"]["total"] == 1
     assert r["spread"]["lp"] == pytest.approx(0.99) and r["timing_ms"]["total"]["median"] == 12.5
 
 

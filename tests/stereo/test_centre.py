@@ -103,3 +103,21 @@ def test_localize_pair_with_the_sphere_method_and_its_fallback():
     tiny_right = np.roll(tiny, -5, axis=1)
     fallback = localize_pair(tiny, tiny_right, RECT, method="sphere")
     assert fallback.method == "four (fallback)" and fallback
+
+
+def test_implausible_fits_are_refused():
+    centre_m = (0.0, 0.0, 0.6)
+    big = fit_centre(sphere_mask(centre_m, 0.09, 0), sphere_mask(centre_m, 0.09, BASELINE_M), RECT)
+    assert not big and "not an apple's" in big.reason
+    # the right view shows a different (smaller) sphere at the same place
+    odd = fit_centre(sphere_mask(centre_m, 0.04, 0), sphere_mask(centre_m, 0.025, BASELINE_M), RECT)
+    assert not odd and "radii disagree" in odd.reason
+
+
+def test_localize_pair_refuses_two_different_apples():
+    from fruitloc.stereo import localize_pair
+
+    centre_m = (0.0, 0.0, 0.6)
+    loc = localize_pair(sphere_mask(centre_m, 0.04, 0), sphere_mask(centre_m, 0.025, BASELINE_M),
+                        RECT, method="sphere")
+    assert not loc and "refused" in loc.reason

@@ -288,10 +288,9 @@ class LocalizationEval:
     def update_from_result(self, result: Any, truth_apples: Sequence[Mapping], *,
                            scene: str | None = None) -> None:
         """:meth:`update` from a :class:`~fruitloc.pipeline.StereoResult` (fruits' positions and
-        SD/LP/CoV/PA, ``rejected`` plus ``not_triangulable`` = pairs that failed, ``timing_ms``)."""
+        SD/LP/CoV/PA, ``rejected`` with ``unlocalized`` = pairs that failed, ``timing_ms``)."""
         fruits = list(result.fruits)
         rejected = dict(result.rejected)
-        rejected["not_triangulable"] = len(getattr(result, "failed", ()))
         self.update(np.array([f.position_m for f in fruits], np.float64).reshape(-1, 3),
                     truth_apples, rejected=rejected, timing_ms=result.timing_ms,
                     spread={k: [getattr(f, k) for f in fruits] for k in SPREAD_KEYS}, scene=scene)

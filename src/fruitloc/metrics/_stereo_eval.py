@@ -13,7 +13,7 @@ fields of :meth:`LocalizationEval.compute` —
   (signed) ``{n, mean, median}``;
 - ``by_distance`` ``{"0.5-0.8": {range_m, n_true, ..., recall, error_3d_mm, ...}, ...}``,
   ``n_outside_bins``, ``by_occlusion`` ``{slight, moderate, severe, complete}`` (same fields);
-- ``dropped`` ``{left_only, right_only, unmatched, not_triangulable, total}`` (total = the
+- ``dropped`` ``{left_only, right_only, unmatched, unlocalized, total}`` (total = the
   first three), ``spread`` (mean ``sd_m``, ``lp``, ``cov``, ``pa`` of reported apples and their
   counts), ``timing_ms`` ``{stage: {n, mean, median}}`` per pair;
 - ``scenes`` (one row per evaluated scene: counts, rejected, timing_ms) and ``apples`` (one

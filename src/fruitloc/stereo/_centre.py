@@ -42,6 +42,11 @@ INLIER_PX = 1.0
 # Fewer edge points than this in a view cannot pin a cone down robustly.
 MIN_EDGE_POINTS = 12
 RANSAC_SCORE_POINTS = 200
+# Plausibility of a fit: apples are 40-140 mm across (small cider apples to the largest dessert
+# varieties), and the two views of one sphere give radii within 25 % of each other (exact
+# silhouettes agree to < 1 %; the margin is for segmentation noise).
+APPLE_RADIUS_RANGE_M = (0.020, 0.070)
+MAX_RADIUS_DISAGREEMENT = 0.25
 _RANSAC_SEED = 0  # fixed: the fit of a given mask is reproducible
 
 
@@ -204,6 +209,7 @@ class CentreFit:
     left: ViewFit
     right: ViewFit
     reason: str = ""
+    implausible: bool = False  # both views fitted, but not one apple-sized sphere
 
     def __bool__(self) -> bool:
         return not self.reason
@@ -240,8 +246,18 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          (v - rect.cy_px) * z / rect.fy_px, z])
     if model == "sphere":
         right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
-        radius = 0.5 * (np.linalg.norm(position) * left.sin_half_angle
-                        + np.linalg.norm(right_centre) * right.sin_half_angle)
+        radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
+                          np.linalg.norm(right_centre) * right.sin_half_angle])
     else:
-        radius = 0.5 * (left.radius_px + right.radius_px) * z / rect.fx_px
-    return CentreFit(position, float(radius), left, right)
+        radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
+    radius = float(radii.mean())
+    # Two checks that a fit found the apple and not some other arc of a broken outline: both
+    # views must see the same sphere, and it must be apple-sized.
+    if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
+        return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
+                         f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
+    if not APPLE_RADIUS_RANGE_M[0] <= radius <= APPLE_RADIUS_RANGE_M[1]:
+        return CentreFit(nan3, radius, left, right, f"radius {radius * 1e3:.1f} mm is not an "
+                         f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
+                         f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
+    return CentreFit(position, radius, left, right)

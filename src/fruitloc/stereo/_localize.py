@@ -87,8 +87,9 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         silhouette fit, ``"sphere"`` or ``"circle"`` (:mod:`fruitloc.stereo._centre`). A
         silhouette fit gives the position, its radius the diameter and its centre's images the
         points; SD/LP/CoV/PA still come from the four extreme points, so they describe the
-        same thing whatever the method. Where the fit fails (too small or too broken an
-        outline) the four-point position is used and ``method`` says ``"four (fallback)"``.
+        same thing whatever the method. Where an outline is too small to fit, the four-point
+        position is used and ``method`` says ``"four (fallback)"``; where both views fit but
+        not to one apple-sized sphere (two different apples paired), the result is falsy.
     left_box_xyxy, right_box_xyxy : optional boxes the point traversal is limited to.
     match_cost : carried through to the result (e.g. :attr:`StereoPair.cost`).
 
@@ -120,6 +121,12 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
             position_in_rect, diameter = fit.position_in_rect_m, 2 * fit.radius_m
             points_left, points_right = fit.left.centre_px[None], fit.right.centre_px[None]
             depths = position_in_rect[2:3].copy()
+        elif fit.implausible:
+            # Both outlines were fitted but are not one apple: most likely two different apples
+            # were paired, and the rim points would be wrong too. Report nothing.
+            tri = Triangulation(np.full((1, 3), np.nan), np.zeros(1, bool), np.full(1, np.nan),
+                                np.full(1, np.nan), f"silhouette fit refused: {fit.reason}")
+            position_in_rect = np.full(3, np.nan)
         else:
             used = f"{PointMethod.FOUR.value} (fallback)"
     position = rect_to_left(position_in_rect, np.asarray(rect.left_from_rect))
