@@ -171,8 +171,8 @@ def test_update_from_result():
     fruit = SimpleNamespace(position_m=np.array([0.0, 0.0, 1.003]), sd_m=0.002, lp=0.99,
                             cov=0.002, pa=0.98)
     result = SimpleNamespace(fruits=[fruit], rejected={"left_only": 0, "right_only": 1,
-                                                       "unmatched": 0},
-                             timing_ms={"total": 12.5}, failed=(3,))
+                                                       "unmatched": 0, "unlocalized": 1},
+                             timing_ms={"total": 12.5})
     ev = LocalizationEval()
     ev.update_from_result(result, [apple(0, (0.0, 0.0, 1.0))], scene="s")
     r = ev.compute()
