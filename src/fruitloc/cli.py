@@ -332,7 +332,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from fruitloc._io import write_image, write_json
-    from fruitloc.metrics._localization import match_to_truth
+    from fruitloc.metrics._localization import LOCALIZABLE_MIN_VISIBLE, match_to_truth
     from fruitloc.pipeline import StereoLocator
     from fruitloc.schema import stereo_result_to_json
     from fruitloc.synth import load_scene, synth_stereo
@@ -364,7 +364,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"{f.id:>3} {x:8.3f} {y:8.3f} {z:7.3f} {f.diameter_m * 1e3:8.1f} {tail}")
     r = result.rejected
     print(f"dropped: {r['left_only']} left only, {r['right_only']} right only, "
-          f"{r['unmatched']} matched but not detected on the right")
+          f"{r['unmatched']} matched but not detected on the right, {r['unlocalized']} pairs "
+          "whose silhouettes are not one apple")
+    found = {j for j, _ in matched.values()}
+    localizable = [j for j, a in enumerate(apples)
+                   if min(a["visible_fraction"].values()) >= LOCALIZABLE_MIN_VISIBLE]
+    print(f"found {len(found & set(localizable))} of {len(localizable)} localizable apples "
+          "(at least half visible in both views)")
     if errors:
         print(f"3D centre error: median {np.median(errors):.1f} mm, max {max(errors):.1f} mm "
               f"over {len(errors)} apples matched to truth")

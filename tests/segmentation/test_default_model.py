@@ -1,0 +1,65 @@
+"""The shipped YOLO-seg model finds apples in real photos and in a rendered scene.
+
+Skipped where the model is not in the package (a source tree before training), where
+onnxruntime is missing, or (real photos) where ../shared/data is absent.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fruitloc.segmentation import DEFAULT_YOLO_MODEL, make_segmenter
+
+pytest.importorskip("onnxruntime")
+pytestmark = pytest.mark.skipif(not DEFAULT_YOLO_MODEL.is_file(),
+                                reason=f"no shipped model at {DEFAULT_YOLO_MODEL}")
+
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "applebbch81"
+# Three val tiles (never trained on) with several labelled apples each.
+VAL_TILES = 3
+
+
+def _yolo_boxes(label_path: Path, size_wh) -> np.ndarray:
+    rows = [list(map(float, line.split()[1:])) for line in label_path.read_text().splitlines() if line.strip()]
+    w, h = size_wh
+    return np.array([[(cx - bw / 2) * w, (cy - bh / 2) * h, (cx + bw / 2) * w, (cy + bh / 2) * h]
+                     for cx, cy, bw, bh in rows]).reshape(-1, 4)
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"real photos not found at {DATA}")
+def test_finds_most_apples_in_real_val_photos():
+    from fruitloc._io import read_image
+    from fruitloc.metrics import DetectionCounts
+
+    seg = make_segmenter("yolo")
+    counts = DetectionCounts()
+    names = [line for line in (DATA / "val.txt").read_text().split() if line]
+    used = 0
+    for name in names:
+        image_path = DATA / name
+        truth = _yolo_boxes(DATA / "labels" / (image_path.stem + ".txt"), (640, 640))
+        if len(truth) < 5:
+            continue
+        instances = seg(read_image(image_path)).of_label("apple")
+        counts.update(instances.boxes_xyxy, truth)
+        used += 1
+        if used == VAL_TILES:
+            break
+    # A bound well under the model's measured val recall (README model card), not tuned here.
+    assert counts.compute()["recall"] >= 0.4
+
+
+def test_finds_apples_in_a_rendered_scene(tmp_path):
+    from fruitloc.metrics import DetectionCounts
+    from fruitloc.synth import render_stereo, sample_stereo_scene
+
+    scene = sample_stereo_scene(3, image_wh=(640, 640), n_apples=5, occluders=False,
+                                lighting="overcast", distance_range_m=(0.6, 1.0))
+    render = render_stereo(scene, 3)
+    truth = np.array([a["box_left"] for a in render.truth["apples"] if a["box_left"]])
+    counts = DetectionCounts()
+    counts.update(make_segmenter("yolo")(render.left).of_label("apple").boxes_xyxy, truth)
+    assert counts.compute()["recall"] >= 0.6
