@@ -224,7 +224,7 @@ def _annotated(result) -> np.ndarray:
     m = result.matches
     return annotate_stereo(result.left_rect, result.right_rect, result.left, result.right,
                            result.fruits, left_only=m.left_only, right_only=m.right_only,
-                           unmatched=m.unmatched)
+                           unmatched=m.unmatched, unlocalized=result.failed)
 
 
 def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:

@@ -40,7 +40,8 @@ def _box(canvas, box, colour, dx: int, thick: int) -> None:
 
 def annotate_stereo(left_rect: np.ndarray, right_rect: np.ndarray, left: Instances,
                     right: Instances, fruits: Sequence[Fruit], *, left_only: Sequence[int] = (),
-                    right_only: Sequence[int] = (), unmatched: Sequence[int] = ()) -> np.ndarray:
+                    right_only: Sequence[int] = (), unmatched: Sequence[int] = (),
+                    unlocalized: Sequence[int] = ()) -> np.ndarray:
     """Draw a localization result on the rectified pair.
 
     Parameters
@@ -48,7 +49,8 @@ def annotate_stereo(left_rect: np.ndarray, right_rect: np.ndarray, left: Instanc
     left_rect, right_rect : ndarray (H, W, 3) uint8 BGR, the rectified images.
     left, right : Instances of each view; ``Fruit.left_index``/``right_index`` point into them.
     fruits : the localized apples (points and boxes in rectified pixels).
-    left_only, right_only, unmatched : indices of dropped apples (left, right, left indices).
+    left_only, right_only, unmatched, unlocalized : indices of dropped apples (left, right,
+        left and left indices; ``unlocalized`` pairs were refused by the centre fit).
 
     Returns
     -------
@@ -80,6 +82,7 @@ def annotate_stereo(left_rect: np.ndarray, right_rect: np.ndarray, left: Instanc
                colour, scale)
     for reason, inst, indices, dx in (("no match", left, left_only, 0),
                                       ("not detected R", left, unmatched, 0),
+                                      ("not one apple", left, unlocalized, 0),
                                       ("right only", right, right_only, w)):
         for i in indices:
             _box(canvas, inst.boxes_xyxy[i], _DROPPED_BGR, dx, thick)
