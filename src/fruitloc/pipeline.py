@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -30,6 +31,7 @@ from fruitloc.types import Fruit, Instances
 # The silhouette sphere fit: measured best on the stereo benchmark (README), the papers'
 # two- and four-point methods stay selectable.
 DEFAULT_POINTS = "sphere"
+_VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,8 @@ class StereoConfig:
         whole box, as paper 000; leaves and background inside the box then raise the cost).
     two_way : match the right apples left over back into the left image (False: the paper's
         single left-to-right pass).
+    parallel_views : segment the right view on a second thread while the left one runs
+        (the segmenter must be safe to call from two threads; every registered one is).
     """
 
     segmenter: str = DEFAULT_SEGMENTER
@@ -52,6 +56,7 @@ class StereoConfig:
     min_iou: float = DEFAULT_MIN_IOU
     masked_template: bool = True
     two_way: bool = True
+    parallel_views: bool = True
 
     def __post_init__(self) -> None:
         _point_method(self.points)  # unknown names fail here, listing the valid ones
@@ -131,7 +136,12 @@ class StereoLocator:
         with clock.stage("rectify"):
             left_rect, right_rect = self.rig.rectify(left_bgr, right_bgr)
         with clock.stage("segment"):
-            left, right = self._apples(left_rect), self._apples(right_rect)
+            if self.config.parallel_views:
+                # OpenCV and onnxruntime release the GIL: the two views run on two cores.
+                right_job = _VIEW_POOL.submit(self._apples, right_rect)
+                left, right = self._apples(left_rect), right_job.result()
+            else:
+                left, right = self._apples(left_rect), self._apples(right_rect)
         with clock.stage("match"):
             matches = match_apples(left_rect, right_rect, left.boxes_xyxy, right.boxes_xyxy,
                                    max_cost=self.config.max_match_cost, min_iou=self.config.min_iou,
