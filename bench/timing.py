@@ -1,0 +1,115 @@
+"""Per-stage time of `fruitloc locate` on 1280x960 pairs (median over pairs and repeats).
+
+Usage (from the repository root, on a quiet machine):
+
+    .venv/bin/python bench/timing.py [--pairs 12] [--repeats 5]
+
+Times each StereoLocator stage on the first ``--pairs`` scenes of the stereo benchmark set
+(bench/out/stereo_set, rendered by bench/stereo.py) for the default configuration and the
+papers' four-point method, and the matching + localization stages alone on one scene with 20
+apples (the issue's "20 apples" budget). Writes bench/results/timing.md and prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fruitloc.pipeline import StereoConfig, StereoLocator
+from fruitloc.stereo import localize_pair, match_apples
+from fruitloc.synth import load_scene, render_stereo, sample_stereo_scene
+
+ROOT = Path(__file__).resolve().parent
+SET = ROOT / "out" / "stereo_set"
+OUT = ROOT / "results" / "timing.md"
+STAGES = ("rectify", "segment", "match", "localize", "total")
+
+
+def stage_medians(scene_dirs, config: StereoConfig, repeats: int) -> dict[str, float]:
+    samples: dict[str, list[float]] = {k: [] for k in STAGES}
+    for d in scene_dirs:
+        scene = load_scene(d)
+        locator = StereoLocator(scene.rig, config)
+        locator.locate(scene.left, scene.right)  # warm-up: remap tables, first-call costs
+        for _ in range(repeats):
+            timing = locator.locate(scene.left, scene.right).timing_ms
+            for k in STAGES:
+                samples[k].append(timing.get(k, 0.0))
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
+def twenty_apples(repeats: int) -> dict[str, float]:
+    """match + localize of 20 unoccluded apples with their true masks (segmentation excluded)."""
+    scene = sample_stereo_scene(20, image_wh=(1280, 960), n_apples=20, occluders=False,
+                                rectified=True, lighting="overcast", distance_range_m=(0.9, 1.5))
+    render = render_stereo(scene, 20)
+    rect = scene.rig.rectification
+    from fruitloc.types import Instances
+    views = [Instances.from_masks(np.array([labels == i + 1 for i in range(len(scene.apples))]))
+             for labels in (render.left_visible, render.right_visible)]
+    out = {}
+    for method in ("four", "sphere"):
+        match_ms, localize_ms = [], []
+        for _ in range(repeats + 1):
+            t0 = time.perf_counter()
+            m = match_apples(render.left, render.right, views[0].boxes_xyxy, views[1].boxes_xyxy,
+                             left_masks=views[0].masks, right_masks=views[1].masks, two_way=True)
+            t1 = time.perf_counter()
+            for p in m.pairs:
+                localize_pair(views[0].masks[p.left], views[1].masks[p.right], rect, method=method,
+                              left_box_xyxy=views[0].boxes_xyxy[p.left],
+                              right_box_xyxy=views[1].boxes_xyxy[p.right])
+            t2 = time.perf_counter()
+            match_ms.append((t1 - t0) * 1e3)
+            localize_ms.append((t2 - t1) * 1e3)
+        out[method] = (len(m.pairs), statistics.median(match_ms[1:]),
+                       statistics.median(localize_ms[1:]))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=12)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args(argv)
+    dirs = sorted(SET.glob("scene_*"))[: args.pairs]
+    if len(dirs) < args.pairs:
+        print(f"expected {args.pairs} scenes in {SET} (run bench/stereo.py first), got {len(dirs)}",
+              file=sys.stderr)
+        return 2
+    lines = ["# Per-stage time per pair", "",
+             f"Command: `.venv/bin/python bench/timing.py --pairs {args.pairs} --repeats "
+             f"{args.repeats}`  ",
+             f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
+             f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
+             f"Python {platform.python_version()}.", "",
+             "| configuration | " + " | ".join(STAGES) + " |",
+             "|---|" + "---:|" * len(STAGES)]
+    for name, config in (("color + sphere (default)", StereoConfig()),
+                         ("color + four (paper 000)", StereoConfig(points="four")),
+                         ("color + four, paper's matching (whole box, one way)",
+                          StereoConfig(points="four", masked_template=False, two_way=False)),
+                         ("color + sphere, views one after the other",
+                          StereoConfig(parallel_views=False))):
+        med = stage_medians(dirs, config, args.repeats)
+        lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")
+    lines += ["", "Matching and localization alone, 20 unoccluded apples with true masks "
+              f"(median of {args.repeats} runs):", "",
+              "| centre method | pairs | match ms | localize ms | together ms |", "|---|---:|---:|---:|---:|"]
+    for method, (n, match_ms, loc_ms) in twenty_apples(args.repeats).items():
+        lines.append(f"| {method} | {n} | {match_ms:.1f} | {loc_ms:.1f} | {match_ms + loc_ms:.1f} |")
+    text = "\n".join(lines) + "\n"
+    OUT.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
