@@ -92,7 +92,7 @@ class StereoRig:
                 value = value.reshape(-1)
             elif name == "T":
                 value = value.reshape(3)
-            if value.shape != ((3, 3) if name in ("K1", "K2", "R") else value.shape):
+            if name in ("K1", "K2", "R") and value.shape != (3, 3):
                 raise CalibrationError(f"expected {name} of shape (3, 3), got {value.shape}")
             if not np.isfinite(value).all():
                 raise CalibrationError(f"expected finite numbers in {name}, got {value.tolist()}")
@@ -143,7 +143,8 @@ class StereoRig:
             K, b = self.K1, float(-self.T[0])
             Q = np.array([[1, 0, 0, -K[0, 2]], [0, 1, 0, -K[1, 2]], [0, 0, 0, K[0, 0]],
                           [0, 0, 1 / b, 0]])
-            return Rectification(K[0, 0], K[1, 1], K[0, 2], K[1, 2], b, np.eye(3), Q, (w, h))
+            return Rectification(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b,
+                                 np.eye(3), Q, (w, h))
         R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
             self.K1, self.D1, self.K2, self.D2, (w, h), self.R, self.T.reshape(3, 1),
             flags=cv2.CALIB_ZERO_DISPARITY, alpha=self.alpha)
