@@ -113,16 +113,20 @@ def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
 #: The model shipped inside the package (see README's model card); absent in a source tree
 #: where it has not been trained yet.
 DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_yolo11n_seg.onnx"
+DEFAULT_YOLO_INPUT_SCALE = 0.5
 
 
 def _yolo(**params: Any) -> Segmenter:
     """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given."""
     from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
 
-    params.setdefault("model_path", DEFAULT_YOLO_MODEL)
-    if not Path(params["model_path"]).is_file() and Path(params["model_path"]) == DEFAULT_YOLO_MODEL:
-        raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
-                         "give your own as --segmenter yolo:PATH.onnx")
+    if "model_path" not in params:
+        if not DEFAULT_YOLO_MODEL.is_file():
+            raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
+                             "give your own as --segmenter yolo:PATH.onnx")
+        # It was trained on 640 px tiles at 320 px input: run every image at half its size.
+        params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
+                  **params}
     return make_yolo_segmenter(**params)
 
 

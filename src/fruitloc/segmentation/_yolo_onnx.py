@@ -529,6 +529,10 @@ class YoloOnnxSegmenter:
     providers : onnxruntime execution providers, in order of preference
     threads : onnxruntime intra-op threads (None: onnxruntime's default, all cores)
     mask_interpolation : MaskInterpolation or its value (``"logit"``, ``"probability"``)
+    input_scale : for a model with a dynamic input: run each image letterboxed to this fraction
+        of its long side (rounded up to 32 px) instead of a fixed ``imgsz``, so a model trained
+        at some scale sees apples at that scale whatever the image size (the shipped model:
+        0.5, see README's model card)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut
@@ -547,8 +551,12 @@ class YoloOnnxSegmenter:
                  class_names: tuple[str, ...] | list[str] | None = None,
                  providers: tuple[str, ...] | list[str] = ("CPUExecutionProvider",),
                  threads: int | None = None,
-                 mask_interpolation: MaskInterpolation | str = MaskInterpolation.LOGIT) -> None:
+                 mask_interpolation: MaskInterpolation | str = MaskInterpolation.LOGIT,
+                 input_scale: float | None = None) -> None:
         valid = [m.value for m in MaskInterpolation]
+        expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
+               input_scale)
+        self.input_scale = input_scale
         expect(isinstance(mask_interpolation, MaskInterpolation) or mask_interpolation in valid,
                f"mask_interpolation among {valid}", repr(mask_interpolation))
         self.mask_interpolation = MaskInterpolation(mask_interpolation)
@@ -585,6 +593,9 @@ class YoloOnnxSegmenter:
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self._session = session
         self._input_name = session.get_inputs()[0].name
+        dynamic = not all(isinstance(d, int) for d in session.get_inputs()[0].shape[2:4])
+        expect(input_scale is None or dynamic, "a model with a dynamic input size for "
+               "input_scale (export with dynamic=True)", str(path), ModelError)
         self._proto_index = [len(o.shape) for o in session.get_outputs()].index(4)
 
     def __repr__(self) -> str:
@@ -594,7 +605,14 @@ class YoloOnnxSegmenter:
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
         image_bgr = check_image_bgr(image_bgr)
-        padded, lb = letterbox(image_bgr, self.spec.input_hw, self.spec.pad_value)
+        input_hw = self.spec.input_hw
+        if self.input_scale is not None:
+            # The same scale for every image size: the apples' size in pixels at the input
+            # stays what the model was trained on (a multiple of the 32 px stride).
+            side = max(32, int(np.ceil(self.input_scale * max(image_bgr.shape[:2])
+                                                    / 32)) * 32)
+            input_hw = (side, side)
+        padded, lb = letterbox(image_bgr, input_hw, self.spec.pad_value)
         blob = input_blob(padded, self.spec.pixel_scale)
         try:
             outputs = self._session.run(None, {self._input_name: blob})
