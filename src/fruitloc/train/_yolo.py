@@ -344,8 +344,10 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
     onnx_path = out / "model.onnx"
     if not onnx_path.is_file():
         try:
+            # A dynamic input size, so the model can run at its training scale on images of any
+            # size (YoloOnnxSegmenter's input_scale); imgsz stays the default in the metadata.
             exported = YOLO(str(weights)).export(format="onnx", imgsz=imgsz, simplify=False,
-                                                 opset=config.opset, dynamic=False,
+                                                 opset=config.opset, dynamic=True,
                                                  device=device)
         except Exception as exc:  # noqa: BLE001 - any export failure is a model error here
             raise ModelError(f"expected an ONNX export of {weights}, got {type(exc).__name__}: "
