@@ -8,7 +8,7 @@ metres in the physical left camera's optical frame (x right, y down, z forward).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -165,6 +165,4 @@ class Fruit:
     method: str = ""
     left_index: int = -1  # index into the left view's Instances (-1: unknown)
     right_index: int = -1
-    pose: np.ndarray | None = None
-    occlusion: str | None = None
-    extra: dict = field(default_factory=dict)
+    pose: np.ndarray | None = None  # unit vector centre -> calyx (RGB-D pose, not yet)
