@@ -200,6 +200,16 @@ class DetectionEval:
 
         t50 = int(np.argmin(np.abs(ev.params.iouThrs - 0.5)))
         t75 = int(np.argmin(np.abs(ev.params.iouThrs - 0.75)))
+
+        def class_ap(k: int, thresholds: slice) -> float | None:
+            p = prec[thresholds, :, k, 0, -1]
+            return _round(p[p > -1].mean()) if (p > -1).any() else None
+
+        # Per class (COCOeval's own per-category precision): AP over IoU 0.5:0.95 and AP50.
+        stats["per_class"] = {
+            self.class_names[cat - 1]: {"ap": class_ap(k, slice(None)),
+                                        "ap50": class_ap(k, slice(t50, t50 + 1))}
+            for k, cat in enumerate(ev.params.catIds)}
         return stats, {"recall": np.round(ev.params.recThrs, 2).tolist(),
                        "iou50": curve(t50), "iou75": curve(t75)}
 
@@ -296,6 +306,10 @@ def markdown_detection(report: dict[str, Any]) -> str:
     for key, name in (("ap", "AP (0.50:0.95)"), ("ap50", "AP50"), ("ap75", "AP75"),
                       ("ar100", "AR100")):
         lines.append(f"| {name} | {f(box.get(key))} | {f(mask.get(key)) if mask else 'n/a'} |")
+    for cls, b in (box.get("per_class") or {}).items():
+        m = (mask.get("per_class") or {}).get(cls, {})
+        lines.append(f"| {cls}: AP / AP50 | {f(b['ap'])} / {f(b['ap50'])} | "
+                     + (f"{f(m.get('ap'))} / {f(m.get('ap50'))}" if mask else "n/a") + " |")
     ms = report["ms_per_image"]
     lines += ["", f"At IoU {report['iou_threshold']}: precision {f(report['precision'])}, "
               f"recall {f(report['recall'])}, F1 {f(report['f1'])} (TP {report['tp']}, "
