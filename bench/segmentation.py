@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 
 from fruitloc.metrics import DetectionCounts
+from fruitloc.errors import FruitlocError
 from fruitloc.segmentation import (
     DEFAULT_SEGMENTER,
     SEGMENTERS,
@@ -210,8 +211,14 @@ def main(argv: list[str] | None = None) -> int:
     val = load_yolo_split(root, "val.txt")
     n_boxes = sum(len(it.boxes_xyxy) for it in val)
     rows = []
+    built = {}
     for name in SEGMENTERS:
-        metrics, ms = evaluate(make_segmenter(name), val)
+        try:
+            built[name] = make_segmenter(name)
+        except FruitlocError as exc:  # a backend without a default model (maskrcnn)
+            print(f"{name}: skipped ({exc})", file=sys.stderr)
+    for name, segmenter in built.items():
+        metrics, ms = evaluate(segmenter, val)
         rows.append((name, metrics, ms))
         print(f"{name}: {metrics} {ms:.1f} ms", file=sys.stderr, flush=True)
     parts = [f"### applebbch81 val ({len(val)} tiles of 640x640, {n_boxes} labelled apples; "
@@ -222,13 +229,12 @@ def main(argv: list[str] | None = None) -> int:
         if synth is None:
             parts += ["Synthetic scenes: skipped (`fruitloc.synth` not available).", ""]
         else:
-            synth_rows = [(name, *evaluate(make_segmenter(name), synth)) for name in SEGMENTERS]
+            synth_rows = [(name, *evaluate(segmenter, synth)) for name, segmenter in built.items()]
             n_synth = sum(len(it.boxes_xyxy) for it in synth)
             parts += [f"### Synthetic scenes ({len(synth)} left images, seed {SYNTH_SEED}, "
                       f"{n_synth} apples)", "", table(synth_rows), ""]
     parts += [f"Made by `{command}` (from the repository root) on {time.strftime('%Y-%m-%d')}, "
-              f"{os.cpu_count()} CPU cores shared with other jobs, so the timings are indicative "
-              "only. Data: AppleBBCH81, LatHort / CC BY 4.0.", "", README_TEXT]
+              f"{os.cpu_count()} CPU cores. Data: AppleBBCH81, LatHort / CC BY 4.0.", "", README_TEXT]
     text = "\n".join(parts) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
