@@ -41,7 +41,8 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     return image
 
 
-def _atomic(path: Path, write) -> None:
+def write_atomic(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` on a temporary sibling of ``path``, then rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
@@ -59,7 +60,12 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(obj, f, indent=2)
             f.write("\n")
-    _atomic(Path(path), write)
+    write_atomic(Path(path), write)
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Write UTF-8 text, atomically."""
+    write_atomic(Path(path), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
 def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
@@ -71,7 +77,7 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
         if not ok:
             raise InputError(f"expected an image format OpenCV can write, got {path.suffix!r}")
         Path(tmp).write_bytes(buf.tobytes())
-    _atomic(path, write)
+    write_atomic(path, write)
 
 
 @contextmanager

@@ -17,7 +17,7 @@ import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from fruitloc._io import _atomic
+from fruitloc._io import write_atomic
 from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, box_from_xyxy,
                                       check_unique_names,
                                       file_error, files_in, read_each, relative)
@@ -123,6 +123,6 @@ def write_voc(dataset: Dataset, out_dir: str | os.PathLike) -> list[Path]:
     for image in dataset.images:
         p = out_dir / f"{image.name}.xml"
         tree = ET.ElementTree(voc_document(image, out_dir))
-        _atomic(p, lambda tmp, tree=tree: tree.write(tmp, encoding="utf-8", xml_declaration=False))
+        write_atomic(p, lambda tmp, tree=tree: tree.write(tmp, encoding="utf-8", xml_declaration=False))
         paths.append(p)
     return paths

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitloc._io import _atomic
+from fruitloc._io import write_atomic
 from fruitloc.datasets._types import (IMAGE_SUFFIXES, Annotation, Dataset, LabelledImage,
                                       check_unique_names,
                                       SkippedFile, box_from_points, check_class_names,
@@ -226,17 +226,17 @@ def write_yolo(dataset: Dataset, out_dir: str | os.PathLike) -> Path:
         dst = out_dir / "images" / image.image_path.name
         _place_image(image.image_path, dst)
         text = "\n".join(yolo_lines(image, names))
-        _atomic(out_dir / "labels" / f"{image.name}.txt",
+        write_atomic(out_dir / "labels" / f"{image.name}.txt",
                 lambda tmp, text=text: Path(tmp).write_text(text + ("\n" if text else ""),
                                                             encoding="utf-8"))
         listed.append(f"images/{dst.name}")
-    _atomic(out_dir / "classes.txt", lambda tmp: Path(tmp).write_text(
+    write_atomic(out_dir / "classes.txt", lambda tmp: Path(tmp).write_text(
         "".join(f"{n}\n" for n in names), encoding="utf-8"))
     data = {"path": ".", "train": "images.txt", "val": "images.txt",
             "names": dict(enumerate(names))}
-    _atomic(out_dir / "data.yaml", lambda tmp: Path(tmp).write_text(
+    write_atomic(out_dir / "data.yaml", lambda tmp: Path(tmp).write_text(
         yaml.safe_dump(data, sort_keys=False), encoding="utf-8"))
     list_path = out_dir / "images.txt"
-    _atomic(list_path, lambda tmp: Path(tmp).write_text("".join(f"{p}\n" for p in listed),
+    write_atomic(list_path, lambda tmp: Path(tmp).write_text("".join(f"{p}\n" for p in listed),
                                                         encoding="utf-8"))
     return list_path

@@ -329,7 +329,7 @@ def plot_detection(report: dict[str, Any], path: str | os.PathLike) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from fruitloc._io import _atomic
+    from fruitloc._io import write_atomic
 
     pr = report["pr_curve"]
     fig, ax = plt.subplots(figsize=(5, 4), dpi=100)
@@ -352,19 +352,13 @@ def plot_detection(report: dict[str, Any], path: str | os.PathLike) -> None:
     if ax.lines:
         ax.legend(loc="lower left")
     fig.tight_layout()
-    _atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
+    write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)
 
 
 def write_detection_report(report: dict[str, Any], out_path_stem: str | os.PathLike
                            ) -> dict[str, Path]:
     """Write ``STEM.json``, ``STEM.md`` and ``STEM.png`` atomically; returns the paths."""
-    from fruitloc._io import _atomic, write_json
-    from fruitloc.metrics._stereo_eval import report_paths
+    from fruitloc.metrics._stereo_eval import write_report
 
-    paths = report_paths(out_path_stem)
-    write_json(paths["json"], report)
-    text = markdown_detection(report)
-    _atomic(paths["md"], lambda tmp: Path(tmp).write_text(text + "\n", encoding="utf-8"))
-    plot_detection(report, paths["png"])
-    return paths
+    return write_report(report, out_path_stem, markdown_detection, plot_detection)

@@ -432,7 +432,7 @@ def plot_report(report: Mapping[str, Any], path: str | Any) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from fruitloc._io import _atomic
+    from fruitloc._io import write_atomic
 
     colours = dict(zip(OCCLUSION_CLASSES, ("tab:green", "tab:blue", "tab:orange", "tab:red")))
     rows = [r for r in report["apples"] if r["matched"]]
@@ -474,4 +474,4 @@ def plot_report(report: Mapping[str, Any], path: str | Any) -> None:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
-    _atomic(Path(path), lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
+    write_atomic(Path(path), lambda tmp: Path(tmp).write_bytes(buf.getvalue()))

@@ -129,14 +129,21 @@ def report_paths(out_path_stem: str | os.PathLike) -> dict[str, Path]:
     return {s[1:]: stem.parent / (stem.name + s) for s in REPORT_SUFFIXES}
 
 
-def write_eval_report(report: dict[str, Any], out_path_stem: str | os.PathLike) -> dict[str, Path]:
-    """Write ``STEM.json`` (the report), ``STEM.md`` (:func:`markdown`) and ``STEM.png``
-    (:func:`plot_report`), each atomically. Returns the three paths."""
-    from fruitloc._io import _atomic, write_json
+def write_report(report: dict[str, Any], out_path_stem: str | os.PathLike,
+                 markdown_fn: Callable[[dict], str], plot_fn: Callable[[dict, Path], None]
+                 ) -> dict[str, Path]:
+    """Write ``STEM.json`` (the report), ``STEM.md`` (``markdown_fn``) and ``STEM.png``
+    (``plot_fn``), each atomically. Returns the three paths."""
+    from fruitloc._io import write_json, write_text
 
     paths = report_paths(out_path_stem)
     write_json(paths["json"], report)
-    text = markdown(report)
-    _atomic(paths["md"], lambda tmp: Path(tmp).write_text(text + "\n", encoding="utf-8"))
-    plot_report(report, paths["png"])
+    write_text(paths["md"], markdown_fn(report) + "\n")
+    plot_fn(report, paths["png"])
     return paths
+
+
+def write_eval_report(report: dict[str, Any], out_path_stem: str | os.PathLike) -> dict[str, Path]:
+    """The stereo report as ``STEM.json``, ``STEM.md`` (:func:`markdown`) and ``STEM.png``
+    (:func:`plot_report`)."""
+    return write_report(report, out_path_stem, markdown, plot_report)
