@@ -46,3 +46,35 @@ def test_bad_arguments(tmp_path):
         calibrate_stereo(["a.png"], ["b.png"], square_m=0)
     with pytest.raises(InputError, match="readable image"):
         calibrate_stereo([tmp_path / "a.png"], [tmp_path / "b.png"])
+
+
+@needs_data
+def test_real_pair_rectifies_and_triangulates_the_board_to_scale():
+    """Known answer on real images: after rectification the board's corners share rows, and
+    triangulated neighbours are one 25 mm square apart in the left camera's frame."""
+    import cv2
+    import numpy as np
+
+    from fruitloc.stereo import rect_to_left, triangulate
+
+    lefts, rights = sorted(DATA.glob("left*.jpg")), sorted(DATA.glob("right*.jpg"))
+    rig, _ = calibrate_stereo(lefts, rights, board_inner=(9, 6), square_m=0.025)
+    rect = rig.rectification
+    left = cv2.imread(str(lefts[0]))
+    right = cv2.imread(str(rights[0]))
+    left_r, right_r = rig.rectify(left, right)
+    found = []
+    for image in (left_r, right_r):
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        ok, corners = cv2.findChessboardCorners(grey, (9, 6))
+        assert ok
+        corners = cv2.cornerSubPix(grey, corners, (11, 11), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01))
+        found.append(corners.reshape(-1, 2))
+    row_error_px = np.abs(found[0][:, 1] - found[1][:, 1])
+    assert np.median(row_error_px) < 0.5
+    points_in_left = rect_to_left(triangulate(found[0], found[1], rect).points_in_rect,
+                                  rect.left_from_rect)
+    grid = points_in_left.reshape(6, 9, 3)
+    neighbours_m = np.linalg.norm(np.diff(grid, axis=1), axis=2)
+    assert np.median(neighbours_m) == pytest.approx(0.025, rel=0.02)
