@@ -49,10 +49,13 @@ def clean_mask(mask: np.ndarray, *, open_radius_px: int = DEFAULT_OPEN_RADIUS_PX
         out = cv2.morphologyEx(out, cv2.MORPH_OPEN, _disc(open_radius_px))
     if close_radius_px > 0:
         out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, _disc(close_radius_px))
-    out = out.astype(bool)
     if fill_holes:
-        out = ndimage.binary_fill_holes(out)
-    return out
+        # Background is what a 4-connected flood from the border reaches (as in
+        # scipy.ndimage.binary_fill_holes, ~10x faster); everything else is fruit.
+        padded = np.pad(out, 1)
+        cv2.floodFill(padded, None, (0, 0), 2, flags=4)
+        out = padded[1:-1, 1:-1] != 2
+    return out.astype(bool)
 
 
 def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
@@ -125,6 +128,25 @@ def _ascent_roots(dist: np.ndarray) -> np.ndarray:
         pointer = jumped
 
 
+def _drain_to_seeds(dist: np.ndarray, owner: np.ndarray, blobs: np.ndarray,
+                    blob_stats: np.ndarray) -> np.ndarray:
+    """``owner`` at the maximum each pixel of ``dist > 0`` drains to, blob by blob.
+
+    Steepest ascent never leaves a blob (its 8-neighbours are the blob or background at 0),
+    so each blob's bounding box is worked on alone: the cost follows the apples' area, not the
+    image's.
+    """
+    markers = np.zeros(dist.shape, np.int32)
+    for k, (x, y, w, h, _) in enumerate(blob_stats[1:], start=1):
+        window = (slice(y, y + h), slice(x, x + w))
+        sub = dist[window]
+        inside = (sub > 0) & (blobs[window] == k)  # other blobs' pixels in the box: not ours
+        if inside.any():
+            drained = owner[window].ravel()[_ascent_roots(sub)]
+            markers[window][inside] = drained[inside]
+    return markers
+
+
 def _circularity(mask: np.ndarray) -> float:
     """``4 pi area / perimeter^2`` clipped to [0, 1]: about 1 for a disc, low for slivers."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
@@ -192,7 +214,7 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
     owner, n_seeds = _seeds(dist, blobs, saddle_fraction)
     # Each pixel belongs to the seed whose maximum it drains to (a watershed by steepest
     # ascent of the distance transform), so touching fruit part at the neck between them.
-    markers = np.where(clean, owner.ravel()[_ascent_roots(dist)], 0)
+    markers = _drain_to_seeds(dist, owner, blobs, stats)
 
     # Any mask pixel left unlabelled goes to the nearest instance pixel, so the union of the
     # instances is the cleaned mask, edges included.
