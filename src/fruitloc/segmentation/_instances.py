@@ -268,7 +268,8 @@ def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
     if not len(coarse):
         return Instances.empty((h, w), APPLE_LABEL_NAMES)
     grow = _disc(edge_px)
-    masks, scores = [], []
+    masks = np.zeros((len(coarse), h, w), bool)
+    boxes = np.zeros((len(coarse), 4))
     for k, small_mask in enumerate(coarse.masks):
         # Work inside the instance's box (grown by the edge band), not the whole image.
         x1, y1, x2, y2 = coarse.boxes_xyxy[k] / scale
@@ -279,9 +280,11 @@ def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
         big = small_mask[np.ix_(rows, cols)].view(np.uint8)
         inner = cv2.erode(big, grow).view(bool)
         band = cv2.dilate(big, grow).view(bool)
-        full = np.zeros((h, w), bool)
-        full[r0:r1, c0:c1] = inner | (band & mask[r0:r1, c0:c1])
-        masks.append(full)
-        scores.append(coarse.scores[k])
-    return Instances.from_masks(np.array(masks), np.array(scores),
-                                np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
+        piece = inner | (band & mask[r0:r1, c0:c1])
+        masks[k, r0:r1, c0:c1] = piece
+        ys, xs = np.flatnonzero(piece.any(axis=1)), np.flatnonzero(piece.any(axis=0))
+        if len(ys):
+            boxes[k] = (c0 + xs[0], r0 + ys[0], c0 + xs[-1] + 1, r0 + ys[-1] + 1)
+    keep = boxes[:, 2] > boxes[:, 0]
+    return Instances(boxes[keep], masks[keep], coarse.scores[keep],
+                     np.zeros(int(keep.sum()), np.int64), APPLE_LABEL_NAMES)
