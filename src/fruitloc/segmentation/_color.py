@@ -192,6 +192,7 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     """
     check_image_bgr(image_bgr)
     hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
-    hue, sat, val = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    return (((hue <= hue_low_max) | (hue >= hue_high_min))
-            & (sat >= saturation_min) & (val >= value_min))
+    # Two boxes in HSV (cv2.inRange, inclusive bounds): the low and the high red hues.
+    low = cv2.inRange(hsv, (0, saturation_min, value_min), (hue_low_max, 255, 255))
+    high = cv2.inRange(hsv, (hue_high_min, saturation_min, value_min), (255, 255, 255))
+    return cv2.bitwise_or(low, high) > 0
