@@ -290,7 +290,8 @@ def _flip_boxes(boxes_xyxy: np.ndarray, width: int) -> np.ndarray:
 
 def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
-                   band_slack_px: int, max_cost: float, min_iou: float, downscale: int
+                   band_slack_px: int, max_cost: float, min_iou: float,
+                   coarse: tuple[np.ndarray, np.ndarray, int] | None
                    ) -> list[tuple[int, int, tuple, float, float]]:
     """Match leftover *right* apples back into the left image, for leftover left apples.
 
@@ -298,16 +299,14 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     (its template holds pixels the right view cannot show); its right mask, matched into the
     left image, shows only pixels both views see. Mirroring both images turns the right-to-left
     search into the forward one (in the mirror the right view's points lie right of the left
-    view's). Returns ``(left, right, matched_right_box, cost, iou)`` pairs, one to one.
+    view's). ``coarse`` is the forward pass's shrunk ``(left, right, factor)``, mirrored here
+    rather than shrunk again. Returns ``(left, right, matched_right_box, cost, iou)`` pairs,
+    one to one.
     """
-    h, w = left.shape[:2]
-    mirror_left = np.ascontiguousarray(left[:, ::-1])
-    mirror_right = np.ascontiguousarray(right[:, ::-1])
-    coarse = None
-    if downscale > 1:
-        small_wh = (w // downscale, h // downscale)
-        coarse = (cv2.resize(mirror_right, small_wh, interpolation=cv2.INTER_AREA),
-                  cv2.resize(mirror_left, small_wh, interpolation=cv2.INTER_AREA), downscale)
+    w = left.shape[1]
+    mirror_left, mirror_right = cv2.flip(left, 1), cv2.flip(right, 1)
+    if coarse is not None:
+        coarse = (cv2.flip(coarse[1], 1), cv2.flip(coarse[0], 1), coarse[2])
     boxes_in_left, costs = [], []
     lefts = lboxes[left_idx]
     for j in right_idx:
@@ -394,6 +393,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     expect(0 <= min_iou <= 1, "min_iou in [0, 1]", min_iou)
     expect(isinstance(downscale, int) and downscale >= 1, "an integer downscale >= 1", downscale)
     n = len(lboxes)
+    coarse = None
     matched = np.full((n, 4), np.nan)
     costs = np.full(n, np.nan)
     # Template matching runs even with no right detection, so that apples matched in the image
@@ -402,7 +402,6 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         if grayscale and left.ndim == 3:
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
-        coarse = None
         if downscale > 1:
             small_wh = (w // downscale, h // downscale)
             coarse = (cv2.resize(left, small_wh, interpolation=cv2.INTER_AREA),
@@ -420,7 +419,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     if two_way and leftover and right_only:
         for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
                                                    list(right_only), right_masks, band_slack_px,
-                                                   max_cost, min_iou, downscale):
+                                                   max_cost, min_iou, coarse):
             pairs.append(StereoPair(i, j, box, cost, iou))
             matched[i], costs[i] = box, cost
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
