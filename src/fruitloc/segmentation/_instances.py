@@ -76,7 +76,7 @@ def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
         Number of seeds.
     """
     owner = np.zeros(dist.shape, np.int32)
-    is_peak = (dist == ndimage.maximum_filter(dist, size=3)) & (dist > 0)
+    is_peak = (dist == cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (dist > 0)  # 3 x 3 maxima
     plateaus, n_plateaus = ndimage.label(is_peak, structure=np.ones((3, 3)))
     if n_plateaus == 0:
         return owner, 0
