@@ -60,18 +60,23 @@ def _segmenter_name(text: str) -> str:
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from fruitloc.pipeline import DEFAULT_POINTS
-    from fruitloc.segmentation import DEFAULT_SEGMENTER
+    from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS
+
+    SEGMENTER_HELP = (f"segmentation backend: {', '.join(SEGMENTERS)}; yolo:MODEL.onnx or "
+                      f"maskrcnn:WEIGHTS.pth for your own model (default {DEFAULT_SEGMENTER})")
     from fruitloc.stereo import POINT_METHODS
 
     DATA_FORMATS = ("labelme", "via", "voc", "coco", "yolo")  # = fruitloc.datasets.FORMATS
 
-    parser = argparse.ArgumentParser(prog="fruitloc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="fruitloc", description="3D apple positions for picking robots, from calibrated "
+        "stereo pairs; with synthetic ground truth, evaluation, datasets and training.")
     parser.add_argument("--version", action="version", version=f"fruitloc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def stereo_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
-                       help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+                       help=SEGMENTER_HELP)
         p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(POINT_METHODS),
                        help=f"feature-point method (default {DEFAULT_POINTS})")
 
@@ -133,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--data", type=Path, required=True, help="dataset folder or file")
     ed.add_argument("--format", required=True, choices=DATA_FORMATS, help="annotation format")
     ed.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
-                    help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+                    help=SEGMENTER_HELP)
     ed.add_argument("--report", type=Path, default=Path("eval_detect"), metavar="OUT",
                     help="report path stem: writes OUT.json, OUT.md, OUT.png (default eval_detect)")
     ed.add_argument("--split", type=Path, help="image-list file (e.g. val.txt), relative to --data "
@@ -158,7 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     seg.add_argument("--image", type=Path, required=True, help="image file or folder of images")
     seg.add_argument("--out", type=Path, required=True, help="output folder")
     seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
-                     help=f"segmentation backend (default {DEFAULT_SEGMENTER})")
+                     help=SEGMENTER_HELP)
 
     from fruitloc.train._yolo import TrainBackend
     tr = sub.add_parser("train", help="train a segmentation model (needs the train extra)",
