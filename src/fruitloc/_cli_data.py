@@ -179,10 +179,16 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     report["config"].update({"data": str(job.data), "format": job.format,
                              "split": str(split) if split else None,
                              "wall_s": round(time.perf_counter() - t0, 2)})
+    return finish_report(report, "image", "n_images", write_detection_report(report, job.report),
+                         markdown_detection(report))
+
+
+def finish_report(report: dict, item: str, n_key: str, paths: dict, text: str) -> int:
+    """Report the skipped items on stderr, print the summary and the files written; the exit
+    code is 1 only when every item failed (a batch with some failures still succeeds)."""
     for failure in report["failures"]:
-        print(f"fruitloc: skipped {failure['image']}: {failure['error']}", file=sys.stderr)
-    paths = write_detection_report(report, job.report)
-    print(markdown_detection(report))
+        print(f"fruitloc: skipped {failure[item]}: {failure['error']}", file=sys.stderr)
+    print(text)
     print(f"wrote {', '.join(str(p) for p in paths.values())}")
-    return 0 if report["n_images"] or not report["n_failed"] else 1
+    return 0 if report[n_key] or not report["n_failed"] else 1
 

@@ -393,12 +393,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.eval_kind == "stereo":
         scene_dirs = find_scene_dirs(args.data)
         report = evaluate_stereo(scene_dirs, _stereo_config(args))
-        for failure in report["failures"]:
-            print(f"fruitloc: skipped {failure['scene']}: {failure['error']}", file=sys.stderr)
-        paths = write_eval_report(report, args.report)
-        print(markdown(report))
-        print(f"wrote {', '.join(str(p) for p in paths.values())}")
-        return 0 if report["n_scenes"] or not report["n_failed"] else 1
+        from fruitloc._cli_data import finish_report
+        return finish_report(report, "scene", "n_scenes", write_eval_report(report, args.report),
+                             markdown(report))
     if args.eval_kind == "detect":
         from fruitloc._cli_data import DetectEvalJob, run_eval_detect
         return run_eval_detect(DetectEvalJob(args.data, args.format, args.segmenter, args.report,
