@@ -31,8 +31,9 @@ from fruitloc.metrics._detection import box_iou
 #: 10 % gain change on a mean level of 100 cost ``(2 * 5**2 + 10**2) / 100**2 = 0.015``. The box
 #: corners (about 21 % of a disc's box) show background at another disparity, which adds up to
 #: ``0.21 * 2 sigma^2 / (mu^2 + sigma^2)``, about 0.07 for foliage (mu 100, sigma 45): measured
-#: true matches on the synthetic pairs cost 0.04-0.09. A hidden apple whose template lands on
-#: foliage cost 0.59-0.72 there (red on green). 0.25 leaves room above the first and well below
+#: true matches on the 60 benchmark pairs (true masks, whole-box templates) cost 0.012 / 0.046 /
+#: 0.209 (5th / 50th / 95th percentile); apples left unpaired cost 0.12 / 0.50 / 1.0 (a hidden
+#: apple's template on foliage, red on green). 0.25 leaves room above the first and below
 #: the second; an unrelated patch of the same colour costs about 2 sigma^2 / (mu^2 + sigma^2),
 #: i.e. 0.2-0.3, so it is on the edge: tighten it where apples look alike.
 DEFAULT_MAX_COST = 0.25
@@ -43,10 +44,10 @@ DEFAULT_MIN_IOU = 0.3
 #: under 1 px of row error, so 2 px covers it while keeping the band narrow.
 DEFAULT_BAND_SLACK_PX = 2
 #: Default shrink factor of the coarse search (two-level pyramid: coarse band search, then a
-#: full-resolution refinement within +-factor px). Measured on 8 synthetic 1280x960 pairs with
-#: 20 textured apples each (25-120 px): the same 160 matched boxes and costs as a
-#: full-resolution search, in a third of the time. Matching grey copies instead lost 3-17 of
-#: the 160 apples, so colour stays.
+#: full-resolution refinement within +-factor px). On the 60 benchmark pairs (true masks,
+#: whole-box templates) it found the same box as a full-resolution search for 396 of 408
+#: apples, in a third of the time. Matching grey copies instead lost 3-17 of 160 apples on
+#: 8 earlier test pairs, so colour stays.
 DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
