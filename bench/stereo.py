@@ -58,6 +58,7 @@ DEFAULT_REPORTS = REPO / "bench" / "out" / "stereo_reports"
 DEFAULT_MD = REPO / "bench" / "results" / "stereo.md"
 DEFAULT_COUNT = 60
 BENCH_SEED = 0
+DEV_SEED = 1  # a disjoint set of scenes for choosing parameters (bench/out/stereo_dev)
 IMAGE_WH = (1280, 960)
 DISTANCE_RANGE_M = (0.5, 1.5)
 LIGHTINGS = tuple(m.value for m in Lighting)   # day, overcast, night
@@ -75,20 +76,20 @@ def scene_options(k: int) -> dict:
             "rectified": (k // len(LIGHTINGS)) % 2 == 0}
 
 
-def set_params() -> dict:
+def set_params(seed: int = 0) -> dict:
     """What the cached set depends on (not the count: scene k is the same whatever the count)."""
     code = hashlib.sha256()
     for path in sorted(SYNTH_DIR.glob("*.py")):
         code.update(path.name.encode() + path.read_bytes())
-    return {"seed": BENCH_SEED, "image_wh": list(IMAGE_WH), "distance_range_m": list(DISTANCE_RANGE_M),
+    return {"seed": seed, "image_wh": list(IMAGE_WH), "distance_range_m": list(DISTANCE_RANGE_M),
             "schedule": "lighting = (day, overcast, night)[k % 3]; rectified = (k // 3) % 2 == 0",
             "truth_schema": SCHEMA_VERSION, "synth_code_sha256": code.hexdigest()}
 
 
-def ensure_set(set_dir: Path, count: int) -> tuple[list[Path], float]:
+def ensure_set(set_dir: Path, count: int, seed: int = 0) -> tuple[list[Path], float]:
     """The first ``count`` scene folders of the bench set, rendering whatever is missing.
     Returns the folders and the seconds spent rendering."""
-    params = set_params()
+    params = set_params(seed)
     manifest = set_dir / "manifest.json"
     if manifest.is_file() and json.loads(manifest.read_text()).get("params") != params:
         print(f"bench set parameters or synth code changed: re-rendering {set_dir}")
@@ -105,7 +106,7 @@ def ensure_set(set_dir: Path, count: int) -> tuple[list[Path], float]:
         print(f"rendering {len(todo)} scenes into {set_dir} ...", flush=True)
     for k in _bar(todo, "render"):
         start = time.perf_counter()
-        s = scene_seed(BENCH_SEED, k)   # the seeding of fruitloc.synth.synth_stereo
+        s = scene_seed(seed, k)   # the seeding of fruitloc.synth.synth_stereo
         scene = sample_stereo_scene(s, image_wh=IMAGE_WH, distance_range_m=DISTANCE_RANGE_M,
                                     **scene_options(k))
         write_scene(render_stereo(scene, np.random.default_rng([s, 1])), scene, dirs[k])
@@ -297,6 +298,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--segmenters", help=f"comma-separated subset of {[*SEGMENTERS, ORACLE]}")
     parser.add_argument("--points", help=f"comma-separated subset of {list(POINT_METHODS)}")
     parser.add_argument("--set", type=Path, default=DEFAULT_SET, help="scene cache folder")
+    parser.add_argument("--seed", type=int, default=BENCH_SEED,
+                        help=f"scene seed; {BENCH_SEED} is the reported set, {DEV_SEED} the "
+                             "development set that parameters are chosen on")
     parser.add_argument("--md", type=Path, default=DEFAULT_MD, help="table (PNG beside it)")
     args = parser.parse_args(argv)
     if args.count < 1:
@@ -305,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     points = _names(args.points, list(POINT_METHODS), "point methods")
 
     wall = time.perf_counter()
-    scene_dirs, render_s = ensure_set(args.set, args.count)
+    scene_dirs, render_s = ensure_set(args.set, args.count, args.seed)
     start = time.perf_counter()
     reports, failures = run(scene_dirs, segmenters, points)
     eval_s = time.perf_counter() - start
@@ -328,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         "# Stereo localization benchmark", "",
         f"Command: `{command}`  ",
         f"fruitloc {fruitloc.__version__}; {args.count} synthetic pairs "
-        f"{IMAGE_WH[0]}x{IMAGE_WH[1]}, seed {BENCH_SEED}, apples {DISTANCE_RANGE_M[0]}-"
+        f"{IMAGE_WH[0]}x{IMAGE_WH[1]}, seed {args.seed}, apples {DISTANCE_RANGE_M[0]}-"
         f"{DISTANCE_RANGE_M[1]} m; lighting " + ", ".join(f"{k} {v}" for k, v in lighting.items())
         + f"; rigs rectified {rect[True]}, rotated + distorted {rect[False]}.  ",
         f"True apples {n_true} ({n_loc} localizable: visible >= 50 % in both views); by "

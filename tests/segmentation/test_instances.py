@@ -8,6 +8,7 @@ import pytest
 from fruitloc.errors import InputError
 from fruitloc.metrics import box_iou
 from fruitloc.segmentation import clean_mask, split_instances
+from fruitloc.segmentation._instances import find_circles
 from fruitloc.types import Instances
 
 
@@ -127,3 +128,30 @@ def test_scaled_split_keeps_full_resolution_edges():
         far = np.abs(xx - 285) > 40  # away from the neck, the outline is the full-resolution disc's
         assert ((inst ^ discs[j]) & far).sum() == 0
     assert len(split_instances_scaled(np.zeros((480, 640), bool), 0.5)) == 0
+
+
+def test_apple_in_front_of_another_split_by_circles():
+    # Centres 35 px apart, radii 28 and 24: no neck for the distance-transform split, but both
+    # rims stay on the outline.
+    shape = (100, 130)
+    near, far = ((45, 50), 28), ((80, 55), 24)
+    mask = disc(shape, *near) | disc(shape, *far)
+    assert len(split_instances(mask, min_area_px=300, split_circles=False)) == 1
+    found = split_instances(mask, min_area_px=300)
+    assert len(found) == 2
+    # The cut runs along the radical line, so each box is its disc's box up to the overlap.
+    assert matched_ious(found, [disc_box(*near), disc_box(*far)]).min() > 0.6
+    np.testing.assert_array_equal(found.masks.any(axis=0), clean_mask(mask))
+
+
+def test_find_circles_recovers_the_rims():
+    shape = (100, 130)
+    mask = disc(shape, (45, 50), 28) | disc(shape, (80, 55), 24)
+    circles = find_circles(mask, 10, 40)
+    assert circles.shape == (2, 3)
+    np.testing.assert_allclose(circles[np.argsort(circles[:, 0])],
+                               [[45, 50, 28], [80, 55, 24]], atol=1.0)
+    # One disc is one circle; a disc cut by the image border is still found from its rim.
+    assert len(find_circles(disc(shape, (45, 50), 28), 10, 40)) == 1
+    cut = find_circles(disc(shape, (10, 50), 28), 10, 40)
+    assert len(cut) == 1 and abs(cut[0, 0] - 10) < 1.5

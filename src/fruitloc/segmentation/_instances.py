@@ -14,7 +14,12 @@ Steps of :func:`split_instances`:
    transform's watershed lines); leftover pixels (on plateaus) go to the nearest instance,
    so the instances tile the cleaned mask exactly and keep its edges (the stereo stage takes
    extreme mask points);
-5. drop pieces smaller than ``min_area_px``; score each instance by its circularity.
+5. circles: a blob whose outline holds more apple-sized circles than step 3 found seeds is
+   split by those circles instead (:func:`find_circles`, then each pixel to the circle of least
+   power distance). One apple partly in front of another leaves no neck for step 3, but both
+   rims stay on the outline; the cut between them need not be exact, since the stereo stage
+   fits each apple's rim robustly and ignores the cut;
+6. drop pieces smaller than ``min_area_px``; score each instance by its circularity.
 """
 
 from __future__ import annotations
@@ -34,6 +39,24 @@ DEFAULT_OPEN_RADIUS_PX: int = 3
 DEFAULT_CLOSE_RADIUS_PX: int = 7
 DEFAULT_SADDLE_FRACTION: float = 0.8
 _SADDLE_SAMPLES: int = 16  # points sampled on the segment between two seeds
+# Circle search on a blob's outline (step 5). A rim point is within CIRCLE_INLIER_PX of its
+# circle (edge quantisation is +-0.5 px); a circle counts when they cover MIN_ARC_FRACTION of
+# its circumference, one unbroken run of them MIN_RUN_FRACTION, and at least MIN_DISC_INSIDE of its disc lies in the
+# blob (an apple hidden behind another is still covered by the front one, while an arc of a
+# leaf's edge bends the other way and puts its disc outside). Contour points of a digital
+# circle number about CONTOUR_POINTS_PER_RADIUS per pixel of radius.
+CIRCLE_INLIER_PX: float = 1.0
+# Below this radius the inlier band is too wide to tell a rim from two straight edges.
+MIN_CIRCLE_RADIUS_PX: float = 8.0
+MIN_ARC_FRACTION: float = 0.3
+MIN_RUN_FRACTION: float = 0.15
+MIN_DISC_INSIDE: float = 0.85
+MAX_PIECE_TO_DISC: float = 1.5
+CONTOUR_POINTS_PER_RADIUS: float = 5.7
+_CIRCLE_TRIPLES: int = 200
+_SCORE_POINTS: int = 150
+_MAX_CIRCLES: int = 8
+_CIRCLE_SEED: int = 0
 
 
 def _disc(radius_px: int) -> np.ndarray:
@@ -147,6 +170,164 @@ def _drain_to_seeds(dist: np.ndarray, owner: np.ndarray, blobs: np.ndarray,
     return markers
 
 
+def _outline_points(blob: np.ndarray, origin_xy: tuple[int, int],
+                    image_wh: tuple[int, int]) -> np.ndarray:
+    """Outline pixels ``(x, y)`` of a bool mask, in its own coordinates, shape (N, 2), float, in
+    contour order; none on the image border (the image cuts the outline there). ``blob`` is
+    the part of an image of size ``image_wh`` whose top-left pixel is ``origin_xy``."""
+    contours, _ = cv2.findContours(blob.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return np.zeros((0, 2))
+    pts = np.concatenate([c[:, 0] for c in contours]).astype(np.float64)
+    x, y = pts[:, 0] + origin_xy[0], pts[:, 1] + origin_xy[1]
+    keep = (x > 0) & (y > 0) & (x < image_wh[0] - 1) & (y < image_wh[1] - 1)
+    return pts[keep]
+
+
+def _circles_through(p3: np.ndarray) -> np.ndarray:
+    """Circles ``(xc, yc, r)`` through each triple of points (T, 3, 2); NaN where collinear."""
+    a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
+    ok = np.abs(np.linalg.det(a)) > 1e-6
+    out = np.full((len(p3), 3), np.nan)
+    if ok.any():
+        xyk = np.linalg.solve(a[ok], (p3[ok] ** 2).sum(axis=2)[..., None])[..., 0]
+        r2 = xyk[:, 2] + xyk[:, 0] ** 2 + xyk[:, 1] ** 2
+        out[ok] = np.column_stack([xyk[:, :2], np.sqrt(np.clip(r2, 0, None))])
+    return out
+
+
+def _kasa(points: np.ndarray) -> np.ndarray:
+    """Least-squares circle ``(xc, yc, r)`` through points (N, 2) (algebraic fit)."""
+    a = np.column_stack([2 * points, np.ones(len(points))])
+    xc, yc, k = np.linalg.lstsq(a, (points ** 2).sum(axis=1), rcond=None)[0]
+    return np.array([xc, yc, np.sqrt(max(k + xc ** 2 + yc ** 2, 0.0))])
+
+
+def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
+    """Length of the longest run of True in a circular sequence, bridging gaps of up to
+    ``max_gap`` False entries. An apple's rim is one run of outline points along its circle;
+    a straight edge only touches a circle in short runs (tangents), however many."""
+    if flags.all():
+        return len(flags)
+    if not flags.any():
+        return 0
+    # Start just after a False so that no run wraps around the end.
+    seq = np.roll(flags, -int(np.flatnonzero(~flags)[0]) - 1)
+    gaps = ndimage.binary_closing(seq, np.ones(max_gap + 1, bool)) | seq
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], gaps.view(np.int8), [0]])))
+    return int((edges[1::2] - edges[::2]).max())
+
+
+def _disc_inside(blob: np.ndarray, circle: np.ndarray) -> float:
+    """Share of the circle's disc (sampled on a polar grid, inside the frame) in ``blob``."""
+    rho = np.sqrt(np.linspace(0.05, 1.0, 6))[:, None] * circle[2]
+    phi = np.linspace(0, 2 * np.pi, 24, endpoint=False)[None]
+    x = np.rint(circle[0] + rho * np.cos(phi)).astype(int).ravel()
+    y = np.rint(circle[1] + rho * np.sin(phi)).astype(int).ravel()
+    h, w = blob.shape
+    inside = (x >= 0) & (y >= 0) & (x < w) & (y < h)
+    return float(blob[y[inside], x[inside]].mean()) if inside.any() else 0.0
+
+
+def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *,
+                 origin_xy: tuple[int, int] = (0, 0), image_wh: tuple[int, int] | None = None
+                 ) -> np.ndarray:
+    """Apple-sized circles on the outline of one blob (bool (H, W)), shape (K, 3) ``(xc, yc,
+    r)`` pixels in the blob's coordinates, strongest first. ``origin_xy`` and ``image_wh``
+    place the blob in its image (default: the blob is the whole image), so that no outline
+    point is taken on the image border.
+
+    Sequential RANSAC: the circle through three outline points with the most inliers (within
+    :data:`CIRCLE_INLIER_PX`) whose radius is in ``[min_radius_px, max_radius_px]`` and whose
+    disc lies in the blob (:data:`MIN_DISC_INSIDE`) is refined by least squares on its
+    inliers and kept when they cover :data:`MIN_ARC_FRACTION` of its circumference; its inliers
+    are removed and the search repeats. Reproducible (fixed seed).
+    """
+    image_wh = image_wh if image_wh is not None else blob.shape[::-1]
+    remaining = _outline_points(blob, origin_xy, image_wh)
+    rng = np.random.default_rng(_CIRCLE_SEED)
+    found: list[np.ndarray] = []
+    for _ in range(_MAX_CIRCLES):
+        min_points = MIN_ARC_FRACTION * CONTOUR_POINTS_PER_RADIUS * min_radius_px
+        if len(remaining) < max(3, min_points):
+            break
+        # Triples of nearby points along the outline (its order is kept): three points of one
+        # rim are then likely even when the outline holds several apples.
+        n = len(remaining)
+        step = rng.integers(max(2, int(0.05 * CONTOUR_POINTS_PER_RADIUS * min_radius_px)),
+                            max(3, min(n // 3, int(0.25 * CONTOUR_POINTS_PER_RADIUS
+                                                   * max_radius_px))) + 1, _CIRCLE_TRIPLES)
+        first = rng.integers(0, n, _CIRCLE_TRIPLES)
+        triples = (first[:, None] + step[:, None] * np.arange(3)[None]) % n
+        hyp = _circles_through(remaining[triples])
+        ok = (hyp[:, 2] >= min_radius_px) & (hyp[:, 2] <= max_radius_px)
+        hyp = hyp[ok]
+        if not len(hyp):
+            break
+        # Votes from at most _SCORE_POINTS evenly spread points, scaled to the whole outline.
+        every = max(1, n // _SCORE_POINTS)
+        sub = remaining[::every]
+        near = np.abs(np.linalg.norm(sub[None] - hyp[:, None, :2], axis=2) - hyp[:, 2:]) \
+            <= CIRCLE_INLIER_PX
+        votes = near.sum(axis=1) * (n / len(sub))
+        best = None
+        for k in np.argsort(-votes, kind="stable")[:5]:  # the strongest few that are apples
+            if votes[k] < MIN_ARC_FRACTION * CONTOUR_POINTS_PER_RADIUS * hyp[k, 2]:
+                break
+            inliers = np.abs(np.linalg.norm(remaining - hyp[k, :2], axis=1) - hyp[k, 2]) \
+                <= CIRCLE_INLIER_PX
+            circle = _kasa(remaining[inliers]) if inliers.sum() >= 3 else hyp[k]
+            inliers = np.abs(np.linalg.norm(remaining - circle[:2], axis=1) - circle[2]) \
+                <= CIRCLE_INLIER_PX
+            if (min_radius_px <= circle[2] <= max_radius_px
+                    and inliers.sum() >= MIN_ARC_FRACTION * CONTOUR_POINTS_PER_RADIUS * circle[2]
+                    and _longest_run(inliers) >= MIN_RUN_FRACTION * CONTOUR_POINTS_PER_RADIUS
+                    * circle[2]
+                    and _disc_inside(blob, circle) >= MIN_DISC_INSIDE):
+                best = (circle, inliers)
+                break
+        if best is None:
+            break
+        found.append(best[0])
+        remaining = remaining[~best[1]]
+    return np.array(found).reshape(-1, 3)
+
+
+def _split_by_circles(labels: np.ndarray, n_labels: int, dist: np.ndarray, min_area_px: int
+                      ) -> tuple[np.ndarray, int]:
+    """Step 5: relabel each piece whose outline holds two or more circles; its pixels go to
+    the circle of least power distance ``|p - c|^2 - r^2`` (the radical line between two
+    overlapping circles)."""
+    min_r = max(MIN_CIRCLE_RADIUS_PX, np.sqrt(min_area_px / np.pi))
+    for k, window in enumerate(ndimage.find_objects(labels), start=1):
+        if window is None:
+            continue
+        piece = labels[window] == k
+        if piece.sum() < 2 * min_area_px:
+            continue  # too small to hold two apples
+        # Pad by one pixel so a piece touching its box still has its whole outline.
+        # Radii from 0.4x to 1.5x the piece's largest inscribed one: the far apple behind a
+        # near one is smaller, but the tips of an elongated blob are not apples.
+        padded, inscribed = np.pad(piece, 1), float(dist[window][piece].max())
+        circles = find_circles(padded, max(min_r, 0.4 * inscribed), 1.5 * inscribed,
+                               origin_xy=(window[1].start - 1, window[0].start - 1),
+                               image_wh=labels.shape[::-1])
+        if len(circles) < 2:
+            continue
+        ys, xs = np.nonzero(piece)
+        power = ((xs[:, None] + 1 - circles[None, :, 0]) ** 2
+                 + (ys[:, None] + 1 - circles[None, :, 1]) ** 2 - circles[None, :, 2] ** 2)
+        owner = np.argmin(power, axis=1)
+        # Each part must be about its circle's disc: the two round ends of a sliver or of an
+        # elongated blob are circles too, but each leaves a part much larger than its disc.
+        if (np.bincount(owner, minlength=len(circles))
+                > MAX_PIECE_TO_DISC * np.pi * circles[:, 2] ** 2).any():
+            continue
+        labels[window][ys, xs] = n_labels + 1 + owner
+        n_labels += len(circles)
+    return labels, n_labels
+
+
 def _circularity(mask: np.ndarray) -> float:
     """``4 pi area / perimeter^2`` clipped to [0, 1]: about 1 for a disc, low for slivers."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
@@ -161,7 +342,8 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
                     open_radius_px: int = DEFAULT_OPEN_RADIUS_PX,
                     close_radius_px: int = DEFAULT_CLOSE_RADIUS_PX,
                     fill_holes: bool = True,
-                    saddle_fraction: float = DEFAULT_SADDLE_FRACTION) -> Instances:
+                    saddle_fraction: float = DEFAULT_SADDLE_FRACTION,
+                    split_circles: bool = True) -> Instances:
     """Split a binary apple mask into one instance per apple.
 
     Parameters
@@ -178,6 +360,8 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
         Two seeds make two instances when the distance transform on the segment between them
         drops below ``saddle_fraction`` times the weaker seed's value; 1 splits at any dip,
         smaller values split only at clear necks.
+    split_circles : bool
+        Split blobs by the circles on their outline (step 5); False keeps step 3's split.
 
     Returns
     -------
@@ -223,6 +407,8 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
         _, (near_r, near_c) = ndimage.distance_transform_edt(~owned, return_indices=True)
         markers = np.where(owned, markers, markers[near_r, near_c])
     labels = np.where(clean, markers, 0)
+    if split_circles:
+        labels, n_seeds = _split_by_circles(labels, n_seeds, dist, min_area_px)
 
     areas = np.bincount(labels.ravel(), minlength=n_seeds + 1)
     masks, boxes, scores = [], [], []

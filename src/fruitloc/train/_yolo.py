@@ -10,8 +10,9 @@ training arguments and the ONNX export opset. :func:`train_yolo` then, in ``OUT`
    ``YOLO_AUTOINSTALL=False``, ``YOLO_CONFIG_DIR=OUT/.cache/ultralytics`` holding its settings
    (sync off) and local ``Arial.ttf`` / ``Arial.Unicode.ttf`` copies of matplotlib's DejaVuSans,
    ``plots=False``, ``amp=False`` (AMP's check downloads weights), ``pretrained=False``;
-4. trains the architecture FROM SCRATCH into ``OUT/run`` (``weights/last.pt`` every epoch,
-   ``weights/best.pt``), or resumes from ``OUT/run/weights/last.pt`` when an earlier run was
+4. trains the architecture into ``OUT/run`` (``weights/last.pt`` every epoch,
+   ``weights/best.pt``): from scratch, or from ``init_weights``, a LOCAL checkpoint of an
+   earlier run (a second stage at a larger image size, say); or it resumes from ``OUT/run/weights/last.pt`` when an earlier run was
    interrupted (the checkpoint's own arguments then apply);
 5. exports ``best.pt`` to ONNX (``simplify=False``, fixed input size, the recipe's opset) as
    ``OUT/model.onnx``, which :mod:`fruitloc.segmentation._yolo_onnx` runs with onnxruntime;
@@ -77,6 +78,7 @@ class YoloTrainConfig:
     patience: int = 30
     extra: dict = field(default_factory=dict)
     opset: int = 17
+    init_weights: str | None = None
 
     def __post_init__(self) -> None:
         expect((self.data is None) != (self.data_yaml is None),
@@ -91,8 +93,11 @@ class YoloTrainConfig:
             expect(getattr(self, name) % 32 == 0, f"{name} a multiple of 32 (the YOLO stride)",
                    getattr(self, name))
         expect(not str(self.model).endswith(".pt"),
-               "a model architecture (.yaml): training is from scratch, no pretrained weights",
+               "a model architecture (.yaml); start from a local checkpoint with init_weights",
                self.model)
+        if self.init_weights is not None:
+            expect(str(self.init_weights).endswith(".pt"), "init_weights as a local .pt "
+                   "checkpoint of an earlier run", self.init_weights)
 
 
 def _section(doc: dict, key: str) -> dict:
@@ -241,6 +246,16 @@ class YoloTrainResult:
     summary: dict
 
 
+def _init_weights(config: YoloTrainConfig) -> str | bool:
+    """Ultralytics' ``pretrained`` argument: the recipe's local ``init_weights`` file (its
+    tensors are copied by name and shape), or False (from scratch). Never a hub name."""
+    if config.init_weights is None:
+        return False
+    path = Path(config.init_weights).absolute()
+    expect(path.is_file(), "init_weights as an existing local checkpoint", f"none at {path}")
+    return str(path)
+
+
 def _default_device() -> str:
     import torch
 
@@ -333,8 +348,8 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
                             batch=config.batch, device=device, workers=config.workers,
                             seed=config.seed, deterministic=config.deterministic,
                             patience=config.patience, project=str(out), name=RUN_NAME,
-                            exist_ok=True, pretrained=False, plots=False, amp=False,
-                            **config.extra)
+                            exist_ok=True, pretrained=_init_weights(config), plots=False,
+                            amp=False, **config.extra)
         except (FileNotFoundError, RuntimeError, AssertionError, ValueError) as exc:
             raise ModelError(f"expected YOLO training to finish, got {type(exc).__name__}: "
                              f"{exc}") from exc
