@@ -51,7 +51,10 @@ MIN_CIRCLE_RADIUS_PX: float = 8.0
 MIN_ARC_FRACTION: float = 0.3
 MIN_RUN_FRACTION: float = 0.15
 MIN_DISC_INSIDE: float = 0.85
-MAX_PIECE_TO_DISC: float = 1.5
+MAX_PIECE_TO_DISC: float = 2.0
+# A piece whose area is under this multiple of its largest inscribed disc's is one apple (a
+# disc is 1, a disc with a leaf bite less); the circle search is skipped there (it is costly).
+ONE_DISC_AREA_RATIO: float = 1.2
 CONTOUR_POINTS_PER_RADIUS: float = 5.7
 _CIRCLE_TRIPLES: int = 200
 _SCORE_POINTS: int = 150
@@ -185,15 +188,16 @@ def _outline_points(blob: np.ndarray, origin_xy: tuple[int, int],
 
 
 def _circles_through(p3: np.ndarray) -> np.ndarray:
-    """Circles ``(xc, yc, r)`` through each triple of points (T, 3, 2); NaN where collinear."""
-    a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
-    ok = np.abs(np.linalg.det(a)) > 1e-6
-    out = np.full((len(p3), 3), np.nan)
-    if ok.any():
-        xyk = np.linalg.solve(a[ok], (p3[ok] ** 2).sum(axis=2)[..., None])[..., 0]
-        r2 = xyk[:, 2] + xyk[:, 0] ** 2 + xyk[:, 1] ** 2
-        out[ok] = np.column_stack([xyk[:, :2], np.sqrt(np.clip(r2, 0, None))])
-    return out
+    """Circumcircles ``(xc, yc, r)`` of triples of points (T, 3, 2); NaN where collinear."""
+    a, b, c = p3[:, 0], p3[:, 1], p3[:, 2]
+    ab, ac = b - a, c - a
+    d = 2 * (ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(np.abs(d) > 1e-6, d, np.nan)
+        nab, nac = (ab ** 2).sum(axis=1), (ac ** 2).sum(axis=1)
+        ox = (ac[:, 1] * nab - ab[:, 1] * nac) / d
+        oy = (ab[:, 0] * nac - ac[:, 0] * nab) / d
+    return np.column_stack([a[:, 0] + ox, a[:, 1] + oy, np.hypot(ox, oy)])
 
 
 def _kasa(points: np.ndarray) -> np.ndarray:
@@ -207,15 +211,20 @@ def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
     """Length of the longest run of True in a circular sequence, bridging gaps of up to
     ``max_gap`` False entries. An apple's rim is one run of outline points along its circle;
     a straight edge only touches a circle in short runs (tangents), however many."""
-    if flags.all():
-        return len(flags)
-    if not flags.any():
+    on = np.flatnonzero(flags)
+    n = len(flags)
+    if len(on) == 0:
         return 0
-    # Start just after a False so that no run wraps around the end.
-    seq = np.roll(flags, -int(np.flatnonzero(~flags)[0]) - 1)
-    gaps = ndimage.binary_closing(seq, np.ones(max_gap + 1, bool)) | seq
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], gaps.view(np.int8), [0]])))
-    return int((edges[1::2] - edges[::2]).max())
+    # Steps from each True to the next one around the circle; a step over max_gap Falses
+    # breaks the run.
+    step = np.diff(np.append(on, on[0] + n))
+    breaks = np.flatnonzero(step > max_gap + 1)
+    if len(breaks) == 0:
+        return n
+    # Runs go from just after one break to the next break (circularly), in entries.
+    starts = on[(breaks + 1) % len(on)]
+    ends = on[np.roll(breaks, -1)]
+    return int(((ends - starts) % n + 1).max())
 
 
 def _disc_inside(blob: np.ndarray, circle: np.ndarray) -> float:
@@ -303,12 +312,13 @@ def _split_by_circles(labels: np.ndarray, n_labels: int, dist: np.ndarray, min_a
         if window is None:
             continue
         piece = labels[window] == k
-        if piece.sum() < 2 * min_area_px:
-            continue  # too small to hold two apples
-        # Pad by one pixel so a piece touching its box still has its whole outline.
+        area, inscribed = int(piece.sum()), float(dist[window][piece].max())
+        if area < 2 * min_area_px or area < ONE_DISC_AREA_RATIO * np.pi * inscribed ** 2:
+            continue  # too small to hold two apples, or about its inscribed disc: one apple
         # Radii from 0.4x to 1.5x the piece's largest inscribed one: the far apple behind a
-        # near one is smaller, but the tips of an elongated blob are not apples.
-        padded, inscribed = np.pad(piece, 1), float(dist[window][piece].max())
+        # near one is smaller, but the tips of an elongated blob are not apples. Padded by one
+        # pixel so that a piece touching its box still has its whole outline.
+        padded = np.pad(piece, 1)
         circles = find_circles(padded, max(min_r, 0.4 * inscribed), 1.5 * inscribed,
                                origin_xy=(window[1].start - 1, window[0].start - 1),
                                image_wh=labels.shape[::-1])
