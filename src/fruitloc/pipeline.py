@@ -156,7 +156,8 @@ class StereoLocator:
                                     method=self.config.points,
                                     left_box_xyxy=left.boxes_xyxy[pair.left],
                                     right_box_xyxy=right.boxes_xyxy[pair.right],
-                                    match_cost=pair.cost)
+                                    match_cost=pair.cost, left_image=left_rect,
+                                    right_image=right_rect)
                 if not loc:
                     failed.append(pair.left)
                     continue

@@ -50,7 +50,8 @@ def test_data_argument_forms(tmp_path):
 
 
 @pytest.mark.parametrize("doc, match", [
-    ({"model": "yolo11n-seg.pt", "data": {"synthetic_count": 1}}, "from scratch"),
+    ({"model": "yolo11n-seg.pt", "data": {"synthetic_count": 1}}, "init_weights"),
+    ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "local .pt"),
     ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
     ({"data": {"synthetic_count": 1}, "optimizer": {}}, "recipe sections"),
     ({"data": {"synthetic_count": 1}, "train": {"imgsz": 500}}, "multiple of 32"),
@@ -58,6 +59,28 @@ def test_data_argument_forms(tmp_path):
 def test_bad_recipes_raise(doc, match):
     with pytest.raises(InputError, match=match):
         recipe_from_dict(doc)
+
+
+def test_init_weights_must_be_a_local_file(tmp_path):
+    from fruitloc.train._yolo import _init_weights
+
+    config = recipe_from_dict({"data": {"synthetic_count": 1},
+                               "train": {"init_weights": str(tmp_path / "none.pt")}})
+    with pytest.raises(InputError, match="existing local checkpoint"):
+        _init_weights(config)
+    (tmp_path / "w.pt").write_bytes(b"")
+    config = recipe_from_dict({"data": {"synthetic_count": 1},
+                               "train": {"init_weights": str(tmp_path / "w.pt")}})
+    assert _init_weights(config) == str(tmp_path / "w.pt")
+    assert _init_weights(recipe_from_dict({"data": {"synthetic_count": 1}})) is False
+
+
+def test_shipped_recipes_load():
+    for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml"):
+        config = load_recipe(DEFAULT_RECIPE.with_name(name))
+        assert config.data is not None
+    assert load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml")).init_weights.endswith(
+        "best.pt")
 
 
 def test_bad_data_argument_raises(tmp_path):

@@ -276,8 +276,10 @@ def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *
         # Votes from at most _SCORE_POINTS evenly spread points, scaled to the whole outline.
         every = max(1, n // _SCORE_POINTS)
         sub = remaining[::every]
-        near = np.abs(np.linalg.norm(sub[None] - hyp[:, None, :2], axis=2) - hyp[:, 2:]) \
-            <= CIRCLE_INLIER_PX
+        # |distance - r| <= tol, as squared distances (no square roots on T x N values).
+        d2 = ((sub[None] - hyp[:, None, :2]) ** 2).sum(axis=2)
+        lo, hi = np.clip(hyp[:, 2:] - CIRCLE_INLIER_PX, 0, None) ** 2, (hyp[:, 2:] + CIRCLE_INLIER_PX) ** 2
+        near = (d2 >= lo) & (d2 <= hi)
         votes = near.sum(axis=1) * (n / len(sub))
         best = None
         for k in np.argsort(-votes, kind="stable")[:5]:  # the strongest few that are apples

@@ -7,15 +7,25 @@ Composes :func:`feature_point_pairs`, :func:`triangulate`, :func:`rect_to_left` 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spread
 from fruitloc.stereo._centre import fit_centre
+from fruitloc.stereo._photo import refine_scale
 from fruitloc.stereo._points import SILHOUETTE_METHODS, PointMethod, feature_point_pairs, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
+
+
+#: ``sphere+texture`` takes the texture's depth only where it moves the apple's disparity by more
+#: than this from the outlines' (within it the outline fit is the more precise; beyond it the
+#: outline is ragged). Chosen on the development set bench/out/stereo_dev (0.5 / 1 / 1.5 px:
+#: p95 11.0 / 8.8 / 12.7 mm), not on the reported benchmark set.
+TEXTURE_OVERRIDE_PX = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,7 +85,8 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                   method: str | PointMethod = PointMethod.FOUR,
                   left_box_xyxy: np.ndarray | None = None,
                   right_box_xyxy: np.ndarray | None = None,
-                  match_cost: float = math.nan) -> PairLocation:
+                  match_cost: float = math.nan, left_image: np.ndarray | None = None,
+                  right_image: np.ndarray | None = None) -> PairLocation:
     """Localize one matched apple from its left and right masks.
 
     Parameters
@@ -92,6 +103,11 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         not to one apple-sized sphere (two different apples paired), the result is falsy.
     left_box_xyxy, right_box_xyxy : optional boxes the point traversal is limited to.
     match_cost : carried through to the result (e.g. :attr:`StereoPair.cost`).
+    left_image, right_image : the rectified images, needed by ``"sphere+texture"``: the
+        sphere fit's depth is checked against the apple's texture
+        (:mod:`fruitloc.stereo._photo`) and replaced where they disagree by more than
+        :data:`TEXTURE_OVERRIDE_PX` of disparity (``method`` then says ``"sphere+texture"``,
+        else ``"sphere"``).
 
     Returns
     -------
@@ -115,8 +131,21 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         sd = lp = cov = pa = diameter = nan
     used = kind.value
     if silhouette:
-        fit = fit_centre(left_mask, right_mask, rect, model=kind.value,
+        texture = kind is PointMethod.SPHERE_TEXTURE
+        expect(not texture or (left_image is not None and right_image is not None),
+               "left_image and right_image for method 'sphere+texture'", "none")
+        model = PointMethod.SPHERE.value if texture else kind.value
+        fit = fit_centre(left_mask, right_mask, rect, model=model,
                          left_box_xyxy=left_box_xyxy, right_box_xyxy=right_box_xyxy)
+        used = model
+        if fit and texture:
+            photo = refine_scale(left_image, right_image, left_mask, right_mask,
+                                 fit.position_in_rect_m, fit.radius_m, rect, left_box_xyxy)
+            if photo and abs(photo.shift_px) > TEXTURE_OVERRIDE_PX:
+                fit = dataclasses.replace(fit, position_in_rect_m=photo.scale
+                                          * fit.position_in_rect_m,
+                                          radius_m=photo.scale * fit.radius_m)
+                used = kind.value
         if fit:
             position_in_rect, diameter = fit.position_in_rect_m, 2 * fit.radius_m
             points_left, points_right = fit.left.centre_px[None], fit.right.centre_px[None]

@@ -38,9 +38,10 @@ class PointMethod(str, Enum):
     FOUR = "four"
     SPHERE = "sphere"  # silhouette fits (stereo/_centre.py), not feature points: see
     CIRCLE = "circle"  # localize_pair, which uses them in place of the mean of points
+    SPHERE_TEXTURE = "sphere+texture"  # sphere, depth checked by texture (stereo/_photo.py)
 
 
-SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE)
+SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE, PointMethod.SPHERE_TEXTURE)
 
 
 def _two_points(sub: np.ndarray) -> np.ndarray:
