@@ -45,7 +45,7 @@ def _error_line(capsys) -> str:
     return err[0]
 
 
-@pytest.mark.parametrize("points", ["four", "two", "sphere"])
+@pytest.mark.parametrize("points", ["four", "two", "sphere", "sphere+texture"])
 def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
     for scene_dir in scenes:
         code, out = _locate(scene_dir, tmp_path, "--points", points, "--annotate",

@@ -30,7 +30,8 @@ from fruitloc.types import Fruit, Instances
 
 # The silhouette sphere fit: measured best on the stereo benchmark (README), the papers'
 # two- and four-point methods stay selectable.
-DEFAULT_POINTS = "sphere"
+DEFAULT_POINTS = "sphere+texture"
+DEFAULT_MIN_DEPTH_M = 0.3
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
@@ -48,6 +49,9 @@ class StereoConfig:
         single left-to-right pass).
     parallel_views : segment the right view on a second thread while the left one runs
         (the segmenter must be safe to call from two threads; every registered one is).
+    min_depth_m : nearest apple depth searched for, metres: the matching band ends at the
+        disparity ``fx B / min_depth_m`` instead of the image's left edge (papers 000/001 search
+        the whole row); None searches the whole row. 0.3 m is nearer than a picking arm works.
     """
 
     segmenter: str = DEFAULT_SEGMENTER
@@ -57,11 +61,14 @@ class StereoConfig:
     masked_template: bool = True
     two_way: bool = True
     parallel_views: bool = True
+    min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
 
     def __post_init__(self) -> None:
         _point_method(self.points)  # unknown names fail here, listing the valid ones
         expect(0 <= self.max_match_cost <= 1, "max_match_cost in [0, 1]", self.max_match_cost)
         expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
+        expect(self.min_depth_m is None or self.min_depth_m > 0, "min_depth_m > 0 or None",
+               self.min_depth_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +125,13 @@ class StereoLocator:
         self.segmenter = segmenter if segmenter is not None else make_segmenter(config.segmenter)
         self.rig.rectification  # compute remap tables once, not on the first pair
 
+    def _max_disparity_px(self) -> float | None:
+        """The disparity of the nearest depth searched for (None: no limit)."""
+        if self.config.min_depth_m is None:
+            return None
+        rect = self.rig.rectification
+        return float(rect.fx_px * rect.baseline_m / self.config.min_depth_m)
+
     def _apples(self, image: np.ndarray) -> Instances:
         instances = self.segmenter(image)
         return instances.of_label("apple") if "apple" in instances.label_names else instances
@@ -147,7 +161,8 @@ class StereoLocator:
                                    max_cost=self.config.max_match_cost, min_iou=self.config.min_iou,
                                    left_masks=left.masks if self.config.masked_template else None,
                                    right_masks=right.masks if self.config.masked_template else None,
-                                   two_way=self.config.two_way)
+                                   two_way=self.config.two_way,
+                                   max_disparity_px=self._max_disparity_px())
         rect = self.rig.rectification
         fruits, failed = [], []
         with clock.stage("localize"):

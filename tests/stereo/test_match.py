@@ -76,32 +76,33 @@ def test_associate_tie_goes_to_lower_cost_and_skips_non_candidates():
 
 def test_synthetic_pair_matches_exactly(synth_pair):
     p = synth_pair(APPLES)
-    for downscale in (1, 4):
-        m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=downscale)
-        assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1), (2, 2)]
-        assert (m.n_left_only, m.n_right_only, m.n_unmatched) == (0, 0, 0)
-        # the matched box is the left box moved left by the disparity: exactly the right box
-        np.testing.assert_array_equal(m.matched_boxes_xyxy, p.right_boxes)
-        np.testing.assert_array_equal(p.left_boxes[:, 0] - m.matched_boxes_xyxy[:, 0],
-                                      p.disparities)
-        assert all(q.iou == 1.0 and 0 <= q.cost < DEFAULT_MAX_COST for q in m.pairs)
+    m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=1)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1), (2, 2)]
+    assert (m.n_left_only, m.n_right_only, m.n_unmatched) == (0, 0, 0)
+    # the matched box is the left box moved left by the disparity: exactly the right box
+    np.testing.assert_array_equal(m.matched_boxes_xyxy, p.right_boxes)
+    np.testing.assert_array_equal(p.left_boxes[:, 0] - m.matched_boxes_xyxy[:, 0], p.disparities)
+    assert all(q.iou == 1.0 and 0 <= q.cost < DEFAULT_MAX_COST for q in m.pairs)
 
 
-def test_coarse_search_gives_the_full_search_result(synth_pair):
+def test_coarse_search_finds_the_same_pairs_to_within_its_pixel(synth_pair):
     p = synth_pair(APPLES, image_wh=(480, 320), seed=5)
     full = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=1)
     coarse = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, downscale=4)
-    np.testing.assert_array_equal(full.matched_boxes_xyxy, coarse.matched_boxes_xyxy)
-    np.testing.assert_allclose(full.costs, coarse.costs, atol=1e-6)
+    assert [(q.left, q.right) for q in coarse.pairs] == [(q.left, q.right) for q in full.pairs]
+    # A quarter-size search knows the position to 4 px: within 2 px of the full search's.
+    assert np.abs(coarse.matched_boxes_xyxy - full.matched_boxes_xyxy).max() <= 2
+    assert (coarse.costs < DEFAULT_MAX_COST).all() and all(q.iou > 0.85 for q in coarse.pairs)
 
 
 def test_vertical_slack_finds_a_row_offset(synth_pair):
     # shift the right image down 2 rows (imperfect rectification): slack 2 finds it
     p = synth_pair(APPLES)
     right = np.roll(p.right, 2, axis=0)
-    m = match_apples(p.left, right, p.left_boxes, p.right_boxes + [0, 2, 0, 2], band_slack_px=2)
+    m = match_apples(p.left, right, p.left_boxes, p.right_boxes + [0, 2, 0, 2], band_slack_px=2,
+                     downscale=1)
     np.testing.assert_array_equal(m.matched_boxes_xyxy, p.right_boxes + [0, 2, 0, 2])
-    m0 = match_apples(p.left, right, p.left_boxes, p.right_boxes, band_slack_px=0)
+    m0 = match_apples(p.left, right, p.left_boxes, p.right_boxes, band_slack_px=0, downscale=1)
     assert np.all(m0.matched_boxes_xyxy[:, 1] == p.left_boxes[:, 1])   # one row of positions
 
 

@@ -26,28 +26,29 @@ from fruitloc.errors import expect
 from fruitloc.metrics._detection import box_iou
 
 #: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
-#: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical). On the apple itself a true match
-#: differs by sensor noise and the cameras' gain difference: noise sigma 5 grey levels and a
-#: 10 % gain change on a mean level of 100 cost ``(2 * 5**2 + 10**2) / 100**2 = 0.015``. The box
-#: corners (about 21 % of a disc's box) show background at another disparity, which adds up to
-#: ``0.21 * 2 sigma^2 / (mu^2 + sigma^2)``, about 0.07 for foliage (mu 100, sigma 45): measured
-#: true matches on the 60 benchmark pairs (true masks, whole-box templates) cost 0.012 / 0.046 /
-#: 0.209 (5th / 50th / 95th percentile); apples left unpaired cost 0.12 / 0.50 / 1.0 (a hidden
-#: apple's template on foliage, red on green). 0.25 leaves room above the first and below
-#: the second; an unrelated patch of the same colour costs about 2 sigma^2 / (mu^2 + sigma^2),
-#: i.e. 0.2-0.3, so it is on the edge: tighten it where apples look alike.
-DEFAULT_MAX_COST = 0.25
+#: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical; with a mask it can exceed 1). On
+#: the apple itself a true match differs by sensor noise and the cameras' gain difference:
+#: noise sigma 5 grey levels and a 10 % gain change on a mean level of 100 cost
+#: ``(2 * 5**2 + 10**2) / 100**2 = 0.015``; an unrelated patch of the same colour costs about
+#: ``2 sigma^2 / (mu^2 + sigma^2)``, 0.2-0.3 for foliage (mu 100, sigma 45). Measured on the
+#: development set (bench/out/stereo_dev, its 15 rectified pairs, true masks, the default
+#: coarse search): apples visible in both views cost 0.004 / 0.026 / 0.45 (5th / 50th / 95th
+#: percentile), apples hidden in the right view 0.12 / 1.2 / 4.1. On the whole development set
+#: 0.25 / 0.3 / 0.35 gave recall 0.843 / 0.858 / 0.866 and precision 0.969 / 0.969 / 0.962;
+#: 0.3 keeps the precision. Tighten it where apples look alike.
+DEFAULT_MAX_COST = 0.3
 #: Default IoU below which a matched box is not the same apple as a right detection (paper 000
 #: keeps the largest IoU without a floor; a floor stops a far-off detection being taken).
 DEFAULT_MIN_IOU = 0.3
 #: Default rows of slack above and below the left box's rows: a good rectification leaves
 #: under 1 px of row error, so 2 px covers it while keeping the band narrow.
 DEFAULT_BAND_SLACK_PX = 2
-#: Default shrink factor of the coarse search (two-level pyramid: coarse band search, then a
-#: full-resolution refinement within +-factor px). On the 60 benchmark pairs (true masks,
-#: whole-box templates) it found the same box as a full-resolution search for 396 of 408
-#: apples, in a third of the time. Matching grey copies instead lost 3-17 of 160 apples on
-#: 8 earlier test pairs, so colour stays.
+#: Default shrink factor of the band search: the pair is searched at a quarter of its size (the
+#: position is then known to 4 px, plenty for the IoU association). Refining it at full
+#: resolution, as earlier versions did, doubled the matching time for 20 apples (masked
+#: templates of 150 px cost 1.9 ms each there) and changed no pairing that mattered on the
+#: development set. Matching grey copies instead lost 3-17 of 160 apples on 8 earlier test
+#: pairs, so colour stays.
 DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
@@ -190,9 +191,10 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     does not raise the cost (beyond the paper, which compares the whole box).
 
     Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
-    factor)``, the pair shrunk by an integer ``factor``: the band is then searched on the small
-    pair first and the best position refined at full resolution within ``factor`` px (a
-    two-level pyramid; the cost reported is always the full-resolution one).
+    factor)``, the pair shrunk by an integer ``factor``: templates of at least
+    ``8 * factor`` px are then searched on the small pair only, and both the position (to
+    ``factor`` px) and the cost are the small pair's. The position only has to find the right
+    detection by IoU, and refining it at full resolution cost more than the search itself.
 
     Returns ``(matched_box_xyxy (4,), cost)``: the left box shifted by the best offset, and the
     minimum cost (NaN when OpenCV gives a non-finite one, e.g. an all-black template).
@@ -220,17 +222,14 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
         sx0, sx1, sy0, sy1 = search_band(sbox, right_small.shape[1::-1], math.ceil(slack_px / f),
                                          None if max_disparity_px is None else max_disparity_px / f)
         sth, stw = stemplate.shape[:2]
-        if sx1 - stw >= sx0 and sy1 - sth >= sy0:
-            bx, by, _ = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth,
-                                       smask)
-            # Offset at full resolution, then a window of f px around it, inside the band.
-            gx, gy = c0 + (bx - sc0) * f, r0 + (by - sr0) * f
-            px_lo, px_hi = max(px_lo, gx - f), min(px_hi, gx + f)
-            py_lo, py_hi = max(py_lo, gy - f), min(py_hi, gy + f)
-            if px_hi < px_lo or py_hi < py_lo:
-                return np.full(4, np.nan), math.nan
-    bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi, mask)
-    dx, dy = bx - c0, by - r0
+        if sx1 - stw < sx0 or sy1 - sth < sy0:
+            return np.full(4, np.nan), math.nan
+        bx, by, cost = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth,
+                                      smask)
+        dx, dy = (bx - sc0) * f, (by - sr0) * f
+    else:
+        bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi, mask)
+        dx, dy = bx - c0, by - r0
     return box + np.array([dx, dy, dx, dy], np.float64), cost
 
 
@@ -292,7 +291,8 @@ def _flip_boxes(boxes_xyxy: np.ndarray, width: int) -> np.ndarray:
 def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
                    band_slack_px: int, max_cost: float, min_iou: float,
-                   coarse: tuple[np.ndarray, np.ndarray, int] | None
+                   coarse: tuple[np.ndarray, np.ndarray, int] | None,
+                   max_disparity_px: float | None = None
                    ) -> list[tuple[int, int, tuple, float, float]]:
     """Match leftover *right* apples back into the left image, for leftover left apples.
 
@@ -316,6 +316,8 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
         # the band ends where the shifted box would pass the furthest such apple.
         rows_shared = (np.minimum(lefts[:, 3], ry2) - np.maximum(lefts[:, 1], ry1)) > 0
         reach_px = (lefts[rows_shared, 2] - rx1).max() if rows_shared.any() else 0.0
+        if max_disparity_px is not None:
+            reach_px = min(reach_px, max_disparity_px)
         if reach_px <= 0:
             boxes_in_left.append(np.full(4, np.nan))
             costs.append(np.nan)
@@ -420,7 +422,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     if two_way and leftover and right_only:
         for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
                                                    list(right_only), right_masks, band_slack_px,
-                                                   max_cost, min_iou, coarse):
+                                                   max_cost, min_iou, coarse,
+                                                   max_disparity_px):
             pairs.append(StereoPair(i, j, box, cost, iou))
             matched[i], costs[i] = box, cost
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
