@@ -23,8 +23,9 @@ from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulat
 
 #: ``sphere+texture`` takes the texture's depth only where it moves the apple's disparity by more
 #: than this from the outlines' (within it the outline fit is the more precise; beyond it the
-#: outline is ragged). Chosen on the development set bench/out/stereo_dev (0.5 / 1 / 1.5 px:
-#: p95 11.0 / 8.8 / 12.7 mm), not on the reported benchmark set.
+#: outline is ragged). Chosen on the 60-pair development set bench/out/stereo_dev (apples within
+#: 30 mm, colour masks; 0 / 0.5 / 1 / 1.5 px: median 1.21 / 0.91 / 0.73 / 0.79 mm, p95 12.5 /
+#: 12.5 / 12.7 / 12.7 mm; the outlines alone 0.93 and 17.7), not on the reported benchmark set.
 TEXTURE_OVERRIDE_PX = 1.0
 
 
