@@ -176,14 +176,9 @@ class StereoLocator:
                 if not loc:
                     failed.append(pair.left)
                     continue
-                fruits.append(Fruit(
-                    id=len(fruits), position_m=loc.position_m, diameter_m=loc.diameter_m,
-                    score=float(min(left.scores[pair.left], right.scores[pair.right])),
-                    box_left=tuple(float(v) for v in left.boxes_xyxy[pair.left]),
-                    box_right=tuple(float(v) for v in right.boxes_xyxy[pair.right]),
-                    points_left=loc.points_left, points_right=loc.points_right,
-                    depths_m=loc.depths_m, sd_m=loc.sd_m, lp=loc.lp, cov=loc.cov, pa=loc.pa,
-                    match_cost=loc.match_cost, method=loc.method,
+                fruits.append(loc.to_fruit(
+                    len(fruits), score=min(left.scores[pair.left], right.scores[pair.right]),
+                    box_left=left.boxes_xyxy[pair.left], box_right=right.boxes_xyxy[pair.right],
                     left_index=pair.left, right_index=pair.right))
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,

@@ -19,6 +19,7 @@ from fruitloc.stereo._centre import fit_centre
 from fruitloc.stereo._photo import refine_scale
 from fruitloc.stereo._points import SILHOUETTE_METHODS, PointMethod, feature_point_pairs, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
+from fruitloc.types import Fruit
 
 
 #: ``sphere+texture`` takes the texture's depth only where it moves the apple's disparity by more
@@ -70,6 +71,18 @@ class PairLocation:
     @property
     def reason(self) -> str:
         return self.triangulation.reason
+
+    def to_fruit(self, fruit_id: int, *, score: float, box_left: np.ndarray,
+                 box_right: np.ndarray, left_index: int, right_index: int) -> Fruit:
+        """The :class:`~fruitloc.types.Fruit` record of this location, with what the stereo
+        stage does not know (its id, detection score, boxes and instance indices)."""
+        return Fruit(id=fruit_id, position_m=self.position_m, diameter_m=self.diameter_m,
+                     score=float(score), box_left=tuple(float(v) for v in box_left),
+                     box_right=tuple(float(v) for v in box_right),
+                     points_left=self.points_left, points_right=self.points_right,
+                     depths_m=self.depths_m, sd_m=self.sd_m, lp=self.lp, cov=self.cov,
+                     pa=self.pa, match_cost=self.match_cost, method=self.method,
+                     left_index=int(left_index), right_index=int(right_index))
 
 
 def _width_px(mask: np.ndarray, box_xyxy: np.ndarray | None) -> float:
