@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitloc.pipeline import StereoConfig, StereoLocator
+from fruitloc.pipeline import DEFAULT_MIN_DEPTH_M, StereoConfig, StereoLocator
 from fruitloc.stereo import localize_pair, match_apples
 from fruitloc.synth import load_scene, render_stereo, sample_stereo_scene
 
@@ -55,17 +55,20 @@ def twenty_apples(repeats: int) -> dict[str, float]:
     views = [Instances.from_masks(np.array([labels == i + 1 for i in range(len(scene.apples))]))
              for labels in (render.left_visible, render.right_visible)]
     out = {}
-    for method in ("four", "sphere"):
+    max_disparity_px = rect.fx_px * rect.baseline_m / DEFAULT_MIN_DEPTH_M
+    for method in ("four", "sphere", "sphere+texture"):
         match_ms, localize_ms = [], []
         for _ in range(repeats + 1):
             t0 = time.perf_counter()
             m = match_apples(render.left, render.right, views[0].boxes_xyxy, views[1].boxes_xyxy,
-                             left_masks=views[0].masks, right_masks=views[1].masks, two_way=True)
+                             left_masks=views[0].masks, right_masks=views[1].masks, two_way=True,
+                             max_disparity_px=max_disparity_px)
             t1 = time.perf_counter()
             for p in m.pairs:
                 localize_pair(views[0].masks[p.left], views[1].masks[p.right], rect, method=method,
                               left_box_xyxy=views[0].boxes_xyxy[p.left],
-                              right_box_xyxy=views[1].boxes_xyxy[p.right])
+                              right_box_xyxy=views[1].boxes_xyxy[p.right],
+                              left_image=render.left, right_image=render.right)
             t2 = time.perf_counter()
             match_ms.append((t1 - t0) * 1e3)
             localize_ms.append((t2 - t1) * 1e3)
@@ -92,11 +95,13 @@ def main(argv: list[str] | None = None) -> int:
              f"Python {platform.python_version()}.", "",
              "| configuration | " + " | ".join(STAGES) + " |",
              "|---|" + "---:|" * len(STAGES)]
-    for name, config in (("color + sphere (default)", StereoConfig()),
+    for name, config in (("color + sphere+texture (default)", StereoConfig()),
+                         ("color + sphere", StereoConfig(points="sphere")),
                          ("color + four (paper 000)", StereoConfig(points="four")),
-                         ("color + four, paper's matching (whole box, one way)",
-                          StereoConfig(points="four", masked_template=False, two_way=False)),
-                         ("color + sphere, views one after the other",
+                         ("color + four, paper's matching (whole box, one way, whole row)",
+                          StereoConfig(points="four", masked_template=False, two_way=False,
+                                       min_depth_m=None)),
+                         ("color + sphere+texture, views one after the other",
                           StereoConfig(parallel_views=False))):
         med = stage_medians(dirs, config, args.repeats)
         lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")
