@@ -201,9 +201,18 @@ def _circles_through(p3: np.ndarray) -> np.ndarray:
 
 
 def _kasa(points: np.ndarray) -> np.ndarray:
-    """Least-squares circle ``(xc, yc, r)`` through points (N, 2) (algebraic fit)."""
-    a = np.column_stack([2 * points, np.ones(len(points))])
-    xc, yc, k = np.linalg.lstsq(a, (points ** 2).sum(axis=1), rcond=None)[0]
+    """Least-squares circle ``(xc, yc, r)`` through points (N, 2) (algebraic fit, by its 3 x 3
+    normal equations: far cheaper than lstsq on these small, well-conditioned problems)."""
+    x, y = points[:, 0], points[:, 1]
+    n, sx, sy = float(len(x)), x.sum(), y.sum()
+    sxx, syy, sxy = x @ x, y @ y, x @ y
+    z = x * x + y * y
+    m = np.array([[4 * sxx, 4 * sxy, 2 * sx], [4 * sxy, 4 * syy, 2 * sy], [2 * sx, 2 * sy, n]])
+    rhs = np.array([2 * (x @ z), 2 * (y @ z), z.sum()])
+    try:
+        xc, yc, k = np.linalg.solve(m, rhs)
+    except np.linalg.LinAlgError:
+        return np.full(3, np.nan)
     return np.array([xc, yc, np.sqrt(max(k + xc ** 2 + yc ** 2, 0.0))])
 
 
@@ -277,7 +286,8 @@ def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *
         every = max(1, n // _SCORE_POINTS)
         sub = remaining[::every]
         # |distance - r| <= tol, as squared distances (no square roots on T x N values).
-        d2 = ((sub[None] - hyp[:, None, :2]) ** 2).sum(axis=2)
+        dx, dy = sub[None, :, 0] - hyp[:, :1], sub[None, :, 1] - hyp[:, 1:2]
+        d2 = dx * dx + dy * dy
         lo, hi = np.clip(hyp[:, 2:] - CIRCLE_INLIER_PX, 0, None) ** 2, (hyp[:, 2:] + CIRCLE_INLIER_PX) ** 2
         near = (d2 >= lo) & (d2 <= hi)
         votes = near.sum(axis=1) * (n / len(sub))
