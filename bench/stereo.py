@@ -54,7 +54,6 @@ from fruitloc.types import Instances
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SET = REPO / "bench" / "out" / "stereo_set"
-DEFAULT_REPORTS = REPO / "bench" / "out" / "stereo_reports"
 DEFAULT_MD = REPO / "bench" / "results" / "stereo.md"
 DEFAULT_COUNT = 60
 BENCH_SEED = 0
@@ -242,6 +241,27 @@ def table(reports: dict) -> list[str]:
     return lines
 
 
+def lighting_table(reports: dict) -> list[str]:
+    """Recall and errors of each `color` row by the scenes' lighting (scene k's lighting is
+    :func:`scene_options`'s)."""
+    lines = ["| segmenter | points | lighting | localizable | recall % | 3D err median mm "
+             "| 3D err p95 mm |", "|---|---|---|---:|---:|---:|---:|"]
+    for (s, p), r in reports.items():
+        if s != "color":
+            continue
+        for light in LIGHTINGS:
+            rows = [a for a in r["apples"]
+                    if scene_options(int(a["scene"].split("_")[-1]))["lighting"] == light]
+            loc = [a for a in rows if a["localizable"]]
+            errors = [a["error_3d_mm"] for a in rows if a["matched"]]
+            recall = sum(a["matched"] for a in loc) / len(loc) if loc else None
+            med, p95 = ((float(np.median(errors)), float(np.percentile(errors, 95))) if errors
+                        else (None, None))
+            lines.append(f"| {s} | {p} | {light} | {len(loc)} | {_pct(recall)} | {_f(med)} "
+                         f"| {_f(p95)} |")
+    return lines
+
+
 def plot(reports: dict, segmenters: list[str], points: list[str], path: Path) -> None:
     """One panel per segmenter: median 3D error per distance bin, one line per point method,
     matched apples as faint dots."""
@@ -314,9 +334,10 @@ def main(argv: list[str] | None = None) -> int:
     reports, failures = run(scene_dirs, segmenters, points)
     eval_s = time.perf_counter() - start
 
-    DEFAULT_REPORTS.mkdir(parents=True, exist_ok=True)
+    reports_dir = args.set.with_name(f"{args.set.name}_reports")
+    reports_dir.mkdir(parents=True, exist_ok=True)
     for (s, p), r in reports.items():
-        write_json(DEFAULT_REPORTS / f"{s}_{p}.json", r)
+        write_json(reports_dir / f"{s}_{p}.json", r)
     any_report = next(iter(reports.values()))
     n_true, n_loc = any_report["n_true"], any_report["n_localizable"]
     occ = {c: g["n_true"] for c, g in any_report["by_occlusion"].items()}
@@ -346,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
         "error).", "",
         *table(reports), "",
         f"![error vs distance]({png.name})", "",
+        *(["By lighting (`night` is a flash at the left camera):", "", *lighting_table(reports),
+           ""] if "color" in segmenters else []),
         f"Rendering {render_s:.0f} s (0 when cached), evaluation {eval_s:.0f} s, "
         f"wall {time.perf_counter() - wall:.0f} s.",
     ]
