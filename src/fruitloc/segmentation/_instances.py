@@ -14,11 +14,11 @@ Steps of :func:`split_instances`:
    transform's watershed lines); leftover pixels (on plateaus) go to the nearest instance,
    so the instances tile the cleaned mask exactly and keep its edges (the stereo stage takes
    extreme mask points);
-5. circles: a blob whose outline holds more apple-sized circles than step 3 found seeds is
-   split by those circles instead (:func:`find_circles`, then each pixel to the circle of least
-   power distance). One apple partly in front of another leaves no neck for step 3, but both
-   rims stay on the outline; the cut between them need not be exact, since the stereo stage
-   fits each apple's rim robustly and ignores the cut;
+5. circles: a piece whose outline holds two or more apple-sized circles is split by them
+   (:func:`find_circles`, then each pixel to the circle of least power distance). One apple
+   partly in front of another leaves no neck for step 3, but both rims stay on the outline;
+   the cut between them need not be exact, since the stereo stage fits each apple's rim
+   robustly and ignores the cut;
 6. drop pieces smaller than ``min_area_px``; score each instance by its circularity.
 """
 
@@ -39,12 +39,14 @@ DEFAULT_OPEN_RADIUS_PX: int = 3
 DEFAULT_CLOSE_RADIUS_PX: int = 7
 DEFAULT_SADDLE_FRACTION: float = 0.8
 _SADDLE_SAMPLES: int = 16  # points sampled on the segment between two seeds
-# Circle search on a blob's outline (step 5). A rim point is within CIRCLE_INLIER_PX of its
-# circle (edge quantisation is +-0.5 px); a circle counts when they cover MIN_ARC_FRACTION of
-# its circumference, one unbroken run of them MIN_RUN_FRACTION, and at least MIN_DISC_INSIDE of its disc lies in the
-# blob (an apple hidden behind another is still covered by the front one, while an arc of a
-# leaf's edge bends the other way and puts its disc outside). Contour points of a digital
-# circle number about CONTOUR_POINTS_PER_RADIUS per pixel of radius.
+# Circle search on a piece's outline (step 5). A rim point is within CIRCLE_INLIER_PX of its
+# circle (edge quantisation is +-0.5 px); a circle counts when its rim points cover
+# MIN_ARC_FRACTION of its circumference, one unbroken run of them MIN_RUN_FRACTION, and
+# MIN_DISC_INSIDE of its disc lies in the blob (an apple hidden behind another is still covered
+# by the front one, while an arc of a leaf's edge bends the other way and puts its disc
+# outside). A split is refused when a part exceeds MAX_PIECE_TO_DISC times its circle's disc.
+# Contour points of a digital circle number about CONTOUR_POINTS_PER_RADIUS per pixel of
+# radius. Chosen on the development set (bench/out/stereo_dev), not the benchmark.
 CIRCLE_INLIER_PX: float = 1.0
 # Below this radius the inlier band is too wide to tell a rim from two straight edges.
 MIN_CIRCLE_RADIUS_PX: float = 8.0
@@ -255,11 +257,12 @@ def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *
     place the blob in its image (default: the blob is the whole image), so that no outline
     point is taken on the image border.
 
-    Sequential RANSAC: the circle through three outline points with the most inliers (within
-    :data:`CIRCLE_INLIER_PX`) whose radius is in ``[min_radius_px, max_radius_px]`` and whose
-    disc lies in the blob (:data:`MIN_DISC_INSIDE`) is refined by least squares on its
-    inliers and kept when they cover :data:`MIN_ARC_FRACTION` of its circumference; its inliers
-    are removed and the search repeats. Reproducible (fixed seed).
+    Sequential RANSAC: of the circles through three nearby outline points, the strongest few
+    (most inliers within :data:`CIRCLE_INLIER_PX`) are refitted by least squares on their
+    inliers, and the first whose radius is in ``[min_radius_px, max_radius_px]``, whose
+    inliers cover :data:`MIN_ARC_FRACTION` of its circumference (one run of
+    :data:`MIN_RUN_FRACTION`) and whose disc lies in the blob (:data:`MIN_DISC_INSIDE`) is
+    kept; its inliers are removed and the search repeats. Reproducible (fixed seed).
     """
     image_wh = image_wh if image_wh is not None else blob.shape[::-1]
     remaining = _outline_points(blob, origin_xy, image_wh)
@@ -288,8 +291,8 @@ def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *
         # |distance - r| <= tol, as squared distances (no square roots on T x N values).
         dx, dy = sub[None, :, 0] - hyp[:, :1], sub[None, :, 1] - hyp[:, 1:2]
         d2 = dx * dx + dy * dy
-        lo, hi = np.clip(hyp[:, 2:] - CIRCLE_INLIER_PX, 0, None) ** 2, (hyp[:, 2:] + CIRCLE_INLIER_PX) ** 2
-        near = (d2 >= lo) & (d2 <= hi)
+        near = ((d2 >= np.clip(hyp[:, 2:] - CIRCLE_INLIER_PX, 0, None) ** 2)
+                & (d2 <= (hyp[:, 2:] + CIRCLE_INLIER_PX) ** 2))
         votes = near.sum(axis=1) * (n / len(sub))
         best = None
         for k in np.argsort(-votes, kind="stable")[:5]:  # the strongest few that are apples

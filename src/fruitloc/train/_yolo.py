@@ -9,12 +9,14 @@ training arguments and the ONNX export opset. :func:`train_yolo` then, in ``OUT`
 3. makes Ultralytics run offline (:func:`prepare_offline`, DESIGN.md): ``YOLO_OFFLINE=1``,
    ``YOLO_AUTOINSTALL=False``, ``YOLO_CONFIG_DIR=OUT/.cache/ultralytics`` holding its settings
    (sync off) and local ``Arial.ttf`` / ``Arial.Unicode.ttf`` copies of matplotlib's DejaVuSans,
-   ``plots=False``, ``amp=False`` (AMP's check downloads weights), ``pretrained=False``;
+   ``plots=False``, ``amp=False`` (AMP's check downloads weights), and ``pretrained`` only a
+   local file;
 4. trains the architecture into ``OUT/run`` (``weights/last.pt`` every epoch,
    ``weights/best.pt``): from scratch, or from ``init_weights``, a LOCAL checkpoint of an
-   earlier run (a second stage at a larger image size, say); or it resumes from ``OUT/run/weights/last.pt`` when an earlier run was
-   interrupted (the checkpoint's own arguments then apply);
-5. exports ``best.pt`` to ONNX (``simplify=False``, fixed input size, the recipe's opset) as
+   earlier run (a second stage at a larger image size, say); or it resumes from
+   ``OUT/run/weights/last.pt`` when an earlier run was interrupted (the checkpoint's own
+   arguments then apply);
+5. exports ``best.pt`` to ONNX (``simplify=False``, dynamic input size, the recipe's opset) as
    ``OUT/model.onnx``, which :mod:`fruitloc.segmentation._yolo_onnx` runs with onnxruntime;
 6. writes ``OUT/train.json``: device, image size, epochs, seconds per epoch, final metrics.
 
