@@ -28,9 +28,11 @@ from fruitloc.stereo import DEFAULT_MAX_COST, DEFAULT_MIN_IOU, StereoMatches, lo
 from fruitloc.stereo import point_method as _point_method
 from fruitloc.types import Fruit, Instances
 
-# The silhouette sphere fit: measured best on the stereo benchmark (README), the papers'
-# two- and four-point methods stay selectable.
+# The silhouette sphere fit with its depth checked by texture: measured best on the
+# development and benchmark sets (README); the papers' two- and four-point methods stay
+# selectable.
 DEFAULT_POINTS = "sphere+texture"
+# Nearest apple searched for, metres (StereoConfig.min_depth_m).
 DEFAULT_MIN_DEPTH_M = 0.3
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 

@@ -2,9 +2,10 @@
 
 For each left apple, its box crop of the rectified left image is the template. It slides over
 the rectified right image inside the *epipolar band* (paper 000 s2.5, paper 001 s2.5): columns
-``[0, X2]`` (a point's right-image column is left of its left-image column, ``d = uL - uR > 0``)
-and rows ``[Y1, Y2]`` of the left box, widened by ``band_slack_px`` rows each way for imperfect
-rectification. The cost is OpenCV's ``TM_SQDIFF_NORMED`` (paper 000 Eq. 5, in [0, 1], 0 is a
+``[0, X2]`` (a point's right-image column is left of its left-image column, ``d = uL - uR > 0``;
+``[X1 - max_disparity_px, X2]`` when a nearest depth bounds the disparity) and rows
+``[Y1, Y2]`` of the left box, widened by ``band_slack_px`` rows each way for imperfect
+rectification; searched on the pair shrunk by ``downscale``. The cost is OpenCV's ``TM_SQDIFF_NORMED`` (paper 000 Eq. 5, in [0, 1], 0 is a
 perfect match); the minimum gives the *matched box* (the left box moved by the best offset). A
 minimum above ``max_cost`` is refused: the apple is hidden or outside the right view
 (``left_only``). Each matched box is then associated with the right detection of largest IoU
