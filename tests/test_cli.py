@@ -66,6 +66,20 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         assert {"rectify", "segment", "match", "localize", "total"} <= set(doc["timing_ms"])
 
 
+def test_min_depth_bounds_the_band_and_is_checked(scenes, tmp_path, capsys):
+    # Apples at 0.5-0.7 m: a nearest depth of 0.3 m (the default) or none finds them; a
+    # nearest depth of 2 m puts every apple out of the band (no match).
+    for depth in ("0", "0.3"):
+        code, out = _locate(scenes[0], tmp_path, "--min-depth", depth)
+        assert code == 0 and json.loads(out.read_text())["fruits"]
+    code, out = _locate(scenes[0], tmp_path, "--min-depth", "2")
+    assert code == 0 and not json.loads(out.read_text())["fruits"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        _locate(scenes[0], tmp_path, "--min-depth", "-1")
+    assert exc.value.code == 2 and "expected metres >= 0" in capsys.readouterr().err
+
+
 def test_scene_with_no_apples_is_an_empty_result(tmp_path):
     scene_dir = synth_stereo(tmp_path, 1, 5, image_wh=SIZE, progress=False, n_apples=0)[0]
     code, out = _locate(scene_dir, tmp_path)

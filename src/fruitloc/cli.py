@@ -59,7 +59,7 @@ def _segmenter_name(text: str) -> str:
 
 # ----------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from fruitloc.pipeline import DEFAULT_POINTS
+    from fruitloc.pipeline import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
     from fruitloc.segmentation import DEFAULT_SEGMENTER, SEGMENTERS
 
     SEGMENTER_HELP = (f"segmentation backend: {', '.join(SEGMENTERS)}; yolo:MODEL.onnx or "
@@ -78,7 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
                        help=SEGMENTER_HELP)
         p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(POINT_METHODS),
-                       help=f"feature-point method (default {DEFAULT_POINTS})")
+                       help=f"centre method: the papers' feature points or a silhouette fit "
+                       f"(default {DEFAULT_POINTS})")
+        p.add_argument("--min-depth", type=_min_depth_m, default=DEFAULT_MIN_DEPTH_M,
+                       metavar="M", help="nearest apple searched for, metres: bounds the "
+                       f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
+                       "row, as the papers do)")
 
     loc = sub.add_parser("locate", help="3D apple positions from a stereo pair or a folder of pairs",
                          description="Locate apples in a rectified or calibrated stereo pair. "
@@ -205,9 +210,20 @@ def _locate_job(args: argparse.Namespace) -> LocateJob:
                      args.out, batch and args.annotate is not None)
 
 
+def _min_depth_m(text: str) -> float | None:
+    """``--min-depth``: metres > 0, or 0 for no bound (None)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected metres >= 0, got {text!r}")
+    return value or None
+
+
 def _stereo_config(args: argparse.Namespace):
     from fruitloc.pipeline import StereoConfig
-    return StereoConfig(segmenter=args.segmenter, points=args.points)
+    return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth)
 
 
 def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Path,
