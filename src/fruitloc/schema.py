@@ -7,7 +7,8 @@ Version 1.0::
      "fruits": [{"id", "position_m": [x, y, z], "diameter_m", "score",
                  "box_left", "box_right",            # [x1, y1, x2, y2], rectified pixels
                  "points_left", "points_right",      # [[u, v], ...], rectified pixels, paired
-                 "depths_m", "sd_m", "lp", "cov", "pa", "match_cost"}],
+                 "depths_m", "sd_m", "lp", "cov", "pa", "match_cost",
+                 "method"}],                         # added in 1.0: the centre method used
      "rejected": {"left_only", "right_only", "unmatched", "unlocalized"},
      "timing_ms": {stage: ms}}
 
@@ -57,6 +58,7 @@ def fruit_to_json(fruit: Fruit) -> dict[str, Any]:
         "cov": _num(fruit.cov),
         "pa": _num(fruit.pa),
         "match_cost": _num(fruit.match_cost, 5),
+        "method": fruit.method,
     }
     if fruit.pose is not None:
         out["pose"] = _nums(fruit.pose)
