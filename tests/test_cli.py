@@ -59,7 +59,7 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         for fruit in doc["fruits"]:
             assert set(fruit) >= {"id", "position_m", "diameter_m", "score", "box_left",
                                   "box_right", "points_left", "points_right", "depths_m", "sd_m",
-                                  "lp", "cov", "pa", "match_cost"}
+                                  "lp", "cov", "pa", "match_cost", "method"}
             err_m = np.linalg.norm(truth - fruit["position_m"], axis=1).min()
             assert err_m < 0.03, f"{points}: {err_m * 1e3:.1f} mm from the nearest true apple"
         assert (tmp_path / "a.png").stat().st_size > 1000
