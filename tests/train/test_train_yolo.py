@@ -52,6 +52,7 @@ def test_data_argument_forms(tmp_path):
 @pytest.mark.parametrize("doc, match", [
     ({"model": "yolo11n-seg.pt", "data": {"synthetic_count": 1}}, "init_weights"),
     ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "local .pt"),
+    ({"data": {"synthetic_count": 1}, "export": {"weights": "middle"}}, "'best' or 'last'"),
     ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
     ({"data": {"synthetic_count": 1}, "optimizer": {}}, "recipe sections"),
     ({"data": {"synthetic_count": 1}, "train": {"imgsz": 500}}, "multiple of 32"),
@@ -79,8 +80,9 @@ def test_shipped_recipes_load():
     for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml"):
         config = load_recipe(DEFAULT_RECIPE.with_name(name))
         assert config.data is not None
-    assert load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml")).init_weights.endswith(
-        "best.pt")
+    stage2 = load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml"))
+    assert stage2.init_weights.endswith("best.pt") and stage2.export_weights == "last"
+    assert recipe_from_dict(recipe_to_dict(stage2)) == stage2
 
 
 def test_bad_data_argument_raises(tmp_path):

@@ -113,7 +113,8 @@ def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
 #: The model shipped inside the package (see README's model card); absent in a source tree
 #: where it has not been trained yet.
 DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_yolo11n_seg.onnx"
-DEFAULT_YOLO_INPUT_SCALE = 0.5
+# Its training scale: 416 px inputs for 640 px tiles (src/fruitloc/train/yolo_cpu_stage2.yaml).
+DEFAULT_YOLO_INPUT_SCALE = 0.65
 
 
 def _yolo(**params: Any) -> Segmenter:
@@ -124,7 +125,7 @@ def _yolo(**params: Any) -> Segmenter:
         if not DEFAULT_YOLO_MODEL.is_file():
             raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
                              "give your own as --segmenter yolo:PATH.onnx")
-        # It was trained on 640 px tiles at 320 px input: run every image at half its size.
+        # It was trained on 640 px tiles at 416 px input: run every image at that scale.
         params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
                   **params}
     return make_yolo_segmenter(**params)

@@ -16,7 +16,8 @@ training arguments and the ONNX export opset. :func:`train_yolo` then, in ``OUT`
    earlier run (a second stage at a larger image size, say); or it resumes from
    ``OUT/run/weights/last.pt`` when an earlier run was interrupted (the checkpoint's own
    arguments then apply);
-5. exports ``best.pt`` to ONNX (``simplify=False``, dynamic input size, the recipe's opset) as
+5. exports ``best.pt`` (or ``last.pt``, the recipe's ``export.weights``) to ONNX
+   (``simplify=False``, dynamic input size, the recipe's opset) as
    ``OUT/model.onnx``, which :mod:`fruitloc.segmentation._yolo_onnx` runs with onnxruntime;
 6. writes ``OUT/train.json``: device, image size, epochs, seconds per epoch, final metrics.
 
@@ -81,6 +82,9 @@ class YoloTrainConfig:
     extra: dict = field(default_factory=dict)
     opset: int = 17
     init_weights: str | None = None
+    #: which checkpoint is exported: ``best`` (Ultralytics' pick on the monitoring set) or
+    #: ``last`` (the final epoch: no choice made on the monitoring data at all)
+    export_weights: str = "best"
 
     def __post_init__(self) -> None:
         expect((self.data is None) != (self.data_yaml is None),
@@ -94,6 +98,8 @@ class YoloTrainConfig:
         for name in ("imgsz", "imgsz_cpu"):
             expect(getattr(self, name) % 32 == 0, f"{name} a multiple of 32 (the YOLO stride)",
                    getattr(self, name))
+        expect(self.export_weights in ("best", "last"), "export weights 'best' or 'last'",
+               repr(self.export_weights))
         expect(not str(self.model).endswith(".pt"),
                "a model architecture (.yaml); start from a local checkpoint with init_weights",
                self.model)
@@ -117,10 +123,10 @@ def recipe_from_dict(doc: dict) -> YoloTrainConfig:
            sorted(unknown))
     data_fields = {f.name for f in dataclasses.fields(YoloSegDataConfig)}
     train_fields = {f.name for f in dataclasses.fields(YoloTrainConfig)} - {
-        "model", "data", "data_yaml", "opset"}
+        "model", "data", "data_yaml", "opset", "export_weights"}
     data, train, export = _section(doc, "data"), _section(doc, "train"), _section(doc, "export")
     for name, section, allowed in (("data", data, data_fields), ("train", train, train_fields),
-                                   ("export", export, {"opset"})):
+                                   ("export", export, {"opset", "weights"})):
         bad = set(section) - allowed
         expect(not bad, f"'{name}' keys among {sorted(allowed)}", sorted(bad))
     try:
@@ -128,7 +134,8 @@ def recipe_from_dict(doc: dict) -> YoloTrainConfig:
             model=str(doc.get("model", "yolo11n-seg.yaml")),
             data=None if doc.get("data_yaml") else YoloSegDataConfig(**data),
             data_yaml=str(doc["data_yaml"]) if doc.get("data_yaml") else None,
-            **train, **export)
+            **train, opset=export.get("opset", 17),
+            export_weights=export.get("weights", "best"))
     except TypeError as exc:
         raise InputError(f"expected a valid recipe, got {exc}") from None
 
@@ -176,14 +183,14 @@ def recipe_for_data(path: str | os.PathLike) -> YoloTrainConfig:
 def recipe_to_dict(config: YoloTrainConfig) -> dict:
     """The recipe mapping of ``config`` (what :func:`recipe_from_dict` reads back)."""
     train = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)
-             if f.name not in ("model", "data", "data_yaml", "opset")}
+             if f.name not in ("model", "data", "data_yaml", "opset", "export_weights")}
     doc: dict = {"model": config.model}
     if config.data is not None:
         doc["data"] = dataclasses.asdict(config.data)
     else:
         doc["data_yaml"] = config.data_yaml
     doc["train"] = train
-    doc["export"] = {"opset": config.opset}
+    doc["export"] = {"opset": config.opset, "weights": config.export_weights}
     return doc
 
 
@@ -357,7 +364,7 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
                              f"{exc}") from exc
     expect(best.is_file() or last.is_file(), "trained weights in " + str(run_dir / "weights"),
            "none", ModelError)
-    weights = best if best.is_file() else last
+    weights = best if best.is_file() and config.export_weights == "best" else last
     onnx_path = out / "model.onnx"
     if not onnx_path.is_file():
         try:

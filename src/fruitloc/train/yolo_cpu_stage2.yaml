@@ -32,3 +32,5 @@ train:
 
 export:
   opset: 17                      # ONNX opset (onnxruntime >= 1.12 runs it)
+  weights: last                  # the final epoch: the monitoring set holds val.txt tiles, so
+                                 # Ultralytics' best.pt would be a choice made on them
