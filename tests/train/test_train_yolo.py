@@ -77,7 +77,8 @@ def test_init_weights_must_be_a_local_file(tmp_path):
 
 
 def test_shipped_recipes_load():
-    for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml", "yolo_cpu_stage3.yaml"):
+    for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml",
+                 "yolo_cpu_stage3.yaml"):
         config = load_recipe(DEFAULT_RECIPE.with_name(name))
         assert config.data is not None
     stage2 = load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml"))
