@@ -16,7 +16,8 @@ front of the apple is nearer than its rim. So the texture is matched through the
   three.
 
 ZNCC ignores the cameras' gain and offset difference. Pixels near the rim (mixed with
-background) and saturated highlights (they move with the viewpoint) are left out. The
+background) and the brightest fifth of the apple (highlights move with the viewpoint) are left
+out. All the shifts of one scan are sampled by a single ``cv2.remap``. The
 refinement is refused (the silhouette depth is kept) when too few pixels remain, the best
 ZNCC is low (a texture-less or mismatched apple) or the best shift is at the end of the scan.
 """
@@ -30,7 +31,7 @@ import cv2
 import numpy as np
 
 #: Disparity scanned about the silhouette fit's, pixels: outline errors are below 1-2 px
-#: (a wider scan finds false peaks on repetitive texture, measured on bench/out/stereo_dev).
+#: (a +-6 px scan did worse on the development set, bench/out/stereo_dev: false peaks).
 SCAN_HALF_WIDTH_PX = 3.0
 COARSE_STEP_PX = 0.5
 FINE_STEP_PX = 0.125
