@@ -1,4 +1,4 @@
-# fruitloc YOLO-seg recipe, stage 3 after yolo_cpu_stage2.yaml (CPU budget): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
+# fruitloc YOLO-seg recipe, stage 3 after yolo_cpu_stage2.yaml (CPU budget; measured, NOT shipped: README model card): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
 # Relative paths resolve against the current directory (run from the repository root).
 # Starts from stage 2 (yolo_cpu_stage2.yaml, trained into out/yolo_s2) and goes on at 416 px:
 # its box AP was still rising. Local weights only: nothing is downloaded.
