@@ -5,8 +5,9 @@ the rectified right image inside the *epipolar band* (paper 000 s2.5, paper 001 
 ``[0, X2]`` (a point's right-image column is left of its left-image column, ``d = uL - uR > 0``;
 ``[X1 - max_disparity_px, X2]`` when a nearest depth bounds the disparity) and rows
 ``[Y1, Y2]`` of the left box, widened by ``band_slack_px`` rows each way for imperfect
-rectification; searched on the pair shrunk by ``downscale``. The cost is OpenCV's ``TM_SQDIFF_NORMED`` (paper 000 Eq. 5, in [0, 1], 0 is a
-perfect match); the minimum gives the *matched box* (the left box moved by the best offset). A
+rectification; searched on the pair shrunk by ``downscale``. The cost is OpenCV's
+``TM_SQDIFF_NORMED`` (paper 000 Eq. 5; 0 is a perfect match, and with a mask it can exceed
+1); the minimum gives the *matched box* (the left box moved by the best offset). A
 minimum above ``max_cost`` is refused: the apple is hidden or outside the right view
 (``left_only``). Each matched box is then associated with the right detection of largest IoU
 (paper 000 Eq. 6); below ``min_iou`` it is ``unmatched`` (matched, but not detected on the right).
@@ -46,9 +47,10 @@ DEFAULT_MIN_IOU = 0.3
 DEFAULT_BAND_SLACK_PX = 2
 #: Default shrink factor of the band search: the pair is searched at a quarter of its size (the
 #: position is then known to 4 px, plenty for the IoU association). Refining it at full
-#: resolution, as earlier versions did, doubled the matching time for 20 apples (masked
-#: templates of 150 px cost 1.9 ms each there) and changed no pairing that mattered on the
-#: development set. Matching grey copies instead lost 3-17 of 160 apples on 8 earlier test
+#: resolution, as earlier versions did, cost more than the search (a masked 150 px template:
+#: 1.9 ms there); without it the pipeline's matching went from 16 to 8 ms a pair, and on the
+#: development set recall went from 0.851 to 0.843 at the old 0.25 cost threshold (0.858 at
+#: the new 0.3). Matching grey copies instead lost 3-17 of 160 apples on 8 earlier test
 #: pairs, so colour stays.
 DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
