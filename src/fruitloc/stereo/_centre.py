@@ -104,7 +104,7 @@ def _rays(points_px: np.ndarray, rect) -> np.ndarray:
 
 def _solve_cone(rays: np.ndarray) -> np.ndarray:
     """Least-squares ``w`` with ``rays @ w = 1``, shape (3,) (normal equations: the rays are
-    unit vectors spread over a cone, well conditioned, and this is 4x faster than lstsq)."""
+    unit vectors spread over a cone, well conditioned, and lstsq's SVD costs more)."""
     return np.linalg.solve(rays.T @ rays, rays.sum(axis=0))
 
 
