@@ -176,12 +176,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "recipe, then export it to ONNX. Resumes from OUT's last checkpoint.")
     tr.add_argument("--backend", default=TrainBackend.YOLO.value,
                     choices=[b.value for b in TrainBackend],
-                    help="training backend (default yolo; maskrcnn is not implemented yet)")
+                    help="training backend: yolo (Ultralytics YOLO-seg, exported to ONNX; "
+                    "default) or maskrcnn (torchvision Mask R-CNN, a .pth state_dict)")
     tr.add_argument("--data", type=Path, required=True, metavar="CONFIG_OR_DIR",
-                    help="recipe YAML (default: src/fruitloc/train/yolo_default.yaml), a built "
-                    "dataset (folder with data.yaml) or a real set (folder with train.txt)")
+                    help="recipe YAML (src/fruitloc/train/yolo_default.yaml or "
+                    "maskrcnn_default.yaml), a built dataset (folder with data.yaml) or, for "
+                    "yolo, a real set (folder with train.txt)")
     tr.add_argument("--out", type=Path, required=True, help="output folder (dataset, run, "
-                    "model.onnx, train.json)")
+                    "model.onnx or model.pth, train.json)")
     tr.add_argument("--epochs", type=int, help="override the recipe's epochs")
     tr.add_argument("--imgsz", type=int, help="input size (default: recipe's imgsz on a GPU, "
                     "imgsz_cpu on the CPU)")
@@ -441,11 +443,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     from fruitloc.train._yolo import TrainBackend, recipe_for_data, train_yolo
 
     backend = TrainBackend.parse(args.backend, "backend")
-    if backend is not TrainBackend.YOLO:
-        raise InputError(f"expected --backend yolo, got {backend.value!r}: not implemented yet")
-    config = recipe_for_data(args.data)
     overrides = {k: v for k, v in (("epochs", args.epochs), ("batch", args.batch)) if v is not None}
-    config = dataclasses.replace(config, **overrides)
+    if backend is TrainBackend.MASKRCNN:
+        from fruitloc.train._maskrcnn import load_recipe, train_maskrcnn
+
+        config = dataclasses.replace(load_recipe(args.data), **overrides)
+        result = train_maskrcnn(config, args.out, device=args.device, imgsz=args.imgsz)
+        s = result.summary
+        print(f"trained Mask R-CNN for {s['epochs_run']} epochs at {s['imgsz']} px on "
+              f"{s['device']}; wrote {result.weights_path} (use --segmenter "
+              f"maskrcnn:{result.weights_path})")
+        return 0
+    config = dataclasses.replace(recipe_for_data(args.data), **overrides)
     result = train_yolo(config, args.out, device=args.device, imgsz=args.imgsz)
     s = result.summary
     print(f"trained {s['model']} for {s['epochs_run']} epochs at {s['imgsz']} px on {s['device']}; "

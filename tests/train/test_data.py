@@ -121,6 +121,22 @@ def test_real_synthetic_view_has_calyx_masks():
         assert not (calyx & ~apple).any()
 
 
+def test_synthetic_crops_centre_an_apple_and_label_calyxes_only(tmp_path):
+    crops = data_mod.synthetic_crops(5, 320, 64, "day", n_apples=4, occluders=False,
+                                     distance_range_m=(0.5, 0.7))
+    assert crops and all(c.shape == (64, 64, 3) for c, _ in crops)
+    assert any(len(calyxes) for _, calyxes in crops)
+    path = build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(
+        synthetic_count=1, tile_px=320, crop_px=64,
+        sampling_options={"n_apples": 4, "occluders": False, "distance_range_m": [0.5, 0.7]}),
+        progress=False)
+    names = sorted(p.stem for p in (path.parent / "images" / "train").iterdir())
+    assert names == [f"synth_00000_{i:02d}" for i in range(len(crops))]
+    classes = {line.split()[0] for n in names
+               for line in (path.parent / "labels" / "train" / f"{n}.txt").read_text().splitlines()}
+    assert classes == {"1"}                                   # calyx only
+
+
 def test_polygon_helpers():
     mask = np.zeros((50, 60), bool)
     cv2.circle(mask.view(np.uint8), (30, 25), 12, 1, -1)
@@ -140,4 +156,8 @@ def test_bad_configs_raise(tmp_path, real_root):
         build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(real_root=str(real_root)))
     with pytest.raises(InputError, match="synthetic_count"):
         YoloSegDataConfig(synthetic_count=-1)
+    with pytest.raises(InputError, match="crop_px"):
+        YoloSegDataConfig(synthetic_count=1, crop_px=16)
+    with pytest.raises(InputError, match="real_root None with crop_px"):
+        YoloSegDataConfig(real_root=str(real_root), crop_px=128)
     assert not (tmp_path / "ds").exists()

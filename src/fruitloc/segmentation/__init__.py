@@ -115,20 +115,41 @@ def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
 DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_yolo11n_seg.onnx"
 # Its training scale: 416 px inputs for 640 px tiles (src/fruitloc/train/yolo_cpu_stage2.yaml).
 DEFAULT_YOLO_INPUT_SCALE = 0.65
+#: The shipped calyx stage (:mod:`._calyx`), run on 128 px crops of the apples the shipped
+#: model finds (src/fruitloc/train/yolo_calyx_crops.yaml).
+DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
+DEFAULT_CALYX_CROP_PX = 128
+_UNSET: Any = object()
 
 
-def _yolo(**params: Any) -> Segmenter:
-    """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given."""
+def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_CROP_PX,
+          **params: Any) -> Segmenter:
+    """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given.
+
+    ``calyx_model_path``: a calyx model run on each apple's crop (:mod:`._calyx`) of
+    ``calyx_crop_px`` pixels; by default the shipped one with the shipped apple model and none
+    with a user's model; None turns it off.
+    """
     from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
 
-    if "model_path" not in params:
+    shipped = "model_path" not in params
+    if shipped:
         if not DEFAULT_YOLO_MODEL.is_file():
             raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
                              "give your own as --segmenter yolo:PATH.onnx")
         # It was trained on 640 px tiles at 416 px input: run every image at that scale.
         params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
                   **params}
-    return make_yolo_segmenter(**params)
+    if calyx_model_path is _UNSET:
+        calyx_model_path = DEFAULT_CALYX_MODEL if shipped and DEFAULT_CALYX_MODEL.is_file() else None
+    apples = make_yolo_segmenter(**params)
+    if calyx_model_path is None:
+        return apples
+    from fruitloc.segmentation._calyx import CalyxCropSegmenter
+
+    calyx = make_yolo_segmenter(model_path=calyx_model_path, imgsz=calyx_crop_px,
+                                threads=params.get("threads"))
+    return CalyxCropSegmenter(apples, calyx, crop_px=calyx_crop_px)
 
 
 def _boxes_color(**params: Any) -> Segmenter:
@@ -180,6 +201,7 @@ def make_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
 
 
 __all__ = [
+    "DEFAULT_CALYX_MODEL",
     "DEFAULT_SEGMENTER",
     "DEFAULT_YOLO_MODEL",
     "MaskSegmenter",

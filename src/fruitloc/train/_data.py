@@ -26,6 +26,13 @@ Sources:
   come out 30-90 px across, like applebbch81's boxes: 37-79 px from the 10th to the 90th
   percentile), with exact ``apple`` (visible mask) and ``calyx`` (visible basin) polygons. They
   go to ``train``; ``synthetic_val_count`` more (seeds after the training ones) go to ``val``.
+- **synthetic crops** (``crop_px`` set, for the calyx stage
+  :class:`fruitloc.segmentation._calyx.CalyxCropSegmenter`): instead of whole views, one
+  ``crop_px`` square crop per apple with at least ``MIN_CROP_APPLE_PIXELS`` visible pixels
+  (:func:`~fruitloc.segmentation._calyx.crop_affine` of its visible box, jittered by up to
+  ``CROP_JITTER`` of the crop side in position and scale, as a detector's box would be), with
+  the ``calyx`` polygons of every calyx in the crop. Real tiles cannot be used (their calyxes
+  are unlabelled), so ``real_root`` must be None.
 
 Real tiles are read with :func:`fruitloc.datasets.read_yolo`. Polygons: the largest outer
 contour of each mask (:func:`fruitloc.datasets.mask_polygon`, ``cv2.findContours``),
@@ -58,6 +65,9 @@ POLYGON_EPSILON_PX = 1.0
 # a calyx seen edge-on is no training signal; the real boxes' 1st percentile is ~20 px across).
 MIN_APPLE_PIXELS = 30
 MIN_CALYX_PIXELS = 12
+MIN_CROP_APPLE_PIXELS = 150
+MIN_CROP_CALYX_PIXELS = 30
+CROP_JITTER = 0.08
 SYNTH_JPEG_QUALITY = 92
 LIGHTINGS = ("day", "overcast", "night")
 BUILD_FILE = "build.json"
@@ -77,6 +87,7 @@ class YoloSegDataConfig:
     synthetic_seed : batch seed of the synthetic scenes.
     tile_px : side of the synthetic views, pixels (the real tiles are 640).
     pseudo_mask_method : ``grabcut``, ``colour`` or ``ellipse``.
+    crop_px : None for whole views; else one crop of this side per apple (calyx stage).
     """
 
     real_root: str | None = None
@@ -88,6 +99,7 @@ class YoloSegDataConfig:
     tile_px: int = 640
     pseudo_mask_method: str = "grabcut"
     sampling_options: dict = field(default_factory=dict)
+    crop_px: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("synthetic_count", "synthetic_val_count", "synthetic_seed", "tile_px"):
@@ -99,6 +111,10 @@ class YoloSegDataConfig:
             expect(v is None or (isinstance(v, int) and v >= 0), f"{name} as None or an "
                    "integer >= 0", repr(v))
         expect(self.tile_px >= 32, "tile_px >= 32", self.tile_px)
+        expect(self.crop_px is None or (isinstance(self.crop_px, int) and self.crop_px >= 32),
+               "crop_px as None or an integer >= 32", repr(self.crop_px))
+        expect(self.crop_px is None or self.real_root is None, "real_root None with crop_px "
+               "(real tiles have no calyx labels)", self.real_root)
 
 
 # ------------------------------------------------------------------------------ polygons
@@ -185,16 +201,42 @@ def _write_real(images: list, split: str, out: Path, method: str, progress: bool
     return n_lines
 
 
-def synthetic_view(seed: int, tile_px: int, lighting: str, **sampling_options):
-    """Render one synthetic scene; returns (left image BGR, apple masks list, calyx masks list)."""
+def _render_left(seed: int, tile_px: int, lighting: str, **sampling_options):
     from fruitloc.synth import render_stereo, sample_stereo_scene
 
     scene = sample_stereo_scene(seed, image_wh=(tile_px, tile_px), lighting=lighting,
                                 **sampling_options)
-    render = render_stereo(scene, np.random.default_rng([seed, 1]))
+    return scene, render_stereo(scene, np.random.default_rng([seed, 1]))
+
+
+def synthetic_view(seed: int, tile_px: int, lighting: str, **sampling_options):
+    """Render one synthetic scene; returns (left image BGR, apple masks list, calyx masks list)."""
+    scene, render = _render_left(seed, tile_px, lighting, **sampling_options)
     ids = range(1, len(scene.apples) + 1)
     return (render.left, [render.left_visible == i for i in ids],
             [render.left_calyx == i for i in ids])
+
+
+def synthetic_crops(seed: int, tile_px: int, crop_px: int, lighting: str, **sampling_options):
+    """Render one synthetic scene and cut a jittered crop around each apple with at least
+    ``MIN_CROP_APPLE_PIXELS`` visible; returns a list of (crop BGR, calyx masks in the crop)."""
+    from fruitloc.segmentation._calyx import CROP_SCALE, crop_affine, cut_crop
+    from fruitloc.types import boxes_from_masks
+
+    scene, render = _render_left(seed, tile_px, lighting, **sampling_options)
+    rng = np.random.default_rng([seed, 2])
+    ids = np.arange(1, len(scene.apples) + 1)
+    visible = np.array([render.left_visible == i for i in ids]).reshape(-1, tile_px, tile_px)
+    crops = []
+    for box, mask in zip(boxes_from_masks(visible), visible):
+        if mask.sum() < MIN_CROP_APPLE_PIXELS:
+            continue
+        jitter = rng.uniform(-CROP_JITTER, CROP_JITTER, 3)
+        affine = crop_affine(box, crop_px, CROP_SCALE * (1 + jitter[0]), tuple(jitter[1:]))
+        calyx = cut_crop(render.left_calyx, affine, crop_px, nearest=True, pad_value=0)
+        crops.append((cut_crop(render.left, affine, crop_px),
+                      [calyx == i for i in np.unique(calyx[calyx > 0])]))
+    return crops
 
 
 def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataConfig,
@@ -202,19 +244,30 @@ def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataC
     from fruitloc.synth import scene_seed
 
     n_lines = 0
-    size = (config.tile_px, config.tile_px)
     for k in tqdm(indices, desc=f"synthetic {split}", unit="view", disable=not progress):
         s = scene_seed(config.synthetic_seed, k)
-        image, apples, calyxes = synthetic_view(s, config.tile_px, LIGHTINGS[k % len(LIGHTINGS)],
-                                                **config.sampling_options)
-        lines = (_label_lines(apples, APPLE_CLASS, MIN_APPLE_PIXELS, size)
-                 + _label_lines(calyxes, CALYX_CLASS, MIN_CALYX_PIXELS, size))
-        name = f"synth_{k:05d}"
-        if not cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image,
-                           [cv2.IMWRITE_JPEG_QUALITY, SYNTH_JPEG_QUALITY]):
-            raise OSError(f"could not write {out / 'images' / split / name}.jpg")
-        (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
-        n_lines += len(lines)
+        lighting = LIGHTINGS[k % len(LIGHTINGS)]
+        if config.crop_px is None:
+            size = (config.tile_px, config.tile_px)
+            image, apples, calyxes = synthetic_view(s, config.tile_px, lighting,
+                                                    **config.sampling_options)
+            samples = [(f"synth_{k:05d}", image,
+                        _label_lines(apples, APPLE_CLASS, MIN_APPLE_PIXELS, size)
+                        + _label_lines(calyxes, CALYX_CLASS, MIN_CALYX_PIXELS, size))]
+        else:
+            size = (config.crop_px, config.crop_px)
+            samples = [(f"synth_{k:05d}_{i:02d}", image,
+                        _label_lines(calyxes, CALYX_CLASS, MIN_CROP_CALYX_PIXELS, size))
+                       for i, (image, calyxes) in enumerate(synthetic_crops(
+                           s, config.tile_px, config.crop_px, lighting,
+                           **config.sampling_options))]
+        for name, image, lines in samples:
+            if not cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image,
+                               [cv2.IMWRITE_JPEG_QUALITY, SYNTH_JPEG_QUALITY]):
+                raise OSError(f"could not write {out / 'images' / split / name}.jpg")
+            (out / "labels" / split / f"{name}.txt").write_text(
+                "".join(f"{ln}\n" for ln in lines))
+            n_lines += len(lines)
     return n_lines
 
 

@@ -53,8 +53,8 @@ INTEGRATIONS_OFF = ("clearml", "comet", "dvc", "mlflow", "raytune", "tensorboard
 
 
 class TrainBackend(Choice):
-    """Training backends of ``fruitloc train``: ``yolo`` (Ultralytics YOLO-seg);
-    ``maskrcnn`` (torchvision Mask R-CNN) is not implemented yet."""
+    """Training backends of ``fruitloc train``: ``yolo`` (Ultralytics YOLO-seg, this module)
+    and ``maskrcnn`` (torchvision Mask R-CNN, :mod:`fruitloc.train._maskrcnn`)."""
 
     YOLO = "yolo"
     MASKRCNN = "maskrcnn"

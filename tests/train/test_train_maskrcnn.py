@@ -1,0 +1,84 @@
+"""Tests of fruitloc.train._maskrcnn (recipes and label reading run everywhere; training only
+with torch/torchvision, the ``train`` extra)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from fruitloc.cli import main
+from fruitloc.errors import InputError
+from fruitloc.train._maskrcnn import (DEFAULT_RECIPE, MaskRCNNTrainConfig, load_recipe,
+                                      polygons_to_target, recipe_from_dict)
+
+needs_torch = pytest.mark.skipif(
+    any(importlib.util.find_spec(m) is None for m in ("torch", "torchvision")),
+    reason="torch/torchvision (the train extra) not installed")
+
+
+def test_default_recipe():
+    config = load_recipe()
+    assert DEFAULT_RECIPE.is_file() and config.data is not None
+    assert config.anchors == "paper002" and (config.imgsz, config.imgsz_cpu) == (640, 416)
+    assert config.data.real_root.endswith("applebbch81")
+
+
+def test_built_dataset_uses_the_default_training(tmp_path):
+    (tmp_path / "data.yaml").write_text("path: /x\ntrain: images/train\nval: images/val\n"
+                                        "names:\n  0: apple\n")
+    config = load_recipe(tmp_path)
+    assert config.data is None and config.data_yaml == str(tmp_path / "data.yaml")
+    assert config.epochs == load_recipe().epochs
+
+
+@pytest.mark.parametrize("doc, match", [
+    ({"backend": "yolo", "data": {"synthetic_count": 1}}, "backend: maskrcnn"),
+    ({"data": {"synthetic_count": 1}, "train": {"anchors": "tiny"}}, "anchors among"),
+    ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
+    ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "state_dict"),
+    ({"data": {"synthetic_count": 1}, "train": {"lr": 0}}, "lr > 0"),
+    ({"data": {"synthetic_count": 1}, "model": "x"}, "recipe sections"),
+])
+def test_bad_recipes_raise(doc, match):
+    with pytest.raises(InputError, match=match):
+        recipe_from_dict(doc)
+
+
+def test_polygons_become_masks_boxes_and_labels_from_one(tmp_path):
+    label = tmp_path / "a.txt"
+    label.write_text("0 0.1 0.1 0.5 0.1 0.5 0.5 0.1 0.5\n1 0.6 0.6 0.9 0.6 0.9 0.9\n")
+    boxes, labels, masks = polygons_to_target(label, (20, 40))
+    assert labels.tolist() == [1, 2] and masks.shape == (2, 20, 40)
+    assert boxes[0].tolist() == [4, 2, 21, 11]                 # vertices (4, 2) .. (20, 10)
+    assert masks[0].sum() == 17 * 9
+    empty = polygons_to_target(tmp_path / "none.txt", (20, 40))
+    assert empty[0].shape == (0, 4) and empty[2].shape == (0, 20, 40)
+    label.write_text("0 0.1 zero\n")
+    with pytest.raises(InputError, match="a.txt line 1"):
+        polygons_to_target(label, (20, 40))
+
+
+@needs_torch
+def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
+    from fruitloc.segmentation import make_segmenter
+
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 2\n  tile_px: 96\n"
+                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 2\n"
+                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    out = tmp_path / "out"
+    assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
+                 "--device", "cpu"]) == 0
+    summary = json.loads((out / "train.json").read_text())
+    assert summary["epochs_run"] == 1 and np.isfinite(summary["history"][0]["loss"])
+    assert summary["imgsz"] == 96 and (out / "run" / "last.pth").is_file()
+    # a second call with one more epoch resumes after the first
+    assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
+                 "--device", "cpu", "--epochs", "2"]) == 0
+    assert [h["epoch"] for h in json.loads((out / "train.json").read_text())["history"]] == [1, 2]
+    seg = make_segmenter("maskrcnn", model_path=str(out / "model.pth"), anchors="paper002")
+    instances = seg(np.zeros((96, 96, 3), np.uint8))
+    assert instances.label_names == ("apple", "calyx")
