@@ -93,10 +93,10 @@ def test_bad_data_argument_raises(tmp_path):
         recipe_for_data(tmp_path / "missing.yaml")
 
 
-def test_cli_train_maskrcnn_is_not_implemented(tmp_path, capsys):
+def test_cli_train_maskrcnn_rejects_a_yolo_recipe(tmp_path, capsys):
     assert main(["train", "--backend", "maskrcnn", "--data", str(DEFAULT_RECIPE),
                  "--out", str(tmp_path / "o")]) == 2
-    assert "not implemented yet" in capsys.readouterr().err
+    assert "recipe sections among backend, data" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(ultralytics_available(), reason="the train extra is installed")
