@@ -109,8 +109,19 @@ def test_chromatic_mask_no_overflow_on_extremes():
 def test_hsv_window_mask_known_answers():
     # red, grey, yellow, dark red
     image = row((30, 30, 200), (150, 150, 160), (0, 255, 255), (5, 5, 15))
-    assert hsv_window_mask(image)[0].tolist() == [True, False, False, False]
+    assert hsv_window_mask(image, rim_px=0)[0].tolist() == [True, False, False, False]
     assert hsv_window_mask(image[:, 3:], value_min=0)[0].tolist() == [True]
+
+
+def test_dark_rim_is_kept_only_next_to_bright_apple():
+    # bright red, then dark red (V 15, under the floor 20) at 1..9 px from it, then very dark
+    dark, very_dark = (5, 5, 15), (1, 1, 6)
+    image = row((30, 30, 200), *[dark] * 9, very_dark)
+    mask = hsv_window_mask(image, rim_value_min=8, rim_px=4)[0].tolist()
+    assert mask == [True] * 5 + [False] * 6
+    assert hsv_window_mask(row(dark, dark))[0].tolist() == [False, False]   # no bright seed
+    with pytest.raises(InputError, match="rim_px"):
+        hsv_window_mask(image, rim_px=-1)
 
 
 @pytest.mark.parametrize("rule", RULES)

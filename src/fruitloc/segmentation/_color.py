@@ -35,6 +35,12 @@ TUNED_HUE_LOW_MAX: int = 10
 TUNED_HUE_HIGH_MIN: int = 150
 TUNED_SATURATION_MIN: int = 40
 TUNED_VALUE_MIN: int = 20
+# The dark rim (hsv_window_mask): below the value floor, pixels of the same hue and saturation
+# are kept within this many pixels of the mask. Chosen on the stereo development set
+# (bench/out/stereo_dev, night scenes; README "Centre estimation"), not on applebbch81, whose
+# daylight boxes it leaves unchanged.
+TUNED_RIM_VALUE_MIN: int = 8
+TUNED_RIM_PX: int = 4
 
 
 def check_image_bgr(image_bgr: object) -> np.ndarray:
@@ -173,7 +179,9 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
                     hue_low_max: int = TUNED_HUE_LOW_MAX,
                     hue_high_min: int = TUNED_HUE_HIGH_MIN,
                     saturation_min: int = TUNED_SATURATION_MIN,
-                    value_min: int = TUNED_VALUE_MIN) -> np.ndarray:
+                    value_min: int = TUNED_VALUE_MIN,
+                    rim_value_min: int = TUNED_RIM_VALUE_MIN,
+                    rim_px: int = TUNED_RIM_PX) -> np.ndarray:
     """fruitloc's default rule: a red hue window with saturation and value floors.
 
     Apple where ``(H <= hue_low_max or H >= hue_high_min)`` and ``S >= saturation_min`` and
@@ -181,6 +189,13 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     follows paper 001 s2.3; the saturation floor rejects grey and brown bark (whose hue
     also reads red) and the value floor rejects deep shadow. Defaults were tuned on
     applebbch81 ``train.txt`` for box F1 at IoU 0.5 (see ``bench/segmentation.py``).
+
+    The dark rim: a pixel in the hue and saturation window with ``rim_value_min <= V <
+    value_min`` is apple too when it lies within ``rim_px`` pixels of one above the floor (a
+    hysteresis threshold). Lit by a flash, an apple's limb faces away from the light and is
+    darker than its middle; without the rim the outline shrinks, and unevenly in the two views
+    of a stereo pair (the flash sits nearer one camera), which biases the depth. ``rim_px`` 0
+    turns it off.
 
     Returns
     -------
@@ -191,8 +206,16 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     [[True, False]]
     """
     check_image_bgr(image_bgr)
+    expect(rim_px >= 0, "rim_px >= 0", rim_px)
     hsv = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2HSV)
+    floor = min(rim_value_min, value_min) if rim_px else value_min
     # Two boxes in HSV (cv2.inRange, inclusive bounds): the low and the high red hues.
-    low = cv2.inRange(hsv, (0, saturation_min, value_min), (hue_low_max, 255, 255))
-    high = cv2.inRange(hsv, (hue_high_min, saturation_min, value_min), (255, 255, 255))
-    return cv2.bitwise_or(low, high) > 0
+    low = cv2.inRange(hsv, (0, saturation_min, floor), (hue_low_max, 255, 255))
+    high = cv2.inRange(hsv, (hue_high_min, saturation_min, floor), (255, 255, 255))
+    mask = cv2.bitwise_or(low, high)
+    if rim_px:
+        bright = cv2.bitwise_and(mask, cv2.inRange(hsv[..., 2], value_min, 255))
+        near = cv2.dilate(bright, cv2.getStructuringElement(
+            cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1)))
+        mask = cv2.bitwise_and(mask, near)
+    return mask > 0

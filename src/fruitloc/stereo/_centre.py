@@ -13,7 +13,9 @@ ignored:
     points (RANSAC on triples, then least squares on the inliers); the two cone axes meet at the
     centre, triangulated from their image points. A leaf edge lies *inside* the true cone, so
     its points are outliers of the fit instead of pulling the rim inward. Exact for a sphere
-    at any place in the image.
+    at any place in the image. Then one sphere is fitted to both views at once (``joint``):
+    the radius is common, so an outline shrunk on one side in one view (the flash-darkened
+    limb at night, a leaf along the edge) is outvoted instead of moving the depth.
 
 ``circle``
     The same robust fit with a circle in the image (algebraic, Kasa) per view, its centre taken
@@ -42,6 +44,12 @@ INLIER_PX = 1.0
 # Fewer edge points than this in a view cannot pin a cone down robustly.
 MIN_EDGE_POINTS = 12
 RANSAC_SCORE_POINTS = 200
+# Joint fit (``fit_centre(joint=True)``): with one view's cone as the anchor, the other view's
+# outline is searched over this many pixels of disparity either side of the views' own fits,
+# in these steps; then this many Gauss-Newton steps on both views' inliers.
+ANCHOR_RANGE_PX = 4.0
+ANCHOR_STEP_PX = 0.05
+JOINT_ITERATIONS = 3
 # Plausibility of a fit: apples are 40-140 mm across (small cider apples to the largest dessert
 # varieties), and the two views of one sphere give radii within 25 % of each other (exact
 # silhouettes agree to < 1 %; the margin is for segmentation noise).
@@ -139,14 +147,15 @@ def _ransac_triples(n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
-             box_xyxy: np.ndarray | None = None) -> ViewFit:
+             box_xyxy: np.ndarray | None = None, points: np.ndarray | None = None) -> ViewFit:
     """Fit the apple's outline in one rectified view (``model`` ``"sphere"`` or ``"circle"``).
 
     Robust to a partly hidden outline: RANSAC on point triples scores each hypothesis by its
-    inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice.
+    inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice. ``points``:
+    the mask's :func:`edge_points`, when the caller has them already.
     """
     expect(model in ("sphere", "circle"), "model 'sphere' or 'circle'", repr(model))
-    points = edge_points(mask, box_xyxy)
+    points = edge_points(mask, box_xyxy) if points is None else points
     nan2 = np.full(2, np.nan)
     if len(points) < MIN_EDGE_POINTS:
         return ViewFit(nan2, np.nan, np.nan, 0.0, len(points),
@@ -201,6 +210,83 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     return ViewFit(centre, float(radius_px), sin_a, float(inliers.mean()), len(points))
 
 
+def _cone_of_sphere(centre_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """Cone vectors ``w = axis / cos(alpha)`` (D, 3) of spheres (D, 3), radii (D,), seen from
+    the origin."""
+    dist = np.linalg.norm(centre_m, axis=1, keepdims=True)
+    cos_a = np.sqrt(np.clip(1 - (radius_m[:, None] / dist) ** 2, 1e-12, None))
+    return centre_m / dist / cos_a
+
+
+def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarray,
+              other_origin_m: np.ndarray, rect, depth_m: float
+              ) -> tuple[np.ndarray, float, int]:
+    """The sphere on the ``anchor`` view's cone whose cone in the other view explains most of
+    that view's outline rays: its centre (3,) in the rectified left frame, its radius and that
+    inlier count.
+
+    On the anchor's cone a sphere is fixed by its distance ``D`` from the anchor camera (centre
+    ``origin + D axis``, radius ``D sin alpha``). ``D`` is searched in steps of
+    ``ANCHOR_STEP_PX`` of disparity within ``ANCHOR_RANGE_PX`` of the free fit's depth
+    ``depth_m``; the best step (most inliers, then the smallest squared residual) is kept.
+    """
+    f_px = float(rect.fx_px)
+    axis = np.array([(anchor.centre_px[0] - rect.cx_px) / f_px,
+                     (anchor.centre_px[1] - rect.cy_px) / rect.fy_px, 1.0])
+    axis /= np.linalg.norm(axis)
+    disparity = f_px * rect.baseline_m / depth_m
+    steps = np.arange(-ANCHOR_RANGE_PX, ANCHOR_RANGE_PX + 1e-9, ANCHOR_STEP_PX)
+    trial = disparity + steps[disparity + steps > 0]
+    d_m = f_px * rect.baseline_m / (trial * axis[2])        # depth Z = D axis_z
+    centres = anchor_origin_m + d_m[:, None] * axis
+    w = _cone_of_sphere(centres - other_origin_m, d_m * anchor.sin_half_angle)
+    res = _cone_residual_px(other_rays, w, f_px)             # (D, N)
+    inlier = np.abs(res) <= INLIER_PX
+    count = inlier.sum(axis=1)
+    sq = np.where(inlier, res**2, 0.0).sum(axis=1)
+    best = np.lexsort((sq, -count))[0]
+    return centres[best], float(d_m[best] * anchor.sin_half_angle), int(count[best])
+
+
+def _sphere_residuals_px(params: np.ndarray, views, f_px: float) -> np.ndarray:
+    """Cone residuals (pixels) of every view's rays for the sphere ``params`` = (x, y, z, r)."""
+    return np.concatenate([
+        _cone_residual_px(rays, _cone_of_sphere((params[:3] - origin)[None], params[3:4]),
+                          f_px)[0] for rays, origin in views])
+
+
+def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float) -> np.ndarray:
+    """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start."""
+    params = np.r_[centre_m, radius_m]
+    inlier = np.abs(_sphere_residuals_px(params, views, f_px)) <= INLIER_PX
+    for _ in range(JOINT_ITERATIONS):
+        res = _sphere_residuals_px(params, views, f_px)[inlier]
+        jac = np.stack([(_sphere_residuals_px(params + step, views, f_px)[inlier] - res) / 1e-6
+                        for step in np.eye(4) * 1e-6], axis=1)
+        try:
+            params = params - np.linalg.solve(jac.T @ jac, jac.T @ res)
+        except np.linalg.LinAlgError:
+            break
+    return params[:3]
+
+
+def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
+                  right_points: np.ndarray, rect, position_m: np.ndarray) -> np.ndarray:
+    """One sphere for both views: :func:`_anchored` with each view as the anchor, the start
+    with more inliers in both views kept, then :func:`_joint_refine` on those inliers."""
+    origin_l, origin_r = np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0])
+    rays_l, rays_r = (_rays(p[:: max(1, len(p) // RANSAC_SCORE_POINTS)], rect)
+                      for p in (left_points, right_points))
+    n_l, n_r = len(rays_l), len(rays_r)
+    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, position_m[2])
+    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, position_m[2])
+    score_l = left.inlier_fraction * n_l + in_right
+    score_r = right.inlier_fraction * n_r + in_left
+    centre, radius = (on_left, r_l) if score_l >= score_r else (on_right, r_r)
+    return _joint_refine(centre, radius, ((rays_l, origin_l), (rays_r, origin_r)),
+                         float(rect.fx_px))
+
+
 @dataclass(frozen=True)
 class CentreFit:
     """A stereo centre estimate; falsy when either view's fit failed or the disparity <= 0."""
@@ -218,7 +304,7 @@ class CentreFit:
 
 def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: str = "sphere",
                left_box_xyxy: np.ndarray | None = None,
-               right_box_xyxy: np.ndarray | None = None) -> CentreFit:
+               right_box_xyxy: np.ndarray | None = None, joint: bool = True) -> CentreFit:
     """The apple's centre in the rectified left frame from its two silhouettes.
 
     Parameters
@@ -226,14 +312,23 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     left_mask, right_mask : ndarray (H, W) bool, the apple in the rectified views.
     rect : :class:`fruitloc.camera.Rectification`.
     model : ``"sphere"`` (exact cone fit) or ``"circle"`` (image circles).
+    joint : ``sphere`` only: one sphere (centre and radius) fitted to both views' outlines
+        (:func:`_joint_sphere`), started from each view's cone in turn with the distance along
+        it chosen where the sphere's cone in the other view explains most of that view's
+        outline; the start with the most inliers in both views is refined by least squares on
+        them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
+        cannot pull the depth on its own: its points off the common sphere are outliers. False:
+        each view's cone alone, the centre triangulated from the two axes (the earlier method).
 
     Returns
     -------
     :class:`CentreFit`: ``position_in_rect_m`` (3,) metres; ``radius_m`` from the cones'
     half-angles (``sphere``) or the circles' radii (``circle``), averaged over the views.
     """
-    left = fit_view(left_mask, rect, model=model, box_xyxy=left_box_xyxy)
-    right = fit_view(right_mask, rect, model=model, box_xyxy=right_box_xyxy)
+    left_points = edge_points(left_mask, left_box_xyxy)
+    right_points = edge_points(right_mask, right_box_xyxy)
+    left = fit_view(left_mask, rect, model=model, points=left_points)
+    right = fit_view(right_mask, rect, model=model, points=right_points)
     nan3 = np.full(3, np.nan)
     if not (left and right):
         why = "; ".join(f"{v}: {f.reason}" for v, f in (("left", left), ("right", right)) if not f)
@@ -245,6 +340,8 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
     position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
                          (v - rect.cy_px) * z / rect.fy_px, z])
+    if model == "sphere" and joint:
+        position = _joint_sphere(left, right, left_points, right_points, rect, position)
     if model == "sphere":
         right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
         radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
