@@ -48,7 +48,7 @@ RANSAC_SCORE_POINTS = 200
 # outline is searched over this many pixels of disparity either side of the views' own fits,
 # in these steps; then this many Gauss-Newton steps on both views' inliers.
 ANCHOR_RANGE_PX = 4.0
-ANCHOR_STEP_PX = 0.05
+ANCHOR_STEP_PX = 0.25
 JOINT_ITERATIONS = 3
 # Plausibility of a fit: apples are 40-140 mm across (small cider apples to the largest dessert
 # varieties), and the two views of one sphere give radii within 25 % of each other (exact
@@ -248,21 +248,34 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     return centres[best], float(d_m[best] * anchor.sin_half_angle), int(count[best])
 
 
-def _sphere_residuals_px(params: np.ndarray, views, f_px: float) -> np.ndarray:
-    """Cone residuals (pixels) of every view's rays for the sphere ``params`` = (x, y, z, r)."""
-    return np.concatenate([
-        _cone_residual_px(rays, _cone_of_sphere((params[:3] - origin)[None], params[3:4]),
-                          f_px)[0] for rays, origin in views])
+def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.ndarray,
+                          f_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m``: each ray's angle inside
+    the sphere's cone, ``f (alpha - theta)`` pixels (N,), and its derivatives (N, 4)."""
+    q = params[:3] - origin_m
+    d = float(np.linalg.norm(q))
+    r = float(params[3])
+    axis = q / d
+    cos_t = np.clip(rays @ axis, -1.0, 1.0)
+    sin_t = np.sqrt(np.clip(1 - cos_t**2, 1e-12, None))
+    tangent = np.sqrt(max(d * d - r * r, 1e-12))
+    res = f_px * (np.arcsin(min(r / d, 1.0)) - np.arccos(cos_t))
+    d_centre = -r * q / (d * d * tangent) + (rays - cos_t[:, None] * axis) / (d * sin_t[:, None])
+    jac = np.column_stack([f_px * d_centre, np.full(len(rays), f_px / tangent)])
+    return res, jac
 
 
 def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float) -> np.ndarray:
-    """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start."""
+    """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start
+    (``views``: (rays, camera origin) pairs)."""
     params = np.r_[centre_m, radius_m]
-    inlier = np.abs(_sphere_residuals_px(params, views, f_px)) <= INLIER_PX
+    inliers = [np.abs(_angular_residuals_px(params, rays, o, f_px)[0]) <= INLIER_PX
+               for rays, o in views]
     for _ in range(JOINT_ITERATIONS):
-        res = _sphere_residuals_px(params, views, f_px)[inlier]
-        jac = np.stack([(_sphere_residuals_px(params + step, views, f_px)[inlier] - res) / 1e-6
-                        for step in np.eye(4) * 1e-6], axis=1)
+        parts = [_angular_residuals_px(params, rays[k], o, f_px)
+                 for (rays, o), k in zip(views, inliers)]
+        res = np.concatenate([p[0] for p in parts])
+        jac = np.concatenate([p[1] for p in parts])
         try:
             params = params - np.linalg.solve(jac.T @ jac, jac.T @ res)
         except np.linalg.LinAlgError:
