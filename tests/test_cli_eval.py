@@ -34,7 +34,7 @@ def test_eval_stereo_writes_report(scenes, tmp_path, capsys):
     for field in REPORT_FIELDS:
         assert field in report, field
     assert report["n_scenes"] == 2 and report["n_failed"] == 0
-    assert report["config"]["segmenter"] == "color" and report["config"]["points"] == "sphere+texture"
+    assert report["config"]["segmenter"] == "color" and report["config"]["points"] == "sphere"
     assert report["n_true"] == len(report["apples"]) >= 2
     assert {a["scene"] for a in report["apples"]} == {"scene_0000", "scene_0001"}
     assert set(report["by_distance"]) == {"0.5-0.8", "0.8-1.1", "1.1-1.5"}

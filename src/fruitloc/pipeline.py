@@ -28,10 +28,10 @@ from fruitloc.stereo import DEFAULT_MAX_COST, DEFAULT_MIN_IOU, StereoMatches, lo
 from fruitloc.stereo import point_method as _point_method
 from fruitloc.types import Fruit, Instances
 
-# The silhouette sphere fit with its depth checked by texture: measured best on the
-# development and benchmark sets (README); the papers' two- and four-point methods stay
-# selectable.
-DEFAULT_POINTS = "sphere+texture"
+# The silhouette sphere fit, one sphere for both views: measured best on the development set
+# (README "Centre estimation"; with the dark-rim colour rule the texture check no longer helps);
+# the papers' two- and four-point methods and sphere+texture stay selectable.
+DEFAULT_POINTS = "sphere"
 # Nearest apple searched for, metres (StereoConfig.min_depth_m).
 DEFAULT_MIN_DEPTH_M = 0.3
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
