@@ -95,13 +95,13 @@ def main(argv: list[str] | None = None) -> int:
              f"Python {platform.python_version()}.", "",
              "| configuration | " + " | ".join(STAGES) + " |",
              "|---|" + "---:|" * len(STAGES)]
-    for name, config in (("color + sphere+texture (default)", StereoConfig()),
-                         ("color + sphere", StereoConfig(points="sphere")),
+    for name, config in (("color + sphere (default)", StereoConfig()),
+                         ("color + sphere+texture", StereoConfig(points="sphere+texture")),
                          ("color + four (paper 000)", StereoConfig(points="four")),
                          ("color + four, paper's matching (whole box, one way, whole row)",
                           StereoConfig(points="four", masked_template=False, two_way=False,
                                        min_depth_m=None)),
-                         ("color + sphere+texture, views one after the other",
+                         ("color + sphere, views one after the other",
                           StereoConfig(parallel_views=False))):
         med = stage_medians(dirs, config, args.repeats)
         lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")

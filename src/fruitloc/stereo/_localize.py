@@ -162,7 +162,12 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                 used = kind.value
         if fit:
             position_in_rect, diameter = fit.position_in_rect_m, 2 * fit.radius_m
-            points_left, points_right = fit.left.centre_px[None], fit.right.centre_px[None]
+            # the fitted centre's images (the joint sphere's, not each view's own cone)
+            x, y, z = position_in_rect
+            u_left = rect.cx_px + rect.fx_px * x / z
+            v = rect.cy_px + rect.fy_px * y / z
+            points_left = np.array([[u_left, v]])
+            points_right = np.array([[u_left - rect.fx_px * rect.baseline_m / z, v]])
             depths = position_in_rect[2:3].copy()
         elif fit.implausible:
             # Both outlines were fitted but are not one apple: most likely two different apples
