@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from fruitloc._geometry import kasa_circle
 from fruitloc.errors import expect
 from fruitloc.types import APPLE_LABEL_NAMES, Instances
 
@@ -202,22 +203,6 @@ def _circles_through(p3: np.ndarray) -> np.ndarray:
     return np.column_stack([a[:, 0] + ox, a[:, 1] + oy, np.hypot(ox, oy)])
 
 
-def _kasa(points: np.ndarray) -> np.ndarray:
-    """Least-squares circle ``(xc, yc, r)`` through points (N, 2) (algebraic fit, by its 3 x 3
-    normal equations: far cheaper than lstsq on these small, well-conditioned problems)."""
-    x, y = points[:, 0], points[:, 1]
-    n, sx, sy = float(len(x)), x.sum(), y.sum()
-    sxx, syy, sxy = x @ x, y @ y, x @ y
-    z = x * x + y * y
-    m = np.array([[4 * sxx, 4 * sxy, 2 * sx], [4 * sxy, 4 * syy, 2 * sy], [2 * sx, 2 * sy, n]])
-    rhs = np.array([2 * (x @ z), 2 * (y @ z), z.sum()])
-    try:
-        xc, yc, k = np.linalg.solve(m, rhs)
-    except np.linalg.LinAlgError:
-        return np.full(3, np.nan)
-    return np.array([xc, yc, np.sqrt(max(k + xc ** 2 + yc ** 2, 0.0))])
-
-
 def _longest_run(flags: np.ndarray, max_gap: int = 2) -> int:
     """Length of the longest run of True in a circular sequence, bridging gaps of up to
     ``max_gap`` False entries. An apple's rim is one run of outline points along its circle;
@@ -300,7 +285,7 @@ def find_circles(blob: np.ndarray, min_radius_px: float, max_radius_px: float, *
                 break
             inliers = np.abs(np.linalg.norm(remaining - hyp[k, :2], axis=1) - hyp[k, 2]) \
                 <= CIRCLE_INLIER_PX
-            circle = _kasa(remaining[inliers]) if inliers.sum() >= 3 else hyp[k]
+            circle = kasa_circle(remaining[inliers]) if inliers.sum() >= 3 else hyp[k]
             inliers = np.abs(np.linalg.norm(remaining - circle[:2], axis=1) - circle[2]) \
                 <= CIRCLE_INLIER_PX
             if (min_radius_px <= circle[2] <= max_radius_px

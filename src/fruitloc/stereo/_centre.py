@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fruitloc._geometry import kasa_circle
 from fruitloc.errors import expect
 
 # RANSAC: this many random triples; a point is an inlier within this many pixels of the fit.
@@ -125,13 +126,6 @@ def _cone_residual_px(rays: np.ndarray, w: np.ndarray, f_px: float) -> np.ndarra
     return (axis @ rays.T - cos_a) / sin_a * f_px  # (T, N)
 
 
-def _circle_solve(points: np.ndarray) -> np.ndarray:
-    """Kasa fit: ``(uc, vc, rho)`` from ``u^2 + v^2 = 2 uc u + 2 vc v + k``."""
-    a = np.column_stack([2 * points, np.ones(len(points))])
-    uc, vc, k = np.linalg.lstsq(a, (points**2).sum(axis=1), rcond=None)[0]
-    return np.array([uc, vc, np.sqrt(max(k + uc**2 + vc**2, 0.0))])
-
-
 def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
     """Signed distance to the circle in pixels (positive: inside)."""
     c = circle.reshape(-1, 3)
@@ -178,7 +172,7 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
         rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
         hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
         residual = lambda p: _circle_residual_px(points, p)    # noqa: E731
-        solve = lambda sel: _circle_solve(points[sel])         # noqa: E731
+        solve = lambda sel: kasa_circle(points[sel])         # noqa: E731
     if not len(hyp):
         return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
     # Hypotheses are scored on at most RANSAC_SCORE_POINTS evenly spread outline points.
