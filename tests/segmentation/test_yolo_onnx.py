@@ -389,3 +389,27 @@ def test_input_scale_sets_the_letterbox_from_the_image_size(tmp_path, image):
     static = save_model(tmp_path / "s.onnx", raw_head([[1, 1, 1, 1, 0, 0, 0]]), full_protos())
     with pytest.raises(ModelError, match="dynamic input"):
         YoloOnnxSegmenter(static, input_scale=0.5)
+
+
+def test_yolo_with_a_calyx_model_runs_the_crop_stage(tmp_path, image):
+    from fruitloc.segmentation import make_segmenter
+    from fruitloc.segmentation._calyx import CalyxCropSegmenter
+
+    apples = save_model(tmp_path / "apples.onnx", raw_head([[320, 320, 100, 100, 0.9, 0.0, 1]],
+                                                           anchors=5), full_protos(),
+                        metadata=META)
+    # the crop model: one calyx (class 1) 20 px square in the middle of its 128 px input
+    calyx = save_model(tmp_path / "calyx.onnx", raw_head([[64, 64, 20, 20, 0.0, 0.8, 1]],
+                                                         anchors=5), full_protos(hw=(32, 32)),
+                       input_hw=(128, 128), metadata={**META, "imgsz": "[128, 128]"})
+    seg = make_segmenter(f"yolo:{apples}", calyx_model_path=str(calyx))
+    assert isinstance(seg, CalyxCropSegmenter)
+    out = seg(image)
+    assert out.labels.tolist() == [0, 1] and out.label_names == ("apple", "calyx")
+    # apple box 200 px -> crop side 260 px -> the 20 crop px calyx is about 41 image px
+    ys, xs = np.nonzero(out.masks[1])
+    assert abs(xs.mean() - 640) < 2 and abs(ys.mean() - 480) < 2
+    assert 36 <= xs.max() - xs.min() + 1 <= 46
+    assert out.scores[1] == pytest.approx(0.8, abs=1e-6)
+    plain = make_segmenter(f"yolo:{apples}")        # a user's model: no calyx stage by default
+    assert not isinstance(plain, CalyxCropSegmenter)
