@@ -402,7 +402,7 @@ def test_yolo_with_a_calyx_model_runs_the_crop_stage(tmp_path, image):
     calyx = save_model(tmp_path / "calyx.onnx", raw_head([[64, 64, 20, 20, 0.0, 0.8, 1]],
                                                          anchors=5), full_protos(hw=(32, 32)),
                        input_hw=(128, 128), metadata={**META, "imgsz": "[128, 128]"})
-    seg = make_segmenter(f"yolo:{apples}", calyx_model_path=str(calyx))
+    seg = make_segmenter(f"yolo:{apples}", calyx_model_path=str(calyx), calyx_conf=0.25)
     assert isinstance(seg, CalyxCropSegmenter)
     out = seg(image)
     assert out.labels.tolist() == [0, 1] and out.label_names == ("apple", "calyx")

@@ -119,16 +119,20 @@ DEFAULT_YOLO_INPUT_SCALE = 0.65
 #: model finds (src/fruitloc/train/yolo_calyx_crops.yaml).
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
 DEFAULT_CALYX_CROP_PX = 128
+# Its score threshold, chosen on rendered views (out/synth_dev, seed 2000; the reported
+# out/synth_test is seed 1000): 0.25 / 0.1 / 0.03 gave calyx mask AP50 0.555 / 0.567 / 0.567
+# (an epoch-11 checkpoint of the shipped model).
+DEFAULT_CALYX_CONF = 0.1
 _UNSET: Any = object()
 
 
 def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_CROP_PX,
-          **params: Any) -> Segmenter:
+          calyx_conf: float = DEFAULT_CALYX_CONF, **params: Any) -> Segmenter:
     """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given.
 
     ``calyx_model_path``: a calyx model run on each apple's crop (:mod:`._calyx`) of
-    ``calyx_crop_px`` pixels; by default the shipped one with the shipped apple model and none
-    with a user's model; None turns it off.
+    ``calyx_crop_px`` pixels, keeping calyxes scoring above ``calyx_conf``; by default the
+    shipped one with the shipped apple model and none with a user's model; None turns it off.
     """
     from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
 
@@ -148,7 +152,7 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
     from fruitloc.segmentation._calyx import CalyxCropSegmenter
 
     calyx = make_yolo_segmenter(model_path=calyx_model_path, imgsz=calyx_crop_px,
-                                threads=params.get("threads"))
+                                conf=calyx_conf, threads=params.get("threads"))
     return CalyxCropSegmenter(apples, calyx, crop_px=calyx_crop_px)
 
 

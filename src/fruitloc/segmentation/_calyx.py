@@ -94,8 +94,9 @@ class CalyxCropSegmenter:
     crop_px : side of the crops, pixels (the calyx model's training size)
 
     ``__call__(image_bgr)`` returns the apples followed by the calyxes, labels ``apple`` and
-    ``calyx``. A calyx mask is cut to its apple's mask and kept when at least
-    ``MIN_ON_APPLE`` of it lies there; its score is the calyx model's.
+    ``calyx``. A calyx is kept when at least ``MIN_ON_APPLE`` of it lies on its crop's apple
+    mask; its mask is the calyx model's (not cut to the apple's, whose coarser edge cost mask
+    AP on the calyx development set, out/synth_dev), its score the calyx model's.
     """
 
     def __init__(self, apples: Any, calyx: Any, *, crop_px: int = 128) -> None:
@@ -118,9 +119,8 @@ class CalyxCropSegmenter:
             in_crop = in_crop.of_label("calyx")
             for crop_mask, score in zip(in_crop.masks, in_crop.scores):
                 mask = _mask_in_image(crop_mask, affine, image_bgr.shape[:2])
-                on_apple = mask & apple_mask
-                if on_apple.sum() >= MIN_ON_APPLE * max(mask.sum(), 1):
-                    masks.append(on_apple)
+                if (mask & apple_mask).sum() >= MIN_ON_APPLE * max(mask.sum(), 1):
+                    masks.append(mask)
                     scores.append(score)
         n_apples, n_calyx = len(apples), len(masks)
         all_masks = np.concatenate([apples.masks, np.array(masks, bool).reshape(
