@@ -111,9 +111,12 @@ class CalyxCropSegmenter:
         apples = found.of_label("apple")
         names = ("apple", "calyx")
         masks, scores = [], []
-        for box, apple_mask in zip(apples.boxes_xyxy, apples.masks):
-            affine = crop_affine(box, self.crop_px)
-            in_crop = self.calyx(cut_crop(image_bgr, affine, self.crop_px))
+        affines = [crop_affine(box, self.crop_px) for box in apples.boxes_xyxy]
+        crops = [cut_crop(image_bgr, a, self.crop_px) for a in affines]
+        # one onnxruntime run for all crops where the calyx model can (YoloOnnxSegmenter)
+        batch = getattr(self.calyx, "run_batch", None)
+        found_in_crops = batch(crops) if batch else [self.calyx(c) for c in crops]
+        for affine, apple_mask, in_crop in zip(affines, apples.masks, found_in_crops):
             if "calyx" not in in_crop.label_names:
                 continue
             in_crop = in_crop.of_label("calyx")

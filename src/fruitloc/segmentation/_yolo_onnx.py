@@ -604,25 +604,34 @@ class YoloOnnxSegmenter:
                 f"class_names={self.spec.class_names})")
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
-        image_bgr = check_image_bgr(image_bgr)
+        return self.run_batch([image_bgr])[0]
+
+    def run_batch(self, images_bgr: list[np.ndarray]) -> list[Instances]:
+        """:meth:`__call__` on several images in one onnxruntime run (one batch; the model's
+        batch dimension must be dynamic for more than one image, as Ultralytics' ``dynamic``
+        exports are). Images of different sizes are letterboxed to the largest input."""
+        images = [check_image_bgr(im) for im in images_bgr]
+        if not images:
+            return []
         input_hw = self.spec.input_hw
         if self.input_scale is not None:
             # The same scale for every image size: the apples' size in pixels at the input
             # stays what the model was trained on (a multiple of the 32 px stride).
-            side = max(32, int(np.ceil(self.input_scale * max(image_bgr.shape[:2])
-                                                    / 32)) * 32)
+            side = max(max(32, int(np.ceil(self.input_scale * max(im.shape[:2]) / 32)) * 32)
+                       for im in images)
             input_hw = (side, side)
-        padded, lb = letterbox(image_bgr, input_hw, self.spec.pad_value)
-        blob = input_blob(padded, self.spec.pixel_scale)
+        boxes = [letterbox(im, input_hw, self.spec.pad_value) for im in images]
+        blob = np.concatenate([input_blob(padded, self.spec.pixel_scale) for padded, _ in boxes])
         try:
             outputs = self._session.run(None, {self._input_name: blob})
         except Exception as exc:
             raise ModelError(f"onnxruntime failed on {self.spec.path}: {exc}") from exc
         protos = np.asarray(outputs[self._proto_index])
         output0 = np.asarray(outputs[1 - self._proto_index])
-        return instances_from_outputs(output0, protos, lb, self.spec, conf=self.conf,
-                                      iou=self.iou, max_det=self.max_det,
-                                      interpolation=self.mask_interpolation)
+        return [instances_from_outputs(output0[k:k + 1], protos[k:k + 1], lb, self.spec,
+                                       conf=self.conf, iou=self.iou, max_det=self.max_det,
+                                       interpolation=self.mask_interpolation)
+                for k, (_, lb) in enumerate(boxes)]
 
 
 # ---------------------------------------------------------------------------------------------
