@@ -413,3 +413,14 @@ def test_yolo_with_a_calyx_model_runs_the_crop_stage(tmp_path, image):
     assert out.scores[1] == pytest.approx(0.8, abs=1e-6)
     plain = make_segmenter(f"yolo:{apples}")        # a user's model: no calyx stage by default
     assert not isinstance(plain, CalyxCropSegmenter)
+
+
+def test_run_batch_of_one_is_the_call_and_of_none_is_empty(tmp_path, image):
+    path = save_model(tmp_path / "m.onnx", raw_head([[320, 320, 200, 100, 0.9, 0.1, 1]],
+                                                    anchors=5), full_protos(), metadata=META)
+    seg = YoloOnnxSegmenter(path)
+    assert seg.run_batch([]) == []
+    (batched,) = seg.run_batch([image])
+    np.testing.assert_array_equal(batched.masks, seg(image).masks)
+    with pytest.raises(InputError):
+        seg.run_batch([image, np.zeros((4, 4), np.uint8)])
