@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fruitloc.segmentation import DEFAULT_YOLO_MODEL, make_segmenter
+from fruitloc.segmentation import DEFAULT_CALYX_MODEL, DEFAULT_YOLO_MODEL, make_segmenter
 
 pytest.importorskip("onnxruntime")
 pytestmark = pytest.mark.skipif(not DEFAULT_YOLO_MODEL.is_file(),
@@ -63,3 +63,25 @@ def test_finds_apples_in_a_rendered_scene(tmp_path):
     counts = DetectionCounts()
     counts.update(make_segmenter("yolo")(render.left).of_label("apple").boxes_xyxy, truth)
     assert counts.compute()["recall"] >= 0.6
+
+
+@pytest.mark.skipif(not DEFAULT_CALYX_MODEL.is_file(), reason=f"no calyx model at {DEFAULT_CALYX_MODEL}")
+def test_finds_large_calyxes_in_rendered_scenes():
+    from fruitloc.synth import render_stereo, sample_stereo_scene
+
+    seg = make_segmenter("yolo")
+    found = total = 0
+    for seed in (7, 8, 9):
+        scene = sample_stereo_scene(seed, image_wh=(640, 640), n_apples=6, occluders=False,
+                                    lighting="day", distance_range_m=(0.5, 0.8))
+        render = render_stereo(scene, seed)
+        calyxes = seg(render.left).of_label("calyx").masks
+        for i in range(len(scene.apples)):
+            truth = render.left_calyx == i + 1
+            if truth.sum() < 150:       # edge-on or hidden: README reports those separately
+                continue
+            total += 1
+            found += any((c & truth).sum() / (c | truth).sum() >= 0.5 for c in calyxes)
+    assert total >= 3
+    # A bound well under the measured rate for calyxes this large (README model card).
+    assert found >= 0.6 * total
