@@ -191,7 +191,7 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     applebbch81 ``train.txt`` for box F1 at IoU 0.5 (see ``bench/segmentation.py``).
 
     The dark rim: a pixel in the hue and saturation window with ``rim_value_min <= V <
-    value_min`` is apple too when it lies within ``rim_px`` pixels of one above the floor (a
+    value_min`` is apple too when one above the floor lies within ``rim_px`` pixels of it (a
     hysteresis threshold). Lit by a flash, an apple's limb faces away from the light and is
     darker than its middle; without the rim the outline shrinks, and unevenly in the two views
     of a stereo pair (the flash sits nearer one camera), which biases the depth. ``rim_px`` 0
@@ -214,8 +214,11 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     high = cv2.inRange(hsv, (hue_high_min, saturation_min, floor), (255, 255, 255))
     mask = cv2.bitwise_or(low, high)
     if rim_px:
-        bright = cv2.bitwise_and(mask, cv2.inRange(hsv[..., 2], value_min, 255))
-        near = cv2.dilate(bright, cv2.getStructuringElement(
+        _, bright = cv2.threshold(cv2.extractChannel(hsv, 2), value_min - 1, 255,
+                                  cv2.THRESH_BINARY)
+        # a disc: a square (3x faster in OpenCV) grew the corners and cost development-set
+        # precision (98.0 to 96.9 % at 4 px, 96.5 % at 3 px)
+        near = cv2.dilate(cv2.bitwise_and(mask, bright), cv2.getStructuringElement(
             cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1)))
         mask = cv2.bitwise_and(mask, near)
     return mask > 0
