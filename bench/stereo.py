@@ -45,8 +45,8 @@ import numpy as np
 import fruitloc
 from fruitloc._io import write_json
 from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bin_label
-from fruitloc.pipeline import StereoConfig, StereoLocator
-from fruitloc.segmentation import SEGMENTERS, make_segmenter, split_instances
+from fruitloc.pipeline import StereoConfig, StereoLocator, apple_segmenter
+from fruitloc.segmentation import SEGMENTERS, split_instances
 from fruitloc.stereo import POINT_METHODS
 from fruitloc.synth import (SCHEMA_VERSION, Lighting, LoadedScene, load_scene, render_stereo,
                             sample_stereo_scene, scene_seed, write_scene)
@@ -180,7 +180,7 @@ def segment_scene(name: str, scene: LoadedScene, segmenter: Callable | None) -> 
 def run(scene_dirs: list[Path], segmenters: list[str], points: list[str]) -> tuple[dict, list]:
     """``{(segmenter, points): report}`` and the failures ``[{scene, segmenter, error}]``."""
     evals = {(s, p): LocalizationEval() for s in segmenters for p in points}
-    built = {s: (None if s == ORACLE else make_segmenter(s)) for s in segmenters}
+    built = {s: (None if s == ORACLE else apple_segmenter(s)) for s in segmenters}
     failures: list[dict] = []
     for scene_dir in _bar(scene_dirs, "bench stereo"):
         try:

@@ -37,6 +37,14 @@ DEFAULT_MIN_DEPTH_M = 0.3
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
+def apple_segmenter(name: str) -> Segmenter:
+    """The registry's segmenter ``name`` as the stereo stages use it: apples only, so the
+    ``yolo`` entry's calyx stage (crops, a second model) is not run."""
+    if name.partition(":")[0] == "yolo":
+        return make_segmenter(name, calyx_model_path=None)
+    return make_segmenter(name)
+
+
 @dataclass(frozen=True)
 class StereoConfig:
     """Settings of :class:`StereoLocator` (the CLI's flags become one of these).
@@ -124,7 +132,7 @@ class StereoLocator:
                  segmenter: Segmenter | Callable[[np.ndarray], Instances] | None = None) -> None:
         self.rig = rig
         self.config = config
-        self.segmenter = segmenter if segmenter is not None else make_segmenter(config.segmenter)
+        self.segmenter = segmenter if segmenter is not None else apple_segmenter(config.segmenter)
         self.rig.rectification  # compute remap tables once, not on the first pair
 
     def _max_disparity_px(self) -> float | None:

@@ -85,3 +85,13 @@ def test_finds_large_calyxes_in_rendered_scenes():
     assert total >= 3
     # A bound well under the measured rate for calyxes this large (README model card).
     assert found >= 0.6 * total
+
+
+def test_stereo_pipeline_runs_the_apple_model_without_the_calyx_stage():
+    from fruitloc.pipeline import apple_segmenter
+    from fruitloc.segmentation._calyx import CalyxCropSegmenter
+    from fruitloc.segmentation._yolo_onnx import YoloOnnxSegmenter
+
+    assert isinstance(apple_segmenter("yolo"), YoloOnnxSegmenter)
+    if DEFAULT_CALYX_MODEL.is_file():
+        assert isinstance(make_segmenter("yolo"), CalyxCropSegmenter)

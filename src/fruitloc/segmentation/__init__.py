@@ -120,8 +120,8 @@ DEFAULT_YOLO_INPUT_SCALE = 0.65
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
 DEFAULT_CALYX_CROP_PX = 128
 # Its score threshold, chosen on rendered views (out/synth_dev, seed 2000; the reported
-# out/synth_test is seed 1000): 0.25 / 0.1 / 0.03 gave calyx mask AP50 0.555 / 0.567 / 0.567
-# (an epoch-11 checkpoint of the shipped model).
+# out/synth_test is seed 1000): 0.25 / 0.1 / 0.03 gave calyx mask AP50 0.585 / 0.590 / 0.594
+# (0.1 kept: the gain below it is within noise and costs more false calyxes).
 DEFAULT_CALYX_CONF = 0.1
 _UNSET: Any = object()
 
