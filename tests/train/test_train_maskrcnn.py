@@ -79,6 +79,7 @@ def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
     assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
                  "--device", "cpu", "--epochs", "2"]) == 0
     assert [h["epoch"] for h in json.loads((out / "train.json").read_text())["history"]] == [1, 2]
-    seg = make_segmenter("maskrcnn", model_path=str(out / "model.pth"), anchors="paper002")
+    seg = make_segmenter(f"maskrcnn:{out / 'model.pth'}")          # its anchors from the file
+    assert seg.anchors.value == "paper002"
     instances = seg(np.zeros((96, 96, 3), np.uint8))
     assert instances.label_names == ("apple", "calyx")

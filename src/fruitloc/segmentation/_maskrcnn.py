@@ -141,8 +141,10 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
         box_detections_per_img=int(max_det), rpn_post_nms_top_n_test=int(max_proposals))
 
 
-def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
-    """The state_dict in a ``.pt``/``.pth`` file (plain, or under ``"model"``/``"state_dict"``).
+def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The state_dict in a ``.pt``/``.pth`` file (plain, or under ``"model"``/``"state_dict"``)
+    and the file's other entries (``fruitloc train --backend maskrcnn`` records ``anchors``
+    and ``class_names`` there; empty for a plain state_dict).
 
     Raises
     ------
@@ -158,15 +160,22 @@ def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
     except Exception as exc:  # pickle, zip and torch errors alike
         raise ModelError(f"expected a torch state_dict file, got {str(path)!r} which torch "
                          f"cannot load: {str(exc).strip().splitlines()[0][:300]}") from exc
+    meta: dict[str, Any] = {}
     if isinstance(obj, dict):
         for key in ("model", "state_dict"):
             if key in obj and isinstance(obj[key], dict):
+                meta = {k: v for k, v in obj.items() if k != key}
                 obj = obj[key]
                 break
     expect(isinstance(obj, dict) and _NUM_CLASSES_KEY in obj,
            f"a Mask R-CNN state_dict (with {_NUM_CLASSES_KEY!r})",
            f"{type(obj).__name__} in {str(path)!r}", ModelError)
-    return obj
+    return obj, meta
+
+
+def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
+    """The state_dict of :func:`load_checkpoint`."""
+    return load_checkpoint(path)[0]
 
 
 class MaskRCNNSegmenter:
@@ -183,7 +192,8 @@ class MaskRCNNSegmenter:
         fruitloc label (``"apple"``, ``"calyx"``) are returned, others dropped.
     coco : bool or None, the file is torchvision's COCO model: keep only category 53 (apple).
         None (default): when the file has 91 classes and no ``class_names`` are given.
-    anchors : AnchorPreset or its value, ``"default"`` (torchvision's) or ``"paper002"``
+    anchors : AnchorPreset or its value, ``"default"`` (torchvision's) or ``"paper002"``; None:
+        the file's own (``fruitloc train`` records them), else ``"default"``
     score_threshold : float in [0, 1], keep detections scoring at least this
     nms_iou : float in [0, 1], per-class NMS IoU of the box head
     max_det : int, most detections per image
@@ -209,7 +219,7 @@ class MaskRCNNSegmenter:
 
     def __init__(self, model_path: str | os.PathLike, *, num_classes: int | None = None,
                  class_names: Sequence[str] | None = None, coco: bool | None = None,
-                 anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
+                 anchors: AnchorPreset | str | None = None,
                  score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
                  max_proposals: int = TORCHVISION_PROPOSALS, min_size: int | None = None,
                  max_size: int = TORCHVISION_MAX_SIZE, device: str = "cpu") -> None:
@@ -219,11 +229,15 @@ class MaskRCNNSegmenter:
         expect(int(max_proposals) >= 1, "max_proposals >= 1", max_proposals)
         expect(min_size is None or int(min_size) >= 1, "min_size >= 1 or None", min_size)
         expect(int(max_size) >= 1, "max_size >= 1", max_size)
-        state = load_state_dict(model_path)
+        state, meta = load_checkpoint(model_path)
+        if anchors is None:
+            anchors = meta.get("anchors", AnchorPreset.DEFAULT.value)
         file_classes = int(state[_NUM_CLASSES_KEY].shape[0])
         expect(num_classes is None or int(num_classes) == file_classes,
                f"num_classes matching the {file_classes} classes in {str(model_path)!r}",
                num_classes, ModelError)
+        if class_names is None and "class_names" in meta:
+            class_names = tuple(meta["class_names"])
         if coco is None:
             coco = class_names is None and file_classes == COCO_NUM_CLASSES
         if coco:
@@ -330,4 +344,5 @@ def make_maskrcnn_segmenter(**params: Any) -> MaskRCNNSegmenter:
 
 
 __all__ = ["AnchorPreset", "COCO_APPLE_ID", "DEFAULT_CLASS_NAMES", "MASK_THRESHOLD",
-           "MaskRCNNSegmenter", "build_maskrcnn", "load_state_dict", "make_maskrcnn_segmenter"]
+           "MaskRCNNSegmenter", "build_maskrcnn", "load_checkpoint", "load_state_dict",
+           "make_maskrcnn_segmenter"]

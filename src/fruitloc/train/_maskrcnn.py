@@ -15,8 +15,8 @@ fields of :class:`MaskRCNNTrainConfig`). :func:`train_maskrcnn` then, in ``OUT``
 3. trains with SGD (momentum 0.9, linear warm-up, cosine decay), random horizontal flips,
    shuffled by ``seed``, a progress bar per epoch on a terminal, and ``OUT/run/last.pth``
    (weights, optimizer, epoch) after every epoch; a second call resumes from it;
-4. writes ``OUT/model.pth``, the state_dict that ``--segmenter maskrcnn:OUT/model.pth`` loads,
-   and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
+4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "class_names"}``), which
+   ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors, and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
 
 Needs the ``train`` extra (torch, torchvision); imported only by ``fruitloc train``.
 """
@@ -319,7 +319,9 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                     "history": history}, last.with_suffix(".tmp"))
         os.replace(last.with_suffix(".tmp"), last)
     weights = out / "model.pth"
-    torch.save(model.state_dict(), weights.with_suffix(".tmp"))
+    # the anchors and class names go with the weights, so `maskrcnn:model.pth` needs no options
+    torch.save({"model": model.state_dict(), "anchors": config.anchors,
+                "class_names": ["background", *CLASS_NAMES]}, weights.with_suffix(".tmp"))
     os.replace(weights.with_suffix(".tmp"), weights)
     summary = {"backend": "maskrcnn", "model": "maskrcnn_resnet50_fpn", "device": device,
                "imgsz": imgsz, "anchors": config.anchors, "data_yaml": str(data_yaml),
