@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -99,11 +101,38 @@ class StereoResult:
     timing_ms: dict[str, float] = field(default_factory=dict)
     failed: tuple[int, ...] = ()  # left indices paired but not localized (disparity <= 0, or
     #                               silhouettes that are not one apple)
+    duplicates: tuple[int, ...] = ()  # left indices whose apple another pair already reported
 
     @property
     def rejected(self) -> dict[str, int]:
         return {"left_only": self.matches.n_left_only, "right_only": self.matches.n_right_only,
-                "unmatched": self.matches.n_unmatched, "unlocalized": len(self.failed)}
+                "unmatched": self.matches.n_unmatched, "unlocalized": len(self.failed),
+                "duplicates": len(self.duplicates)}
+
+
+#: Two reported apples whose centres are closer than this fraction of the sum of their radii
+#: are one apple reported twice (split into two instances in both views: both halves' outlines
+#: fit the same sphere, a few mm apart). Any fraction under 1 is physical (solid apples cannot
+#: interpenetrate); 0.5 also merged, on the development set, a good fit with a blob of two
+#: apples 43 mm away (and kept the wrong one), so a quarter: about 20 mm for two 80 mm apples.
+DUPLICATE_FRACTION = 0.25
+
+
+def drop_duplicates(fruits: list[Fruit]) -> tuple[list[Fruit], list[Fruit]]:
+    """``(kept, dropped)``: of two fruits closer than :data:`DUPLICATE_FRACTION` x the sum of
+    their radii, the one with the smaller left box (less of the apple seen) is dropped; kept
+    fruits are renumbered ``0..``."""
+    def area(f: Fruit) -> float:
+        return (f.box_left[2] - f.box_left[0]) * (f.box_left[3] - f.box_left[1])
+
+    kept: list[Fruit] = []
+    dropped: list[Fruit] = []
+    for f in sorted(fruits, key=area, reverse=True):
+        near = any(np.linalg.norm(f.position_m - k.position_m)
+                   < DUPLICATE_FRACTION * 0.5 * (f.diameter_m + k.diameter_m) for k in kept)
+        (dropped if near else kept).append(f)
+    kept.sort(key=lambda f: f.id)
+    return [dataclasses.replace(f, id=i) for i, f in enumerate(kept)], dropped
 
 
 class _Stopwatch:
@@ -190,6 +219,8 @@ class StereoLocator:
                     len(fruits), score=min(left.scores[pair.left], right.scores[pair.right]),
                     box_left=left.boxes_xyxy[pair.left], box_right=right.boxes_xyxy[pair.right],
                     left_index=pair.left, right_index=pair.right))
+            fruits, duplicates = drop_duplicates(fruits)
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,
-                            {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed))
+                            {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed),
+                            tuple(f.left_index for f in duplicates))

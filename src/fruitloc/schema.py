@@ -9,7 +9,8 @@ Version 1.0::
                  "points_left", "points_right",      # [[u, v], ...], rectified pixels, paired
                  "depths_m", "sd_m", "lp", "cov", "pa", "match_cost",
                  "method"}],                         # added in 1.0: the centre method used
-     "rejected": {"left_only", "right_only", "unmatched", "unlocalized"},
+     "rejected": {"left_only", "right_only", "unmatched", "unlocalized",
+                  "duplicates"},                     # added in 1.0: one apple reported twice
      "timing_ms": {stage: ms}}
 
 Non-finite numbers (an undefined spread) are written as ``null``: JSON has no NaN.
