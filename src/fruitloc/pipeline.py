@@ -26,7 +26,8 @@ import numpy as np
 from fruitloc.camera import StereoRig
 from fruitloc.errors import expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, make_segmenter
-from fruitloc.stereo import DEFAULT_MAX_COST, DEFAULT_MIN_IOU, StereoMatches, localize_pair, match_apples
+from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
+                             StereoMatches, localize_pair, match_apples)
 from fruitloc.stereo import point_method as _point_method
 from fruitloc.types import Fruit, Instances
 
@@ -59,6 +60,9 @@ class StereoConfig:
         whole box, as paper 000; leaves and background inside the box then raise the cost).
     two_way : match the right apples left over back into the left image (False: the paper's
         single left-to-right pass).
+    second_chance : pair a match refused by its cost (up to ``DEFAULT_RELAXED_MAX_COST``) when
+        its box overlaps an untaken right detection by IoU >= ``DEFAULT_RELAXED_MIN_IOU``
+        (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
     parallel_views : segment the right view on a second thread while the left one runs
         (the segmenter must be safe to call from two threads; every registered one is).
     min_depth_m : nearest apple depth searched for, metres: the matching band ends at the
@@ -72,6 +76,7 @@ class StereoConfig:
     min_iou: float = DEFAULT_MIN_IOU
     masked_template: bool = True
     two_way: bool = True
+    second_chance: bool = True
     parallel_views: bool = True
     min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
 
@@ -201,6 +206,8 @@ class StereoLocator:
                                    left_masks=left.masks if self.config.masked_template else None,
                                    right_masks=right.masks if self.config.masked_template else None,
                                    two_way=self.config.two_way,
+                                   relaxed_max_cost=(DEFAULT_RELAXED_MAX_COST
+                                                     if self.config.second_chance else 0.0),
                                    max_disparity_px=self._max_disparity_px())
         rect = self.rig.rectification
         fruits, failed = [], []

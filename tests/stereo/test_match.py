@@ -112,9 +112,15 @@ def test_hidden_apple_is_refused_above_max_cost(synth_pair):
     m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes)
     assert m.left_only == (1,) and m.costs[1] > DEFAULT_MAX_COST
     assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (2, 1)]
-    # max_cost = 0 refuses every match (noise keeps every cost above 0)
-    m0 = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, max_cost=0.0)
+    # max_cost = 0 refuses every match (noise keeps every cost above 0) ...
+    m0 = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, max_cost=0.0,
+                      relaxed_max_cost=0.0)
     assert m0.left_only == (0, 1, 2) and m0.pairs == () and m0.right_only == (0, 1)
+    # ... but the second chance pairs the two whose matched box lands on a right detection
+    relaxed = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, max_cost=0.0)
+    assert [(q.left, q.right) for q in relaxed.pairs] == [(0, 0), (2, 1)]
+    assert relaxed.left_only == (1,) and relaxed.right_only == ()
+    assert all(q.iou >= 0.7 for q in relaxed.pairs)
 
 
 def test_undetected_on_the_right_is_unmatched_and_extra_detection_is_right_only(synth_pair):

@@ -39,6 +39,11 @@ from fruitloc.metrics._detection import box_iou
 #: 0.25 / 0.3 / 0.35 gave recall 0.843 / 0.858 / 0.866 and precision 0.969 / 0.969 / 0.962;
 #: 0.3 keeps the precision. Tighten it where apples look alike.
 DEFAULT_MAX_COST = 0.3
+# The second chance (match_apples' relaxed_*): chosen on the development set
+# (bench/out/stereo_dev, colour masks, sphere): cost 0.6 / 0.8 with IoU 0.6 / 0.7 all gave
+# recall 86.0 -> 86.8 %, precision 98.0 -> 98.1 %.
+DEFAULT_RELAXED_MAX_COST = 0.6
+DEFAULT_RELAXED_MIN_IOU = 0.7
 #: Default IoU below which a matched box is not the same apple as a right detection (paper 000
 #: keeps the largest IoU without a floor; a floor stops a far-off detection being taken).
 DEFAULT_MIN_IOU = 0.3
@@ -350,6 +355,27 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     return pairs
 
 
+def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray,
+                   left_only, right_only, max_cost: float, min_iou: float
+                   ) -> list[tuple[int, int, float]]:
+    """Second chance for refused template matches: a left apple whose cost is at most
+    ``max_cost`` pairs with a right detection nobody took when its matched box overlaps that
+    detection by IoU >= ``min_iou`` (strong geometric agreement makes up for a cost raised by
+    shading or a neighbour in the template); best IoU first, one to one."""
+    cand = [i for i in left_only if np.isfinite(costs[i]) and costs[i] <= max_cost]
+    right = list(right_only)
+    if not cand or not right:
+        return []
+    iou = box_iou(matched[cand], rboxes[right])
+    found, taken = [], set()
+    for k in np.argsort(-iou.max(axis=1), kind="stable"):
+        jj = int(np.argmax(np.where(np.isin(right, list(taken)), -1.0, iou[k])))
+        if iou[k, jj] >= min_iou and right[jj] not in taken:
+            taken.add(right[jj])
+            found.append((cand[k], right[jj], float(iou[k, jj])))
+    return found
+
+
 def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  left_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray, *,
                  max_cost: float = DEFAULT_MAX_COST, min_iou: float = DEFAULT_MIN_IOU,
@@ -359,7 +385,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  downscale: int = DEFAULT_DOWNSCALE,
                  left_masks: np.ndarray | None = None,
                  right_masks: np.ndarray | None = None,
-                 two_way: bool = False) -> StereoMatches:
+                 two_way: bool = False,
+                 relaxed_max_cost: float = DEFAULT_RELAXED_MAX_COST,
+                 relaxed_min_iou: float = DEFAULT_RELAXED_MIN_IOU) -> StereoMatches:
     """Match left apples to right detections (paper 000 s2.5; see the module docstring).
 
     Parameters
@@ -379,6 +407,10 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         into the left image and pair them with the left apples left over (beyond the paper:
         recovers apples partly hidden in the right view only).
     max_disparity_px : optional limit on the search band's width (None: search from column 0).
+    relaxed_max_cost, relaxed_min_iou : a match refused by ``max_cost`` is still paired when
+        its cost is at most ``relaxed_max_cost`` and its box overlaps a right detection that
+        nobody took by IoU >= ``relaxed_min_iou`` (beyond the paper; ``relaxed_max_cost <=
+        max_cost`` turns it off).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
     downscale : search the band first on the pair shrunk by this integer factor, then refine
         at full resolution (:data:`DEFAULT_DOWNSCALE`; 1 searches at full resolution only).
@@ -433,5 +465,12 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         left_only = tuple(i for i in left_only if i not in paired_left)
         unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
+    if relaxed_max_cost > max_cost and left_only and right_only:
+        found = _relaxed_pairs(matched, costs, rboxes, left_only, right_only, relaxed_max_cost,
+                               relaxed_min_iou)
+        pairs += [StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
+                  for i, j, iou in found]
+        left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
+        right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
     pairs = tuple(sorted(pairs, key=lambda p: p.left))
     return StereoMatches(pairs, left_only, tuple(right_only), tuple(unmatched), matched, costs)
