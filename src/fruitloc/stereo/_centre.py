@@ -172,7 +172,7 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
         rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
         hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
         residual = lambda p: _circle_residual_px(points, p)    # noqa: E731
-        solve = lambda sel: kasa_circle(points[sel])         # noqa: E731
+        solve = lambda sel: kasa_circle(points[sel])          # noqa: E731
     if not len(hyp):
         return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
     # Hypotheses are scored on at most RANSAC_SCORE_POINTS evenly spread outline points.
@@ -259,10 +259,12 @@ def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.nda
     return res, jac
 
 
-def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float) -> np.ndarray:
+def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
+                  ) -> tuple[np.ndarray, float]:
     """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start
-    (``views``: (rays, camera origin) pairs)."""
-    params = np.r_[centre_m, radius_m]
+    (``views``: (rays, camera origin) pairs); the start itself if the steps leave a sphere in
+    front of both cameras."""
+    start = params = np.r_[centre_m, radius_m]
     inliers = [np.abs(_angular_residuals_px(params, rays, o, f_px)[0]) <= INLIER_PX
                for rays, o in views]
     for _ in range(JOINT_ITERATIONS):
@@ -274,13 +276,16 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float) -> 
             params = params - np.linalg.solve(jac.T @ jac, jac.T @ res)
         except np.linalg.LinAlgError:
             break
-    return params[:3]
+    if not (np.isfinite(params).all() and 0 < params[3] < params[2]):
+        params = start
+    return params[:3], float(params[3])
 
 
 def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
-                  right_points: np.ndarray, rect, position_m: np.ndarray) -> np.ndarray:
-    """One sphere for both views: :func:`_anchored` with each view as the anchor, the start
-    with more inliers in both views kept, then :func:`_joint_refine` on those inliers."""
+                  right_points: np.ndarray, rect, position_m: np.ndarray
+                  ) -> tuple[np.ndarray, float]:
+    """One sphere (centre, radius) for both views: :func:`_anchored` with each view as the
+    anchor, the start with more inliers in both views kept, then :func:`_joint_refine`."""
     origin_l, origin_r = np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0])
     rays_l, rays_r = (_rays(p[:: max(1, len(p) // RANSAC_SCORE_POINTS)], rect)
                       for p in (left_points, right_points))
@@ -329,8 +334,9 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
 
     Returns
     -------
-    :class:`CentreFit`: ``position_in_rect_m`` (3,) metres; ``radius_m`` from the cones'
-    half-angles (``sphere``) or the circles' radii (``circle``), averaged over the views.
+    :class:`CentreFit`: ``position_in_rect_m`` (3,) metres; ``radius_m`` the joint sphere's
+    (``joint``), else from the cones' half-angles (``sphere``) or the circles' radii
+    (``circle``) averaged over the views. The plausibility checks use each view's own radius.
     """
     left_points = edge_points(left_mask, left_box_xyxy)
     right_points = edge_points(right_mask, right_box_xyxy)
@@ -347,8 +353,10 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
     position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
                          (v - rect.cy_px) * z / rect.fy_px, z])
+    joint_radius = np.nan
     if model == "sphere" and joint:
-        position = _joint_sphere(left, right, left_points, right_points, rect, position)
+        position, joint_radius = _joint_sphere(left, right, left_points, right_points, rect,
+                                               position)
     if model == "sphere":
         right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
         radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
@@ -365,4 +373,4 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
         return CentreFit(nan3, radius, left, right, f"radius {radius * 1e3:.1f} mm is not an "
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
-    return CentreFit(position, radius, left, right)
+    return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
