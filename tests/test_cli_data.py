@@ -135,6 +135,18 @@ def test_segment_one_image_writes_coco_rle(tmp_path, capsys):
     assert len(instances_from_segment_json(doc)) == 2
 
 
+def test_segment_annotate_draws_the_instances(tmp_path, capsys):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), disc_image(SCENES["a"]))
+    assert main(["segment", "--image", str(folder), "--out", str(tmp_path / "seg"),
+                 "--annotate"]) == 0
+    assert sorted(p.name for p in (tmp_path / "seg").iterdir()) == ["a.json", "a.png",
+                                                                     "summary.json"]
+    drawn = cv2.imread(str(tmp_path / "seg" / "a.png"))
+    assert drawn.shape == (H, W, 3) and not np.array_equal(drawn, disc_image(SCENES["a"]))
+
+
 def test_segment_json_of_no_instances_round_trips():
     doc = segment_result_to_json(Instances.empty((H, W)), image="x.png", segmenter="color")
     assert doc["instances"] == [] and doc["size_wh"] == [W, H]

@@ -40,6 +40,7 @@ class SegmentJob:
     image: Path
     out: Path
     segmenter: str
+    annotate: bool = False  # also NAME.png: the instances drawn on the image
 
 
 @dataclass(frozen=True)
@@ -118,26 +119,41 @@ def _images_of(path: Path) -> list[Path]:
     return images
 
 
-def run_segment(job: SegmentJob) -> int:
-    from fruitloc._io import read_image, write_json
+def _segment_one(segmenter, path: Path, job: SegmentJob):
+    """Segment one image, write its NAME.json (and NAME.png with ``job.annotate``)."""
+    from fruitloc._io import read_image, write_image, write_json
+    from fruitloc.datasets import Annotation, LabelledImage
     from fruitloc.schema import segment_result_to_json
+    from fruitloc.viz import draw_labels
+
+    image = read_image(path)
+    instances = segmenter(image)
+    write_json(job.out / f"{path.stem}.json",
+               segment_result_to_json(instances, image=str(path), segmenter=job.segmenter))
+    if job.annotate:
+        drawn = LabelledImage(path, image.shape[1::-1], tuple(
+            Annotation(instances.label_names[k], tuple(float(v) for v in box), mask=mask)
+            for box, mask, k in zip(instances.boxes_xyxy, instances.masks, instances.labels)))
+        write_image(job.out / f"{path.stem}.png",
+                    draw_labels(image, drawn, instances.label_names))
+    return instances
+
+
+def run_segment(job: SegmentJob) -> int:
+    from fruitloc._io import write_json
     from fruitloc.segmentation import make_segmenter
 
     segmenter = make_segmenter(job.segmenter)
     images = _images_of(job.image)
     if job.image.is_file():  # one image: an error is the command's error (exit 2)
-        instances = segmenter(read_image(job.image))
-        out = job.out / f"{job.image.stem}.json"
-        write_json(out, segment_result_to_json(instances, image=str(job.image),
-                                               segmenter=job.segmenter))
-        print(f"{len(instances)} instances in {job.image}; wrote {out}")
+        instances = _segment_one(segmenter, job.image, job)
+        print(f"{len(instances)} instances in {job.image}; wrote {job.out / job.image.stem}.json"
+              + (" and .png" if job.annotate else ""))
         return 0
     done, failures, n_instances = 0, [], 0
     for path in _bar(images, f"segment {job.segmenter}", "image"):
         try:
-            instances = segmenter(read_image(path))
-            write_json(job.out / f"{path.stem}.json",
-                       segment_result_to_json(instances, image=str(path), segmenter=job.segmenter))
+            instances = _segment_one(segmenter, path, job)
             done += 1
             n_instances += len(instances)
         except FruitlocError as exc:

@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     seg.add_argument("--out", type=Path, required=True, help="output folder")
     seg.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=_segmenter_name,
                      help=SEGMENTER_HELP)
+    seg.add_argument("--annotate", action="store_true",
+                     help="also write NAME.png: each instance's mask, box and label drawn")
 
     from fruitloc.train._yolo import TrainBackend
     tr = sub.add_parser("train", help="train a segmentation model (needs the train extra)",
@@ -434,7 +436,7 @@ def cmd_data(args: argparse.Namespace) -> int:
 
 def cmd_segment(args: argparse.Namespace) -> int:
     from fruitloc._cli_data import SegmentJob, run_segment
-    return run_segment(SegmentJob(args.image, args.out, args.segmenter))
+    return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate))
 
 
 def cmd_train(args: argparse.Namespace) -> int:
