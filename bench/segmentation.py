@@ -34,6 +34,7 @@ from fruitloc.errors import FruitlocError
 from fruitloc.segmentation import (
     DEFAULT_SEGMENTER,
     SEGMENTERS,
+    apple_segmenter,
     hsv_window_mask,
     make_segmenter,
     split_instances,
@@ -130,6 +131,8 @@ def evaluate(segmenter, items: list[Item], images: dict[Path, np.ndarray] | None
         start = time.perf_counter()
         found = segmenter(image)
         times_ms.append(1000 * (time.perf_counter() - start))
+        if "apple" in found.label_names:
+            found = found.of_label("apple")
         counts.update(found.boxes_xyxy, truth, IOU_THRESHOLD)
     return counts.compute(), float(np.median(times_ms)) if times_ms else float("nan")
 
@@ -214,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     built = {}
     for name in SEGMENTERS:
         try:
-            built[name] = make_segmenter(name)
+            built[name] = apple_segmenter(name)   # apples only (no calyx stage)
         except FruitlocError as exc:  # a backend without a default model (maskrcnn)
             print(f"{name}: skipped ({exc})", file=sys.stderr)
     for name, segmenter in built.items():

@@ -45,8 +45,8 @@ import numpy as np
 import fruitloc
 from fruitloc._io import write_json
 from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bin_label
-from fruitloc.pipeline import StereoConfig, StereoLocator, apple_segmenter
-from fruitloc.segmentation import SEGMENTERS, split_instances
+from fruitloc.pipeline import StereoConfig, StereoLocator
+from fruitloc.segmentation import SEGMENTERS, apple_segmenter, split_instances
 from fruitloc.stereo import POINT_METHODS
 from fruitloc.synth import (SCHEMA_VERSION, Lighting, LoadedScene, load_scene, render_stereo,
                             sample_stereo_scene, scene_seed, write_scene)

@@ -24,7 +24,7 @@ import numpy as np
 
 from fruitloc.camera import StereoRig
 from fruitloc.errors import expect
-from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, make_segmenter
+from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
 from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
                              StereoMatches, localize_pair, match_apples)
 from fruitloc.stereo import point_method as _point_method
@@ -37,14 +37,6 @@ DEFAULT_POINTS = "sphere"
 # Nearest apple searched for, metres (StereoConfig.min_depth_m).
 DEFAULT_MIN_DEPTH_M = 0.3
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
-
-
-def apple_segmenter(name: str) -> Segmenter:
-    """The registry's segmenter ``name`` as the stereo stages use it: apples only, so the
-    ``yolo`` entry's calyx stage (crops, a second model) is not run."""
-    if name.partition(":")[0] == "yolo":
-        return make_segmenter(name, calyx_model_path=None)
-    return make_segmenter(name)
 
 
 @dataclass(frozen=True)

@@ -77,6 +77,17 @@ def test_boxes_scores_labels_are_the_detectors():
     assert found.label_names == ("apple", "calyx")
 
 
+def test_calyx_detections_are_not_taken_for_apples():
+    boxes = [box_around(c, r) for c, r in DISCS]
+
+    def apples_and_a_calyx(image_bgr):
+        found = BoxDetector(boxes + [[40, 40, 50, 50]])(image_bgr)
+        return Instances(found.boxes_xyxy, found.masks, found.scores, [0, 0, 1])
+
+    found = BoxesColorSegmenter(apples_and_a_calyx)(scene())
+    np.testing.assert_allclose(found.boxes_xyxy, boxes)
+
+
 def test_mask_stays_inside_a_tight_box_and_keeps_the_largest_component():
     # a box cutting the first disc and grazing the second: only the larger piece is kept
     box = [40.0, 20.0, 100.0, 80.0]

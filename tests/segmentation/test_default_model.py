@@ -88,10 +88,17 @@ def test_finds_large_calyxes_in_rendered_scenes():
 
 
 def test_stereo_pipeline_runs_the_apple_model_without_the_calyx_stage():
-    from fruitloc.pipeline import apple_segmenter
+    from fruitloc.pipeline import StereoLocator
+    from fruitloc.segmentation import apple_segmenter
     from fruitloc.segmentation._calyx import CalyxCropSegmenter
+    from fruitloc.synth import sample_stereo_scene
     from fruitloc.segmentation._yolo_onnx import YoloOnnxSegmenter
 
     assert isinstance(apple_segmenter("yolo"), YoloOnnxSegmenter)
+    from fruitloc.pipeline import StereoConfig
+    rig = sample_stereo_scene(0, image_wh=(320, 240)).rig
+    assert isinstance(StereoLocator(rig, StereoConfig(segmenter="yolo")).segmenter,
+                      YoloOnnxSegmenter)
+    assert isinstance(make_segmenter("boxes+color").detector, YoloOnnxSegmenter)
     if DEFAULT_CALYX_MODEL.is_file():
         assert isinstance(make_segmenter("yolo"), CalyxCropSegmenter)

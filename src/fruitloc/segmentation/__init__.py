@@ -156,6 +156,14 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
     return CalyxCropSegmenter(apples, calyx, crop_px=calyx_crop_px)
 
 
+def apple_segmenter(name: str, **params: Any) -> Segmenter:
+    """:func:`make_segmenter` for stages that use apples only (stereo, ``boxes+color``'s
+    detector): the ``yolo`` entry without its calyx stage, unless ``params`` ask for one."""
+    if name.partition(":")[0] == "yolo":
+        params.setdefault("calyx_model_path", None)
+    return make_segmenter(name, **params)
+
+
 def _boxes_color(**params: Any) -> Segmenter:
     """Boxes of a detector, colour inside each box (:mod:`._boxes_color`)."""
     from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
@@ -211,6 +219,7 @@ __all__ = [
     "MaskSegmenter",
     "SEGMENTERS",
     "Segmenter",
+    "apple_segmenter",
     "check_image_bgr",
     "chromatic_mask",
     "clean_mask",

@@ -172,6 +172,8 @@ class BoxesColorSegmenter:
         found = self.detector(image_bgr)
         expect(isinstance(found, Instances), "a detector returning Instances",
                type(found).__name__)
+        if "apple" in found.label_names:
+            found = found.of_label("apple")   # boxes of other classes (calyx) are not apples
         boxes = np.clip(found.boxes_xyxy, 0.0, [w, h, w, h])
         masks = np.zeros((len(found), h, w), bool)
         fallbacks = np.zeros(len(found), bool)
@@ -214,7 +216,7 @@ def make_boxes_color_segmenter(**params: Any) -> BoxesColorSegmenter:
     InputError
         If a parameter is unknown, or detector parameters come with a callable detector.
     """
-    from fruitloc.segmentation import make_segmenter
+    from fruitloc.segmentation import apple_segmenter
 
     known = ("detector", "detector_params", "model_path", *_PARAMS)
     unknown = sorted(set(params) - set(known))
@@ -227,7 +229,7 @@ def make_boxes_color_segmenter(**params: Any) -> BoxesColorSegmenter:
             "one model file (in the spec, detector or detector_params)", params["model_path"])
         detector_params["model_path"] = params.pop("model_path")
     if isinstance(detector, str):
-        detector = make_segmenter(detector, **detector_params)
+        detector = apple_segmenter(detector, **detector_params)
     else:
         expect(not detector_params, "no detector parameters with a callable detector",
                sorted(detector_params))
