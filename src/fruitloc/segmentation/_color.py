@@ -216,7 +216,7 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     if rim_px:
         _, bright = cv2.threshold(cv2.extractChannel(hsv, 2), value_min - 1, 255,
                                   cv2.THRESH_BINARY)
-        # a disc: a square (3x faster in OpenCV) grew the corners and cost development-set
+        # a disc: a square (2.7x faster in OpenCV) grew the corners and cost development-set
         # precision (98.0 to 96.9 % at 4 px, 96.5 % at 3 px)
         near = cv2.dilate(cv2.bitwise_and(mask, bright), cv2.getStructuringElement(
             cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1)))

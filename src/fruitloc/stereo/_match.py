@@ -358,22 +358,18 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
 def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray,
                    left_only, right_only, max_cost: float, min_iou: float
                    ) -> list[tuple[int, int, float]]:
-    """Second chance for refused template matches: a left apple whose cost is at most
-    ``max_cost`` pairs with a right detection nobody took when its matched box overlaps that
-    detection by IoU >= ``min_iou`` (strong geometric agreement makes up for a cost raised by
-    shading or a neighbour in the template); best IoU first, one to one."""
-    cand = [i for i in left_only if np.isfinite(costs[i]) and costs[i] <= max_cost]
-    right = list(right_only)
-    if not cand or not right:
+    """Second chance for refused template matches: :func:`associate` of the left apples whose
+    cost is at most ``max_cost`` with the right detections nobody took, at IoU >= ``min_iou``
+    (strong geometric agreement makes up for a cost raised by shading or a neighbour in the
+    template). Returns ``(left, right, iou)`` with indices into the full lists."""
+    right = np.asarray(right_only, np.int64)
+    candidates = np.zeros(len(costs), bool)
+    candidates[list(left_only)] = True
+    candidates &= np.isfinite(costs) & (costs <= max_cost)
+    if not candidates.any() or not len(right):
         return []
-    iou = box_iou(matched[cand], rboxes[right])
-    found, taken = [], set()
-    for k in np.argsort(-iou.max(axis=1), kind="stable"):
-        jj = int(np.argmax(np.where(np.isin(right, list(taken)), -1.0, iou[k])))
-        if iou[k, jj] >= min_iou and right[jj] not in taken:
-            taken.add(right[jj])
-            found.append((cand[k], right[jj], float(iou[k, jj])))
-    return found
+    pairs, _, _ = associate(matched, rboxes[right], candidates, costs, min_iou)
+    return [(i, int(right[j]), iou) for i, j, iou in pairs]
 
 
 def match_apples(left_image: np.ndarray, right_image: np.ndarray,
@@ -465,7 +461,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         left_only = tuple(i for i in left_only if i not in paired_left)
         unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
-    if relaxed_max_cost > max_cost and left_only and right_only:
+    if relaxed_max_cost > max_cost and left_only and len(right_only):
         found = _relaxed_pairs(matched, costs, rboxes, left_only, right_only, relaxed_max_cost,
                                relaxed_min_iou)
         pairs += [StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
