@@ -7,6 +7,7 @@ import pytest
 
 from fruitloc.errors import InputError
 from fruitloc.stereo import DEFAULT_MAX_COST, associate, match_apples, search_band
+from fruitloc.stereo._match import shrink
 
 APPLES = [(60, 60, 20, 12), (160, 120, 25, 20), (250, 180, 18, 30)]   # (u, v, radius, disparity)
 
@@ -32,6 +33,24 @@ def test_search_band_max_disparity():
     assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=500)[0] == 0
     with pytest.raises(InputError, match="slack_px"):
         search_band((100, 50, 140, 90), (640, 480), -1)
+
+
+def test_search_band_rightward():
+    # a right box (100..140) matched into the left image: the apple lies right of it, columns
+    # [X1, W) = [100, 640), or [100, ceil(140 + 30)) = [100, 170) within 30 px of disparity
+    assert search_band((100, 50, 140, 90), (640, 480), 2, rightward=True) == (100, 640, 48, 92)
+    assert search_band((100, 50, 140, 90), (640, 480), 2, 30, rightward=True) == (100, 170, 48, 92)
+    assert search_band((100, 50, 140, 90), (150, 480), 2, 30, rightward=True)[1] == 150
+
+
+def test_shrink_is_the_area_mean():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (96, 128, 3), dtype=np.uint8)
+    block_mean = image.reshape(24, 4, 32, 4, 3).mean(axis=(1, 3))
+    assert np.abs(shrink(image, 4) - block_mean).max() <= 1.0  # two halvings, each rounded
+    # not a power of two, or sides it does not divide: one INTER_AREA resize to (W // f, H // f)
+    assert shrink(image, 3).shape == (32, 42, 3)
+    assert shrink(image[:95], 4).shape == (23, 32, 3)
 
 
 # --- associate ---------------------------------------------------------------------------------

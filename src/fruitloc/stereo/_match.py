@@ -126,7 +126,8 @@ def _int_box(box_xyxy: np.ndarray) -> tuple[int, int, int, int]:
 
 def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
                 slack_px: int = DEFAULT_BAND_SLACK_PX,
-                max_disparity_px: float | None = None) -> tuple[int, int, int, int]:
+                max_disparity_px: float | None = None,
+                rightward: bool = False) -> tuple[int, int, int, int]:
     """The epipolar band of a left box in the right image, as half-open pixel bounds.
 
     Parameters
@@ -136,6 +137,8 @@ def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
     slack_px : rows added above and below (imperfect rectification), >= 0.
     max_disparity_px : optional; when given the band starts at ``X1 - max_disparity_px``
         instead of column 0 (a speed-up for a known nearest depth).
+    rightward : the band of a *right* box in the left image instead, where the apple lies
+        right of it: columns ``[X1, W)`` (``[X1, X2 + max_disparity_px)``).
 
     Returns
     -------
@@ -144,12 +147,19 @@ def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
 
     >>> search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2)
     (0, 140, 48, 93)
+    >>> search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2, 30, rightward=True)
+    (100, 170, 48, 93)
     """
     w, h = int(image_wh[0]), int(image_wh[1])
     expect(slack_px >= 0, "slack_px >= 0", slack_px)
     c0, r0, c1, r1 = _int_box(np.asarray(box_xyxy, np.float64))
-    x0 = 0 if max_disparity_px is None else max(0, math.floor(box_xyxy[0] - max_disparity_px))
-    return x0, min(w, c1), max(0, r0 - int(slack_px)), min(h, r1 + int(slack_px))
+    if rightward:
+        x0 = max(0, c0)
+        x1 = w if max_disparity_px is None else min(w, math.ceil(box_xyxy[2] + max_disparity_px))
+    else:
+        x0 = 0 if max_disparity_px is None else max(0, math.floor(box_xyxy[0] - max_disparity_px))
+        x1 = min(w, c1)
+    return x0, x1, max(0, r0 - int(slack_px)), min(h, r1 + int(slack_px))
 
 
 def _as_image(image: np.ndarray, name: str) -> np.ndarray:
@@ -186,17 +196,35 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
     return x_lo + bx, y_lo + by, float(min_cost) if math.isfinite(min_cost) else math.nan
 
 
+def shrink(image: np.ndarray, factor: int) -> np.ndarray:
+    """``image`` shrunk by an integer ``factor`` by area averaging (OpenCV's INTER_AREA), to
+    ``(W // factor, H // factor)``. When ``factor`` is a power of two dividing both sides the
+    image is halved repeatedly instead: OpenCV's 2x area path is about 3x faster than one 4x
+    resize of a 1280x960 colour image, and a mean of 2x2 means is the 4x4 mean (up to one grey
+    level of rounding)."""
+    h, w = image.shape[:2]
+    if factor & (factor - 1) == 0 and h % factor == 0 and w % factor == 0:
+        while factor > 1:
+            image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2),
+                               interpolation=cv2.INTER_AREA)
+            factor //= 2
+        return image
+    return cv2.resize(image, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+
+
 def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
                            box_xyxy: np.ndarray, slack_px: int = DEFAULT_BAND_SLACK_PX,
                            max_disparity_px: float | None = None,
                            coarse: tuple[np.ndarray, np.ndarray, int] | None = None,
-                           template_mask: np.ndarray | None = None
-                           ) -> tuple[np.ndarray, float]:
+                           template_mask: np.ndarray | None = None,
+                           rightward: bool = False) -> tuple[np.ndarray, float]:
     """Best TM_SQDIFF_NORMED match of one left box crop inside its epipolar band.
 
     ``template_mask`` (H, W) bool, the apple's left mask: when given, only the apple's own
     pixels are compared, so a leaf or the background inside the box (at another disparity)
-    does not raise the cost (beyond the paper, which compares the whole box).
+    does not raise the cost (beyond the paper, which compares the whole box). ``rightward``
+    matches a right box into the left image (:func:`search_band`); the arguments then swap
+    roles: ``left_image`` holds the template, ``right_image`` is searched.
 
     Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
     factor)``, the pair shrunk by an integer ``factor``: templates of at least
@@ -214,7 +242,7 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     mask = (None if template_mask is None
             else np.ascontiguousarray(template_mask[r0:r1, c0:c1]).view(np.uint8))
     th, tw = template.shape[:2]
-    x0, x1, y0, y1 = search_band(box, (w, h), slack_px, max_disparity_px)
+    x0, x1, y0, y1 = search_band(box, (w, h), slack_px, max_disparity_px, rightward)
     # Template top-left positions that keep the template inside the band (inclusive).
     px_lo, px_hi, py_lo, py_hi = x0, x1 - tw, y0, y1 - th
     if px_hi < px_lo or py_hi < py_lo:
@@ -225,10 +253,14 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
         sc0, sr0, sc1, sr1 = _int_box(sbox)
         sc1, sr1 = min(sc1, left_small.shape[1]), min(sr1, left_small.shape[0])
         stemplate = left_small[sr0:sr1, sc0:sc1]
-        smask = None if mask is None else cv2.resize(mask, stemplate.shape[1::-1],
-                                                     interpolation=cv2.INTER_NEAREST)
+        # majority of each block: unlike nearest neighbour, the same pixels whichever way the
+        # template is read (left to right, or mirrored)
+        smask = None if mask is None else (cv2.resize(mask * 255, stemplate.shape[1::-1],
+                                                      interpolation=cv2.INTER_AREA) >= 128
+                                           ).view(np.uint8)
         sx0, sx1, sy0, sy1 = search_band(sbox, right_small.shape[1::-1], math.ceil(slack_px / f),
-                                         None if max_disparity_px is None else max_disparity_px / f)
+                                         None if max_disparity_px is None else max_disparity_px / f,
+                                         rightward)
         sth, stw = stemplate.shape[:2]
         if sx1 - stw < sx0 or sy1 - sth < sy0:
             return np.full(4, np.nan), math.nan
@@ -289,13 +321,6 @@ def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
     return pairs, sorted(unmatched), right_only
 
 
-def _flip_boxes(boxes_xyxy: np.ndarray, width: int) -> np.ndarray:
-    """Boxes of the horizontally mirrored image (pixel edges: x -> W - x)."""
-    flipped = np.array(boxes_xyxy, np.float64).reshape(-1, 4)
-    flipped[:, [0, 2]] = width - flipped[:, [2, 0]]
-    return flipped
-
-
 def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
                    band_slack_px: int, max_cost: float, min_iou: float,
@@ -306,16 +331,13 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
 
     An apple whole in the left view but partly hidden in the right one fails the forward match
     (its template holds pixels the right view cannot show); its right mask, matched into the
-    left image, shows only pixels both views see. Mirroring both images turns the right-to-left
-    search into the forward one (in the mirror the right view's points lie right of the left
-    view's). ``coarse`` is the forward pass's shrunk ``(left, right, factor)``, mirrored here
-    rather than shrunk again. Returns ``(left, right, matched_right_box, cost, iou)`` pairs,
-    one to one.
+    left image, shows only pixels both views see. The band lies right of the right box
+    (``rightward``). ``coarse`` is the forward pass's shrunk ``(left, right, factor)``, reused
+    with its views swapped. Returns ``(left, right, matched_right_box, cost, iou)`` pairs, one
+    to one.
     """
-    w = left.shape[1]
-    mirror_left, mirror_right = cv2.flip(left, 1), cv2.flip(right, 1)
     if coarse is not None:
-        coarse = (cv2.flip(coarse[1], 1), cv2.flip(coarse[0], 1), coarse[2])
+        coarse = (coarse[1], coarse[0], coarse[2])
     boxes_in_left, costs = [], []
     lefts = lboxes[left_idx]
     for j in right_idx:
@@ -330,11 +352,10 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
             boxes_in_left.append(np.full(4, np.nan))
             costs.append(np.nan)
             continue
-        box = _flip_boxes(rboxes[j], w)[0]
-        mask = None if right_masks is None else right_masks[j][:, ::-1]  # a view; cropped later
-        found, cost = match_template_in_band(mirror_right, mirror_left, box, band_slack_px,
-                                             float(reach_px), coarse, mask)
-        boxes_in_left.append(_flip_boxes(found, w)[0] if np.isfinite(found).all() else found)
+        mask = None if right_masks is None else right_masks[j]
+        found, cost = match_template_in_band(right, left, rboxes[j], band_slack_px,
+                                             float(reach_px), coarse, mask, rightward=True)
+        boxes_in_left.append(found)
         costs.append(cost)
     boxes_in_left, costs = np.array(boxes_in_left).reshape(-1, 4), np.array(costs)
     ok = np.isfinite(costs) & (costs <= max_cost)
@@ -437,9 +458,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
         if downscale > 1:
-            small_wh = (w // downscale, h // downscale)
-            coarse = (cv2.resize(left, small_wh, interpolation=cv2.INTER_AREA),
-                      cv2.resize(right, small_wh, interpolation=cv2.INTER_AREA), downscale)
+            coarse = (shrink(left, downscale), shrink(right, downscale), downscale)
         for i, box in enumerate(lboxes):
             mask = None if left_masks is None else left_masks[i]
             matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
