@@ -145,3 +145,28 @@ def test_joint_and_per_view_fits_agree_on_exact_silhouettes(joint):
                      joint=joint)
     assert np.linalg.norm(fit.position_in_rect_m - centre_m) < centre_m[2] ** 2 / (
         FX * BASELINE_M) * 0.1
+
+
+def test_a_mask_merging_two_apples_in_one_view_is_rescued():
+    # the left mask merges the apple with a larger one touching it (one colour blob); the right
+    # view shows the apple alone. The left cone fits the wrong arcs, so the views disagree;
+    # the right view's cone anchors a search of the left outline for the apple's own arc.
+    centre_m, r = np.array([0.0, 0.02, 0.7]), 0.04
+    neighbour_m, r_neighbour = centre_m + np.array([0.095, 0.01, 0.01]), 0.06
+    left = sphere_mask(centre_m, r, 0) | sphere_mask(neighbour_m, r_neighbour, 0)
+    right = sphere_mask(centre_m, r, BASELINE_M)
+    assert not fit_centre(left, right, RECT, joint=False)  # the per-view fits disagree
+    fit = fit_centre(left, right, RECT)
+    assert fit, fit.reason
+    # within the depth change of 0.5 px of disparity (the rescue's step), 3.1 mm at 0.7 m
+    assert np.linalg.norm(fit.position_in_rect_m - centre_m) < centre_m[2] ** 2 / (
+        FX * BASELINE_M) * 0.5
+    assert fit.radius_m == pytest.approx(r, abs=0.003)
+
+
+def test_two_different_apples_paired_are_not_rescued():
+    # the right view shows a different, smaller apple 10 cm to the side: no sphere explains both
+    left = sphere_mask((0.0, 0.0, 0.6), 0.045, 0)
+    right = sphere_mask((-0.1, 0.0, 0.65), 0.025, BASELINE_M)
+    fit = fit_centre(left, right, RECT)
+    assert not fit and fit.implausible

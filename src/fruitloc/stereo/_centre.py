@@ -15,7 +15,10 @@ ignored:
     its points are outliers of the fit instead of pulling the rim inward. Exact for a sphere
     at any place in the image. Then one sphere is fitted to both views at once (``joint``):
     the radius is common, so an outline shrunk on one side in one view (the flash-darkened
-    limb at night, a leaf along the edge) is outvoted instead of moving the depth.
+    limb at night, a leaf along the edge) is outvoted instead of moving the depth. Where the
+    two views' own fits disagree (a mask merging two touching apples in one view), the view
+    that fits better anchors a search for the apple-sized sphere that the other view's outline
+    shows too (``_rescue``), instead of refusing the pair.
 
 ``circle``
     The same robust fit with a circle in the image (algebraic, Kasa) per view, its centre taken
@@ -56,6 +59,18 @@ JOINT_ITERATIONS = 3
 # silhouettes agree to < 1 %; the margin is for segmentation noise).
 APPLE_RADIUS_RANGE_M = (0.020, 0.070)
 MAX_RADIUS_DISAGREEMENT = 0.25
+# Views that disagree (_rescue): apple-sized spheres on the cone of the view that explains
+# more of its outline are tried in steps of RESCUE_STEP_PX of disparity. That view must explain
+# MIN_ANCHOR_INLIERS of its own outline, and the sphere kept must have an inlier in
+# MIN_RESCUE_COVERAGE of COVERAGE_SECTORS equal angles around its outline in both views. Chosen
+# on the development set (bench/out/stereo_dev, colour masks): of 17 rescues with no floors, 13
+# landed within 10 mm of an apple and 4 were 33-432 mm off, each with an anchor explaining
+# under 0.25 of its outline or a coverage under 0.15 (the good ones: >= 0.275 and >= 0.167);
+# with the floors recall went 87.2 -> 89.9 %, precision stayed 98.1 %.
+RESCUE_STEP_PX = 0.5
+COVERAGE_SECTORS = 36
+MIN_RESCUE_COVERAGE = 0.15
+MIN_ANCHOR_INLIERS = 0.25
 _RANSAC_SEED = 0  # fixed: the fit of a given mask is reproducible
 
 
@@ -212,9 +227,16 @@ def _cone_of_sphere(centre_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     return centre_m / dist / cos_a
 
 
+def _axis(fit: ViewFit, rect) -> np.ndarray:
+    """Unit direction (3,) of a view fit's cone axis, in its camera's (rectified) frame."""
+    axis = np.array([(fit.centre_px[0] - rect.cx_px) / rect.fx_px,
+                     (fit.centre_px[1] - rect.cy_px) / rect.fy_px, 1.0])
+    return axis / np.linalg.norm(axis)
+
+
 def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarray,
-              other_origin_m: np.ndarray, rect, depth_m: float
-              ) -> tuple[np.ndarray, float, int]:
+              other_origin_m: np.ndarray, rect, depth_m: float | None,
+              disparities_px: np.ndarray | None = None) -> tuple[np.ndarray, float, int]:
     """The sphere on the ``anchor`` view's cone whose cone in the other view explains most of
     that view's outline rays: its centre (3,) in the rectified left frame, its radius and that
     inlier count.
@@ -222,15 +244,16 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     On the anchor's cone a sphere is fixed by its distance ``D`` from the anchor camera (centre
     ``origin + D axis``, radius ``D sin alpha``). ``D`` is searched in steps of
     ``ANCHOR_STEP_PX`` of disparity within ``ANCHOR_RANGE_PX`` of the free fit's depth
-    ``depth_m``; the best step (most inliers, then the smallest squared residual) is kept.
+    ``depth_m`` (or over the given ``disparities_px``); the best step (most inliers, then the
+    smallest squared residual) is kept.
     """
     f_px = float(rect.fx_px)
-    axis = np.array([(anchor.centre_px[0] - rect.cx_px) / f_px,
-                     (anchor.centre_px[1] - rect.cy_px) / rect.fy_px, 1.0])
-    axis /= np.linalg.norm(axis)
-    disparity = f_px * rect.baseline_m / depth_m
-    steps = np.arange(-ANCHOR_RANGE_PX, ANCHOR_RANGE_PX + 1e-9, ANCHOR_STEP_PX)
-    trial = disparity + steps[disparity + steps > 0]
+    axis = _axis(anchor, rect)
+    if disparities_px is None:
+        disparity = f_px * rect.baseline_m / depth_m
+        disparities_px = disparity + np.arange(-ANCHOR_RANGE_PX, ANCHOR_RANGE_PX + 1e-9,
+                                               ANCHOR_STEP_PX)
+    trial = disparities_px[disparities_px > 0]
     d_m = f_px * rect.baseline_m / (trial * axis[2])        # depth Z = D axis_z
     centres = anchor_origin_m + d_m[:, None] * axis
     w = _cone_of_sphere(centres - other_origin_m, d_m * anchor.sin_half_angle)
@@ -299,6 +322,56 @@ def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
                          float(rect.fx_px))
 
 
+def _coverage(points_px: np.ndarray, rays: np.ndarray, centre_m: np.ndarray, radius_m: float,
+              origin_m: np.ndarray, rect) -> float:
+    """Share of the sphere's outline in one view that the mask's edge shows: the fraction of
+    :data:`COVERAGE_SECTORS` equal angles around the outline's centre holding an inlier."""
+    res, _ = _angular_residuals_px(np.r_[centre_m, radius_m], rays, origin_m, float(rect.fx_px))
+    inliers = points_px[np.abs(res) <= INLIER_PX]
+    q = centre_m - origin_m
+    u0 = rect.cx_px + rect.fx_px * q[0] / q[2]
+    v0 = rect.cy_px + rect.fy_px * q[1] / q[2]
+    angle = np.arctan2(inliers[:, 1] - v0, inliers[:, 0] - u0)
+    sectors = np.floor((angle + np.pi) / (2 * np.pi) * COVERAGE_SECTORS).astype(int)
+    return len(np.unique(sectors % COVERAGE_SECTORS)) / COVERAGE_SECTORS
+
+
+def _rescue(left: ViewFit, right: ViewFit, left_points: np.ndarray, right_points: np.ndarray,
+            rect) -> tuple[np.ndarray, float] | None:
+    """One sphere for two views whose own fits disagree, or None.
+
+    A mask that merges two touching apples (or splits one) gives a cone fitted to the wrong
+    arcs. The view whose fit explains more of its outline is the anchor; every apple-sized
+    sphere on its cone (radii :data:`APPLE_RADIUS_RANGE_M`) is tried against the other view's
+    outline (:func:`_anchored`), the best refined on both views (:func:`_joint_refine`). It is
+    kept only when the anchor explains :data:`MIN_ANCHOR_INLIERS` of its own outline and the
+    sphere's outline is seen over :data:`MIN_RESCUE_COVERAGE` of the way round in both views;
+    two different apples paired do not get there.
+    """
+    anchor_is_left = left.inlier_fraction >= right.inlier_fraction
+    origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
+    points = [p[:: max(1, len(p) // RANSAC_SCORE_POINTS)] for p in (left_points, right_points)]
+    rays = [_rays(p, rect) for p in points]
+    a, o = (0, 1) if anchor_is_left else (1, 0)
+    anchor = left if anchor_is_left else right
+    if anchor.inlier_fraction < MIN_ANCHOR_INLIERS:
+        return None
+    axis_z = _axis(anchor, rect)[2]
+    fb = rect.fx_px * rect.baseline_m
+    # distance D along the cone of a sphere of radius r is r / sin(alpha); its disparity fB / Z
+    d_near, d_far = (r / anchor.sin_half_angle for r in APPLE_RADIUS_RANGE_M)
+    trial = np.arange(fb / (d_far * axis_z), fb / (d_near * axis_z), RESCUE_STEP_PX)
+    if not len(trial):
+        return None
+    centre, radius, _ = _anchored(anchor, origins[a], rays[o], origins[o], rect, None, trial)
+    centre, radius = _joint_refine(centre, radius, ((rays[0], origins[0]), (rays[1], origins[1])),
+                                   float(rect.fx_px))
+    if min(_coverage(points[k], rays[k], centre, radius, origins[k], rect)
+           for k in (0, 1)) < MIN_RESCUE_COVERAGE:
+        return None
+    return centre, radius
+
+
 @dataclass(frozen=True)
 class CentreFit:
     """A stereo centre estimate; falsy when either view's fit failed or the disparity <= 0."""
@@ -331,12 +404,15 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
         them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
         cannot pull the depth on its own: its points off the common sphere are outliers. False:
         each view's cone alone, the centre triangulated from the two axes (the earlier method).
+        When the views' own radii disagree, ``joint`` also tries :func:`_rescue` before
+        refusing the pair.
 
     Returns
     -------
     :class:`CentreFit`: ``position_in_rect_m`` (3,) metres; ``radius_m`` the joint sphere's
     (``joint``), else from the cones' half-angles (``sphere``) or the circles' radii
-    (``circle``) averaged over the views. The plausibility checks use each view's own radius.
+    (``circle``) averaged over the views. The plausibility checks use each view's own radius
+    (a rescued sphere: its own).
     """
     left_points = edge_points(left_mask, left_box_xyxy)
     right_points = edge_points(right_mask, right_box_xyxy)
@@ -365,10 +441,15 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
         radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
     radius = float(radii.mean())
     # Two checks that a fit found the apple and not some other arc of a broken outline: both
-    # views must see the same sphere, and it must be apple-sized.
+    # views must see the same sphere (or one found by _rescue), and it must be apple-sized.
     if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
-        return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
-                         f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
+        rescued = (_rescue(left, right, left_points, right_points, rect)
+                   if model == "sphere" and joint else None)
+        if rescued is None:
+            return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
+                             f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
+        position, joint_radius = rescued
+        radius = joint_radius
     if not APPLE_RADIUS_RANGE_M[0] <= radius <= APPLE_RADIUS_RANGE_M[1]:
         return CentreFit(nan3, radius, left, right, f"radius {radius * 1e3:.1f} mm is not an "
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
