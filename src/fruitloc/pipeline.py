@@ -209,7 +209,7 @@ class StereoLocator:
                                     left_box_xyxy=left.boxes_xyxy[pair.left],
                                     right_box_xyxy=right.boxes_xyxy[pair.right],
                                     match_cost=pair.cost, left_image=left_rect,
-                                    right_image=right_rect)
+                                    right_image=right_rect, disparity_hint_px=pair.disparity_px)
                 if not loc:
                     failed.append(pair.left)
                     continue

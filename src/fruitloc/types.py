@@ -135,7 +135,8 @@ class Instances:
     def of_label(self, name: str) -> Instances:
         """Only the instances labelled ``name`` (e.g. ``"apple"``)."""
         expect(name in self.label_names, f"a label in {self.label_names}", repr(name))
-        return self.select(self.labels == self.label_names.index(name))
+        keep = self.labels == self.label_names.index(name)
+        return self if keep.all() else self.select(keep)  # frozen: no copy of the masks needed
 
 
 @dataclass(frozen=True, eq=False)

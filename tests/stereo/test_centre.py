@@ -170,3 +170,22 @@ def test_two_different_apples_paired_are_not_rescued():
     right = sphere_mask((-0.1, 0.0, 0.65), 0.025, BASELINE_M)
     fit = fit_centre(left, right, RECT)
     assert not fit and fit.implausible
+
+
+@pytest.mark.parametrize("offset_m, scale", [((0.02, 0.0, 0.08), 1.15), ((-0.02, 0.0, 0.06), 1.1)])
+def test_the_template_matchs_disparity_finds_the_apple_behind_a_merged_outline(offset_m, scale):
+    # the right mask merges the apple with a neighbour behind it that looks a little larger:
+    # the right cone fits the neighbour, radii agree within 25 %, and the views' own fit lands
+    # decimetres off (or is refused); the template match's disparity (3 px off here) lets the
+    # joint search reach the apple.
+    centre_m, r = np.array([0.0, 0.0, 0.7]), 0.04
+    behind_m = centre_m + np.array(offset_m)
+    r_behind = scale * r * np.linalg.norm(behind_m) / np.linalg.norm(centre_m)
+    left = sphere_mask(centre_m, r, 0)
+    right = sphere_mask(centre_m, r, BASELINE_M) | sphere_mask(behind_m, r_behind, BASELINE_M)
+    free = fit_centre(left, right, RECT)
+    assert not free or np.linalg.norm(free.position_in_rect_m - centre_m) > 0.03
+    hint_px = FX * BASELINE_M / centre_m[2] + 3.0
+    fit = fit_centre(left, right, RECT, disparity_hint_px=hint_px)
+    step_m = centre_m[2] ** 2 / (FX * BASELINE_M) * 0.25  # one search step, 1.4 mm
+    assert fit and np.linalg.norm(fit.position_in_rect_m - centre_m) < step_m

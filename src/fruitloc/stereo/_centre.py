@@ -33,6 +33,7 @@ mask meets the image border, since the outline is cut there.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +67,8 @@ MAX_RADIUS_DISAGREEMENT = 0.25
 # on the development set (bench/out/stereo_dev, colour masks): of 17 rescues with no floors, 13
 # landed within 10 mm of an apple and 4 were 33-432 mm off, each with an anchor explaining
 # under 0.25 of its outline or a coverage under 0.15 (the good ones: >= 0.275 and >= 0.167);
-# with the floors recall went 87.2 -> 89.9 %, precision stayed 98.1 %.
+# with the floors recall went 87.2 -> 89.9 %, precision stayed 98.1 %. Searching only within
+# 8 px of the template match's disparity instead of every apple-sized sphere lost one apple.
 RESCUE_STEP_PX = 0.5
 COVERAGE_SECTORS = 36
 MIN_RESCUE_COVERAGE = 0.15
@@ -305,16 +307,22 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
 
 
 def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
-                  right_points: np.ndarray, rect, position_m: np.ndarray
-                  ) -> tuple[np.ndarray, float]:
+                  right_points: np.ndarray, rect, position_m: np.ndarray,
+                  disparity_hint_px: float = math.nan) -> tuple[np.ndarray, float]:
     """One sphere (centre, radius) for both views: :func:`_anchored` with each view as the
-    anchor, the start with more inliers in both views kept, then :func:`_joint_refine`."""
+    anchor, the start with more inliers in both views kept, then :func:`_joint_refine`. The
+    search spans :data:`ANCHOR_RANGE_PX` around the views' own fit and, when given, around
+    ``disparity_hint_px`` (the template match's) and everything between."""
     origin_l, origin_r = np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0])
     rays_l, rays_r = (_rays(p[:: max(1, len(p) // RANSAC_SCORE_POINTS)], rect)
                       for p in (left_points, right_points))
     n_l, n_r = len(rays_l), len(rays_r)
-    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, position_m[2])
-    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, position_m[2])
+    own = rect.fx_px * rect.baseline_m / position_m[2]
+    ends = (own, disparity_hint_px) if math.isfinite(disparity_hint_px) else (own,)
+    trial = np.arange(min(ends) - ANCHOR_RANGE_PX, max(ends) + ANCHOR_RANGE_PX + 1e-9,
+                      ANCHOR_STEP_PX)
+    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, None, trial)
+    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, None, trial)
     score_l = left.inlier_fraction * n_l + in_right
     score_r = right.inlier_fraction * n_r + in_left
     centre, radius = (on_left, r_l) if score_l >= score_r else (on_right, r_r)
@@ -389,7 +397,8 @@ class CentreFit:
 
 def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: str = "sphere",
                left_box_xyxy: np.ndarray | None = None,
-               right_box_xyxy: np.ndarray | None = None, joint: bool = True) -> CentreFit:
+               right_box_xyxy: np.ndarray | None = None, joint: bool = True,
+               disparity_hint_px: float = math.nan) -> CentreFit:
     """The apple's centre in the rectified left frame from its two silhouettes.
 
     Parameters
@@ -432,7 +441,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     joint_radius = np.nan
     if model == "sphere" and joint:
         position, joint_radius = _joint_sphere(left, right, left_points, right_points, rect,
-                                               position)
+                                               position, disparity_hint_px)
     if model == "sphere":
         right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
         radii = np.array([np.linalg.norm(position) * left.sin_half_angle,

@@ -100,7 +100,8 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                   left_box_xyxy: np.ndarray | None = None,
                   right_box_xyxy: np.ndarray | None = None,
                   match_cost: float = math.nan, left_image: np.ndarray | None = None,
-                  right_image: np.ndarray | None = None) -> PairLocation:
+                  right_image: np.ndarray | None = None,
+                  disparity_hint_px: float = math.nan) -> PairLocation:
     """Localize one matched apple from its left and right masks.
 
     Parameters
@@ -117,6 +118,10 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         not to one apple-sized sphere (two different apples paired), the result is falsy.
     left_box_xyxy, right_box_xyxy : optional boxes the point traversal is limited to.
     match_cost : carried through to the result (e.g. :attr:`StereoPair.cost`).
+    disparity_hint_px : the template match's disparity (:attr:`StereoPair.disparity_px`), for
+        the silhouette fits: the joint sphere is also searched around it, which finds the
+        apple where one view's mask merges it with a neighbour and its own cone fits the wrong
+        arcs (NaN: no hint).
     left_image, right_image : the rectified images, needed by ``"sphere+texture"``: the
         sphere fit's depth is checked against the apple's texture
         (:mod:`fruitloc.stereo._photo`) and replaced where they disagree by more than
@@ -150,7 +155,8 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                "left_image and right_image for method 'sphere+texture'", "none")
         model = PointMethod.SPHERE.value if texture else kind.value
         fit = fit_centre(left_mask, right_mask, rect, model=model,
-                         left_box_xyxy=left_box_xyxy, right_box_xyxy=right_box_xyxy)
+                         left_box_xyxy=left_box_xyxy, right_box_xyxy=right_box_xyxy,
+                         disparity_hint_px=disparity_hint_px)
         used = model
         if fit and texture:
             photo = refine_scale(left_image, right_image, left_mask, right_mask,

@@ -68,7 +68,9 @@ class StereoPair:
     """One left apple matched to one right detection.
 
     ``matched_box_xyxy`` is where the left template matched in the right image (pixels), ``cost``
-    its TM_SQDIFF_NORMED cost in [0, 1], ``iou`` its IoU with the right detection's box.
+    its TM_SQDIFF_NORMED cost in [0, 1], ``iou`` its IoU with the right detection's box,
+    ``disparity_px`` the shift of the match (left box ``x1`` minus matched box ``x1``, known to
+    the coarse search's ``downscale`` pixels): about the apple's disparity.
     """
 
     left: int
@@ -76,6 +78,7 @@ class StereoPair:
     matched_box_xyxy: tuple[float, float, float, float]
     cost: float
     iou: float
+    disparity_px: float = math.nan  # the match's shift, left box x1 - matched box x1
 
 
 @dataclass(frozen=True, eq=False)
@@ -466,16 +469,20 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)
-    pairs = [StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
-             for i, j, iou in pairs_ijv]
+
+    def pair(i: int, j: int, iou: float) -> StereoPair:
+        return StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou,
+                          float(lboxes[i, 0] - matched[i, 0]))
+
+    pairs = [pair(i, j, iou) for i, j, iou in pairs_ijv]
     leftover = sorted(set(left_only) | set(unmatched))
     if two_way and leftover and right_only:
         for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
                                                    list(right_only), right_masks, band_slack_px,
                                                    max_cost, min_iou, coarse,
                                                    max_disparity_px):
-            pairs.append(StereoPair(i, j, box, cost, iou))
             matched[i], costs[i] = box, cost
+            pairs.append(pair(i, j, iou))
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
         left_only = tuple(i for i in left_only if i not in paired_left)
         unmatched = [i for i in unmatched if i not in paired_left]
@@ -483,8 +490,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     if relaxed_max_cost > max_cost and left_only and len(right_only):
         found = _relaxed_pairs(matched, costs, rboxes, left_only, right_only, relaxed_max_cost,
                                relaxed_min_iou)
-        pairs += [StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou)
-                  for i, j, iou in found]
+        pairs += [pair(i, j, iou) for i, j, iou in found]
         left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
         right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
     pairs = tuple(sorted(pairs, key=lambda p: p.left))
