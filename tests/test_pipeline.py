@@ -30,3 +30,17 @@ def test_touching_or_overlapping_fits_are_both_kept():
         kept, dropped = drop_duplicates([_fruit(0, 0.0, 50), _fruit(1, gap_m, 50)])
         assert len(kept) == 2 and not dropped
     assert drop_duplicates([]) == ([], [])
+
+
+def test_windowed_apples_are_not_counted_as_dropped():
+    from fruitloc.pipeline import StereoResult
+    from fruitloc.stereo import StereoMatches
+    from fruitloc.types import Instances
+
+    matches = StereoMatches((), (0, 1), (0,), (2,), np.full((3, 4), np.nan), np.full(3, np.nan))
+    views = Instances.empty((4, 4))
+    image = np.zeros((4, 4, 3), np.uint8)
+    result = StereoResult([], matches, views, views, image, image, windowed=(1, 2))
+    assert result.rejected == {"left_only": 1, "right_only": 1, "unmatched": 0,
+                               "unlocalized": 0, "duplicates": 0}
+

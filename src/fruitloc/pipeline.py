@@ -28,6 +28,7 @@ from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter,
 from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
                              StereoMatches, localize_pair, match_apples)
 from fruitloc.stereo import point_method as _point_method
+from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
 # The silhouette sphere fit, one sphere for both views: measured best on the development set
@@ -36,6 +37,12 @@ from fruitloc.types import Fruit, Instances
 DEFAULT_POINTS = "sphere"
 # Nearest apple searched for, metres (StereoConfig.min_depth_m).
 DEFAULT_MIN_DEPTH_M = 0.3
+# The window_fallback's window: the matched box grown by this fraction of its size each side.
+# Chosen on the development set (bench/out/stereo_dev, colour masks; unmatched apples only):
+# 0.1 / 0.25 / 0.5 gave recall 90.3 -> 91.8 / 91.8 / 92.2 %, precision 98.9 / 98.6 / 98.6 %.
+# Adding the left_only apples refused at a cost up to 0.6: recall 92.6 %, precision 98.9 %;
+# every left_only apple: 93.0 % and 98.0 %; retrying pairs whose fit failed: 92.6 % and 98.2 %.
+WINDOW_MARGIN = 0.1
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
@@ -56,6 +63,10 @@ class StereoConfig:
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
     parallel_views : segment the right view on a second thread while the left one runs
         (the segmenter must be safe to call from two threads; every registered one is).
+    window_fallback : silhouette methods only: left apples matched in the right image but not
+        paired (``unmatched``, or ``left_only`` at a cost up to ``DEFAULT_RELAXED_MAX_COST``)
+        are fitted to the right detections' outline inside the matched box
+        (:meth:`StereoLocator._located_in_window`; False: they stay dropped, as in the papers).
     min_depth_m : nearest apple depth searched for, metres: the matching band ends at the
         disparity ``fx B / min_depth_m`` instead of the image's left edge (papers 000/001 search
         the whole row); None searches the whole row. 0.3 m is nearer than a picking arm works.
@@ -70,6 +81,7 @@ class StereoConfig:
     second_chance: bool = True
     parallel_views: bool = True
     min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
+    window_fallback: bool = True
 
     def __post_init__(self) -> None:
         _point_method(self.points)  # unknown names fail here, listing the valid ones
@@ -98,12 +110,17 @@ class StereoResult:
     failed: tuple[int, ...] = ()  # left indices paired but not localized (disparity <= 0, or
     #                               silhouettes that are not one apple)
     duplicates: tuple[int, ...] = ()  # left indices whose apple another pair already reported
+    windowed: tuple[int, ...] = ()  # left_only / unmatched left indices located without a right
+    #                                 detection (StereoConfig.window_fallback)
 
     @property
     def rejected(self) -> dict[str, int]:
-        return {"left_only": self.matches.n_left_only, "right_only": self.matches.n_right_only,
-                "unmatched": self.matches.n_unmatched, "unlocalized": len(self.failed),
-                "duplicates": len(self.duplicates)}
+        """Dropped apples by reason; a ``windowed`` apple is no longer counted as dropped."""
+        windowed = set(self.windowed)
+        return {"left_only": len(set(self.matches.left_only) - windowed),
+                "right_only": self.matches.n_right_only,
+                "unmatched": len(set(self.matches.unmatched) - windowed),
+                "unlocalized": len(self.failed), "duplicates": len(self.duplicates)}
 
 
 #: Two reported apples whose centres are closer than this fraction of the sum of their radii
@@ -171,6 +188,45 @@ class StereoLocator:
         instances = self.segmenter(image)
         return instances.of_label("apple") if "apple" in instances.label_names else instances
 
+    def _located_in_window(self, left: Instances, right: Instances, matches: StereoMatches,
+                           rect, first_id: int) -> list[Fruit]:
+        """Fruits for left apples matched in the right image but not paired: ``unmatched`` ones
+        (no right detection overlaps the matched box enough) and ``left_only`` ones refused by
+        a cost up to ``DEFAULT_RELAXED_MAX_COST``. Each is fitted (silhouette methods only) to
+        the outline of the right detections inside its matched box grown by
+        :data:`WINDOW_MARGIN`: a right mask that merges the apple with a neighbour, or splits
+        it, still shows the apple's outline there. ``right_index`` is -1, ``box_right`` the
+        window, and ``method`` ends in ``(window)``."""
+        candidates = set(matches.unmatched) | {
+            i for i in matches.left_only if matches.costs[i] <= DEFAULT_RELAXED_MAX_COST}
+        fruits: list[Fruit] = []
+        h, w = right.image_hw
+        for i in sorted(candidates):
+            box = matches.matched_boxes_xyxy[i]
+            if not len(right) or not np.isfinite(box).all():
+                continue
+            size = np.tile(box[2:] - box[:2], 2)
+            window = np.clip(box + WINDOW_MARGIN * size * [-1, -1, 1, 1], 0, [w, h, w, h])
+            # the detections' union a little beyond the window, so that its edge is no outline
+            x0, y0 = np.floor(window[:2]).astype(int) - 2
+            x1, y1 = np.ceil(window[2:]).astype(int) + 2
+            x0, y0 = max(x0, 0), max(y0, 0)
+            right_any = np.zeros((h, w), bool)
+            right_any[y0:y1, x0:x1] = right.masks[:, y0:y1, x0:x1].any(axis=0)
+            if not right_any[y0 + 2:y1 - 2, x0 + 2:x1 - 2].any():
+                continue
+            loc = localize_pair(left.masks[i], right_any, rect, method=self.config.points,
+                                left_box_xyxy=left.boxes_xyxy[i], right_box_xyxy=window,
+                                match_cost=float(matches.costs[i]),
+                                disparity_hint_px=float(left.boxes_xyxy[i, 0] - box[0]))
+            if not loc or "fallback" in loc.method:
+                continue
+            fruit = loc.to_fruit(first_id + len(fruits), score=float(left.scores[i]),
+                                 box_left=left.boxes_xyxy[i], box_right=window, left_index=i,
+                                 right_index=-1)
+            fruits.append(dataclasses.replace(fruit, method=f"{loc.method} (window)"))
+        return fruits
+
     def locate(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoResult:
         """Localize every apple seen in both views of one (unrectified) pair.
 
@@ -217,8 +273,12 @@ class StereoLocator:
                     len(fruits), score=min(left.scores[pair.left], right.scores[pair.right]),
                     box_left=left.boxes_xyxy[pair.left], box_right=right.boxes_xyxy[pair.right],
                     left_index=pair.left, right_index=pair.right))
-            fruits, duplicates = drop_duplicates(fruits)
+            windowed = []
+            if self.config.window_fallback and _point_method(self.config.points) in SILHOUETTE_METHODS:
+                windowed = self._located_in_window(left, right, matches, rect, len(fruits))
+            fruits, duplicates = drop_duplicates(fruits + windowed)
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,
                             {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed),
-                            tuple(f.left_index for f in duplicates))
+                            tuple(f.left_index for f in duplicates),
+                            tuple(f.left_index for f in windowed))

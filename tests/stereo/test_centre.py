@@ -189,3 +189,32 @@ def test_the_template_matchs_disparity_finds_the_apple_behind_a_merged_outline(o
     fit = fit_centre(left, right, RECT, disparity_hint_px=hint_px)
     step_m = centre_m[2] ** 2 / (FX * BASELINE_M) * 0.25  # one search step, 1.4 mm
     assert fit and np.linalg.norm(fit.position_in_rect_m - centre_m) < step_m
+
+
+def test_an_unmatched_apple_is_located_in_its_matched_window():
+    # StereoLocator's window fallback (pipeline.py), here for the silhouettes it needs
+    # the right view's mask merges the apple with a larger neighbour, so the matched box
+    # overlaps that detection too little and the apple is `unmatched`; the window fallback
+    # fits the apple's outline inside the matched box instead.
+    from fruitloc.camera import StereoRig
+    from fruitloc.pipeline import StereoConfig, StereoLocator
+    from fruitloc.stereo import StereoMatches
+    from fruitloc.types import Instances
+
+    rig = StereoRig.rectified((640, 480), FX, CX, CY, BASELINE_M)
+    centre_m, r = np.array([0.0, 0.0, 0.7]), 0.04
+    neighbour_m = centre_m + np.array([0.11, 0.0, -0.05])
+    left = Instances.from_masks(sphere_mask(centre_m, r, 0)[None])
+    right = Instances.from_masks((sphere_mask(centre_m, r, BASELINE_M)
+                                  | sphere_mask(neighbour_m, 0.065, BASELINE_M))[None])
+    d_px = FX * BASELINE_M / centre_m[2]
+    matched = left.boxes_xyxy - [d_px - 2, 0, d_px - 2, 0]  # the coarse match is 2 px off
+    matches = StereoMatches((), (), (0,), (0,), matched, np.array([0.02]))
+    locator = StereoLocator(rig, StereoConfig(), segmenter=lambda image: left)
+    fruits = locator._located_in_window(left, right, matches, rig.rectification, 0)
+    assert len(fruits) == 1 and fruits[0].method == "sphere (window)"
+    assert fruits[0].right_index == -1
+    # within 0.25 px of disparity (1.4 mm at 0.7 m)
+    assert np.linalg.norm(fruits[0].position_m - centre_m) < 0.0014
+    # without the window (the whole merged detection) the views disagree
+    assert not fit_centre(left.masks[0], right.masks[0], rig.rectification, joint=False)
