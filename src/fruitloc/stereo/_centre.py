@@ -269,18 +269,21 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
 
 def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.ndarray,
                           f_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m``: each ray's angle inside
-    the sphere's cone, ``f (alpha - theta)`` pixels (N,), and its derivatives (N, 4)."""
-    q = params[:3] - origin_m
-    d = float(np.linalg.norm(q))
+    """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m`` ((3,), or (N, 3): each
+    ray's own camera): each ray's angle inside the sphere's cone, ``f (alpha - theta)`` pixels
+    (N,), and its derivatives (N, 4)."""
+    q = np.broadcast_to(params[:3] - origin_m, rays.shape)
+    d = np.sqrt(np.einsum("ij,ij->i", q, q))
     r = float(params[3])
-    axis = q / d
-    cos_t = np.clip(rays @ axis, -1.0, 1.0)
+    axis = q / d[:, None]
+    cos_t = np.clip(np.einsum("ij,ij->i", rays, axis), -1.0, 1.0)
     sin_t = np.sqrt(np.clip(1 - cos_t**2, 1e-12, None))
-    tangent = np.sqrt(max(d * d - r * r, 1e-12))
-    res = f_px * (np.arcsin(min(r / d, 1.0)) - np.arccos(cos_t))
-    d_centre = -r * q / (d * d * tangent) + (rays - cos_t[:, None] * axis) / (d * sin_t[:, None])
-    jac = np.column_stack([f_px * d_centre, np.full(len(rays), f_px / tangent)])
+    tangent = np.sqrt(np.clip(d * d - r * r, 1e-12, None))
+    res = f_px * (np.arcsin(np.minimum(r / d, 1.0)) - np.arccos(cos_t))
+    jac = np.empty((len(rays), 4))
+    jac[:, :3] = f_px * (-r * q / (d * d * tangent)[:, None]
+                         + (rays - cos_t[:, None] * axis) / (d * sin_t)[:, None])
+    jac[:, 3] = f_px / tangent
     return res, jac
 
 
@@ -288,18 +291,20 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
                   ) -> tuple[np.ndarray, float]:
     """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start
     (``views``: (rays, camera origin) pairs); the start itself if the steps leave a sphere in
-    front of both cameras."""
+    front of both cameras. Stops early once a step moves the sphere by under a micrometre."""
+    rays = np.concatenate([v[0] for v in views])
+    origins = np.concatenate([np.broadcast_to(o, v.shape) for v, o in views])
     start = params = np.r_[centre_m, radius_m]
-    inliers = [np.abs(_angular_residuals_px(params, rays, o, f_px)[0]) <= INLIER_PX
-               for rays, o in views]
+    keep = np.abs(_angular_residuals_px(params, rays, origins, f_px)[0]) <= INLIER_PX
+    rays, origins = rays[keep], origins[keep]
     for _ in range(JOINT_ITERATIONS):
-        parts = [_angular_residuals_px(params, rays[k], o, f_px)
-                 for (rays, o), k in zip(views, inliers)]
-        res = np.concatenate([p[0] for p in parts])
-        jac = np.concatenate([p[1] for p in parts])
+        res, jac = _angular_residuals_px(params, rays, origins, f_px)
         try:
-            params = params - np.linalg.solve(jac.T @ jac, jac.T @ res)
+            step = np.linalg.solve(jac.T @ jac, jac.T @ res)
         except np.linalg.LinAlgError:
+            break
+        params = params - step
+        if np.abs(step).max() < 1e-6:
             break
     if not (np.isfinite(params).all() and 0 < params[3] < params[2]):
         params = start
