@@ -291,7 +291,7 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
                   ) -> tuple[np.ndarray, float]:
     """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start
     (``views``: (rays, camera origin) pairs); the start itself if the steps leave a sphere in
-    front of both cameras. Stops early once a step moves the sphere by under a micrometre."""
+    front of both cameras. Stops once a step moves the sphere by under 0.1 mm."""
     rays = np.concatenate([v[0] for v in views])
     origins = np.concatenate([np.broadcast_to(o, v.shape) for v, o in views])
     start = params = np.r_[centre_m, radius_m]
@@ -304,7 +304,7 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
         except np.linalg.LinAlgError:
             break
         params = params - step
-        if np.abs(step).max() < 1e-6:
+        if np.abs(step).max() < 1e-4:  # converging quadratically: the next step is ~1e-8 m
             break
     if not (np.isfinite(params).all() and 0 < params[3] < params[2]):
         params = start
