@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc.datasets._types import IMAGE_SUFFIXES
-from fruitloc.errors import FruitlocError, InputError
+from fruitloc.errors import FruitlocError, InputError, expect
 
 DEFAULT_DETECT_REPORT = Path("eval_detect")
 
@@ -50,6 +50,7 @@ class DetectEvalJob:
     segmenter: str
     report: Path
     split: Path | None
+    ap_conf: float | None = None  # score threshold of learned segmenters (None: their own)
 
 
 def _report_skipped(dataset) -> None:
@@ -172,12 +173,27 @@ def _split_path(data: Path, split: Path) -> Path:
     return inside if inside.is_file() or not split.is_file() else split
 
 
+def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
+    """The segmenter parameters for ``--ap-conf`` (also the calyx stage's threshold)."""
+    if ap_conf is None:
+        return {}
+    name = segmenter.partition(":")[0]
+    learned = ("yolo", "boxes+color", "maskrcnn")
+    if name not in learned:
+        raise InputError(f"expected --ap-conf with a learned segmenter {learned}, got {name!r} "
+                         "(the colour rules have no score threshold)")
+    expect(0 <= ap_conf < 1, "--ap-conf in [0, 1)", ap_conf)
+    return {"yolo": {"conf": ap_conf, "calyx_conf": ap_conf},
+            "boxes+color": {"detector_params": {"conf": ap_conf}},
+            "maskrcnn": {"score_threshold": ap_conf}}[name]
+
+
 def run_eval_detect(job: DetectEvalJob) -> int:
     from fruitloc.datasets import read_dataset, read_image_list
     from fruitloc.metrics import evaluate_detection, markdown_detection, write_detection_report
     from fruitloc.segmentation import make_segmenter
 
-    segmenter = make_segmenter(job.segmenter)
+    segmenter = make_segmenter(job.segmenter, **_ap_conf_params(job.segmenter, job.ap_conf))
     split = _split_path(job.data, job.split) if job.split is not None else None
     if split is not None and job.format == "yolo":
         dataset = read_dataset("yolo", split)
@@ -193,7 +209,7 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     t0 = time.perf_counter()
     report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
     report["config"].update({"data": str(job.data), "format": job.format,
-                             "split": str(split) if split else None,
+                             "split": str(split) if split else None, "ap_conf": job.ap_conf,
                              "wall_s": round(time.perf_counter() - t0, 2)})
     return finish_report(report, "image", "n_images", write_detection_report(report, job.report),
                          markdown_detection(report))

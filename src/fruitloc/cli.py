@@ -148,6 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="report path stem: writes OUT.json, OUT.md, OUT.png (default eval_detect)")
     ed.add_argument("--split", type=Path, help="image-list file (e.g. val.txt), relative to --data "
                     "or to the current folder")
+    ed.add_argument("--ap-conf", type=float, metavar="C",
+                    help="learned segmenters (yolo, boxes+color, maskrcnn) keep detections "
+                         "scoring above C instead of their operating threshold, for AP as the "
+                         "COCO tools and Ultralytics measure it (0.001); precision, recall and "
+                         "F1 then count those detections too")
 
     data = sub.add_parser("data", help="annotation files: convert between formats, draw them")
     data_sub = data.add_subparsers(dest="data_kind", required=True)
@@ -419,7 +424,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.eval_kind == "detect":
         from fruitloc._cli_data import DetectEvalJob, run_eval_detect
         return run_eval_detect(DetectEvalJob(args.data, args.format, args.segmenter, args.report,
-                                             args.split))
+                                             args.split, args.ap_conf))
     raise InputError(f"expected an eval kind among ['stereo', 'detect'], got {args.eval_kind!r}")
 
 
