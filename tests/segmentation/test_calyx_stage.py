@@ -98,3 +98,18 @@ def test_no_apples_gives_no_calyx():
 def test_crop_px_validated():
     with pytest.raises(InputError, match="crop_px"):
         CalyxCropSegmenter(_Apples([]), _CalyxAt((0, 0)), crop_px=8)
+
+
+def test_one_calyx_seen_in_two_overlapping_apple_crops_is_kept_once():
+    # two detections of one apple (a box a little off): both crops find the calyx at the
+    # apple's centre; it is one calyx
+    apple = _disc((H, W), (60, 60), 25)
+    near_copy = _disc((H, W), (62, 60), 25)
+    seg = CalyxCropSegmenter(_Apples([apple, near_copy]), _CalyxAt((64, 64)), crop_px=128)
+    out = seg(np.zeros((H, W, 3), np.uint8))
+    assert out.labels.tolist() == [0, 0, 1]
+    # two apples far apart keep a calyx each
+    far = _disc((H, W), (125, 60), 25)
+    out = CalyxCropSegmenter(_Apples([apple, far]), _CalyxAt((64, 64)), crop_px=128)(
+        np.zeros((H, W, 3), np.uint8))
+    assert out.labels.tolist() == [0, 0, 1, 1]

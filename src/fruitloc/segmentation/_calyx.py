@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from fruitloc.errors import expect
+from fruitloc.segmentation._yolo_onnx import nms
 from fruitloc.types import Instances, boxes_from_masks
 
 CROP_SCALE = 1.3
@@ -30,6 +31,12 @@ CROP_PAD_VALUE = 114
 MIN_ON_APPLE = 0.5
 """A calyx found in a crop is kept when at least this fraction of it lies on the crop's own
 apple mask (a neighbour's calyx in the same crop is found in the neighbour's crop)."""
+
+CALYX_NMS_IOU = 0.5
+"""Of calyxes whose boxes overlap by more than this IoU the higher-scoring one is kept: one
+calyx found in the crops of two overlapping apple boxes (the apple model's NMS IoU). On
+out/synth_dev: calyx mask AP50 unchanged at the operating thresholds (0.590); with every apple
+scoring above 0.001 (``eval detect --ap-conf``) 0.452 without it, 0.607 with it."""
 
 
 def crop_affine(box_xyxy, crop_px: int, scale: float = CROP_SCALE,
@@ -96,7 +103,8 @@ class CalyxCropSegmenter:
     ``__call__(image_bgr)`` returns the apples followed by the calyxes, labels ``apple`` and
     ``calyx``. A calyx is kept when at least ``MIN_ON_APPLE`` of it lies on its crop's apple
     mask; its mask is the calyx model's (not cut to the apple's, whose coarser edge cost mask
-    AP on the calyx development set, out/synth_dev), its score the calyx model's.
+    AP on the calyx development set, out/synth_dev), its score the calyx model's. Calyxes
+    found twice (in the crops of overlapping apple boxes) are suppressed (``CALYX_NMS_IOU``).
     """
 
     def __init__(self, apples: Any, calyx: Any, *, crop_px: int = 128) -> None:
@@ -125,10 +133,12 @@ class CalyxCropSegmenter:
                 if (mask & apple_mask).sum() >= MIN_ON_APPLE * max(mask.sum(), 1):
                     masks.append(mask)
                     scores.append(score)
-        n_apples, n_calyx = len(apples), len(masks)
-        all_masks = np.concatenate([apples.masks, np.array(masks, bool).reshape(
-            n_calyx, *image_bgr.shape[:2])])
+        calyx_masks = np.array(masks, bool).reshape(-1, *image_bgr.shape[:2])
+        calyx_boxes, scores = boxes_from_masks(calyx_masks), np.asarray(scores, float)
+        keep = np.sort(nms(calyx_boxes, scores, np.zeros(len(scores), np.int64), CALYX_NMS_IOU))
+        n_apples, n_calyx = len(apples), len(keep)
         return Instances(
-            np.concatenate([apples.boxes_xyxy, boxes_from_masks(all_masks[n_apples:])]),
-            all_masks, np.concatenate([apples.scores, np.asarray(scores, float)]),
+            np.concatenate([apples.boxes_xyxy, calyx_boxes[keep]]),
+            np.concatenate([apples.masks, calyx_masks[keep]]),
+            np.concatenate([apples.scores, scores[keep]]),
             np.r_[np.zeros(n_apples, np.int64), np.ones(n_calyx, np.int64)], names)
