@@ -189,7 +189,8 @@ class StereoLocator:
         return instances.of_label("apple") if "apple" in instances.label_names else instances
 
     def _located_in_window(self, left: Instances, right: Instances, matches: StereoMatches,
-                           rect, first_id: int) -> list[Fruit]:
+                           rect, first_id: int, left_rect: np.ndarray,
+                           right_rect: np.ndarray) -> list[Fruit]:
         """Fruits for left apples matched in the right image but not paired: ``unmatched`` ones
         (no right detection overlaps the matched box enough) and ``left_only`` ones refused by
         a cost up to ``DEFAULT_RELAXED_MAX_COST``. Each is fitted (silhouette methods only) to
@@ -217,7 +218,8 @@ class StereoLocator:
                 continue
             loc = localize_pair(left.masks[i], right_any, rect, method=self.config.points,
                                 left_box_xyxy=left.boxes_xyxy[i], right_box_xyxy=window,
-                                match_cost=float(matches.costs[i]),
+                                match_cost=float(matches.costs[i]), left_image=left_rect,
+                                right_image=right_rect,
                                 disparity_hint_px=float(left.boxes_xyxy[i, 0] - box[0]))
             if not loc or "fallback" in loc.method:
                 continue
@@ -275,7 +277,8 @@ class StereoLocator:
                     left_index=pair.left, right_index=pair.right))
             windowed = []
             if self.config.window_fallback and _point_method(self.config.points) in SILHOUETTE_METHODS:
-                windowed = self._located_in_window(left, right, matches, rect, len(fruits))
+                windowed = self._located_in_window(left, right, matches, rect, len(fruits),
+                                                   left_rect, right_rect)
             fruits, duplicates = drop_duplicates(fruits + windowed)
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,
