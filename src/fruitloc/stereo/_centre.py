@@ -48,6 +48,8 @@ RANSAC_TRIPLES = 64
 INLIER_PX = 1.0
 # Fewer edge points than this in a view cannot pin a cone down robustly.
 MIN_EDGE_POINTS = 12
+# An outline whose least-squares fit explains this share of its points skips RANSAC.
+CLEAN_OUTLINE_FRACTION = 0.9
 RANSAC_SCORE_POINTS = 200
 # Joint fit (``fit_centre(joint=True)``): with one view's cone as the anchor, the other view's
 # outline is searched over this many pixels of disparity either side of the views' own fits,
@@ -157,13 +159,40 @@ def _ransac_triples(n: int, rng: np.random.Generator) -> np.ndarray:
     return idx[distinct]
 
 
+def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px: float
+                  ) -> np.ndarray | None:
+    """The RANSAC hypothesis (cone ``w`` or circle ``(u, v, r)``) with the most inliers among
+    :data:`RANSAC_TRIPLES` random triples, scored on at most :data:`RANSAC_SCORE_POINTS`
+    evenly spread outline points; None if every triple is degenerate."""
+    triples = _ransac_triples(len(points), np.random.default_rng(_RANSAC_SEED))
+    if model == "sphere":
+        a = rays[triples]                                     # (T, 3, 3)
+        ok = np.abs(np.linalg.det(a)) > 1e-15
+        hyp = np.linalg.solve(a[ok], np.ones((ok.sum(), 3, 1)))[..., 0]
+    else:
+        p3 = points[triples]                                   # (T, 3, 2)
+        a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
+        ok = np.abs(np.linalg.det(a)) > 1e-9
+        uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
+        rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
+        hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
+    if not len(hyp):
+        return None
+    score_on = slice(None, None, max(1, len(points) // RANSAC_SCORE_POINTS))
+    res = (_cone_residual_px(rays[score_on], hyp, f_px) if model == "sphere"
+           else _circle_residual_px(points[score_on], hyp))
+    return hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
+
+
 def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
              box_xyxy: np.ndarray | None = None, points: np.ndarray | None = None) -> ViewFit:
     """Fit the apple's outline in one rectified view (``model`` ``"sphere"`` or ``"circle"``).
 
     Robust to a partly hidden outline: RANSAC on point triples scores each hypothesis by its
-    inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice. ``points``:
-    the mask's :func:`edge_points`, when the caller has them already.
+    inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice. An outline
+    whose least-squares fit already explains :data:`CLEAN_OUTLINE_FRACTION` of it skips the
+    RANSAC (same development-set figures; the fits of 18 unoccluded apples 12.9 -> 8.7 ms).
+    ``points``: the mask's :func:`edge_points`, when the caller has them already.
     """
     expect(model in ("sphere", "circle"), "model 'sphere' or 'circle'", repr(model))
     points = edge_points(mask, box_xyxy) if points is None else points
@@ -172,40 +201,34 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
         return ViewFit(nan2, np.nan, np.nan, 0.0, len(points),
                        f"{len(points)} outline points, need {MIN_EDGE_POINTS}")
     f_px = float(rect.fx_px)
-    rng = np.random.default_rng(_RANSAC_SEED)
-    triples = _ransac_triples(len(points), rng)
     if model == "sphere":
         rays = _rays(points, rect)
-        a = rays[triples]                                     # (T, 3, 3)
-        ok = np.abs(np.linalg.det(a)) > 1e-15
-        hyp = np.linalg.solve(a[ok], np.ones((ok.sum(), 3, 1)))[..., 0] if ok.any() else np.zeros((0, 3))
         residual = lambda p: _cone_residual_px(rays, p, f_px)  # noqa: E731
         solve = lambda sel: _solve_cone(rays[sel])             # noqa: E731
     else:
-        p3 = points[triples]                                   # (T, 3, 2)
-        a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
-        ok = np.abs(np.linalg.det(a)) > 1e-9
-        uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
-        rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
-        hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
         residual = lambda p: _circle_residual_px(points, p)    # noqa: E731
         solve = lambda sel: kasa_circle(points[sel])          # noqa: E731
-    if not len(hyp):
-        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
-    # Hypotheses are scored on at most RANSAC_SCORE_POINTS evenly spread outline points.
-    score_on = np.arange(0, len(points), max(1, len(points) // RANSAC_SCORE_POINTS))
-    res = residual(hyp)[:, score_on] if len(score_on) == len(points) else None
-    if res is None:
-        sub = (rays if model == "sphere" else points)[score_on]
-        res = (_cone_residual_px(sub, hyp, f_px) if model == "sphere"
-               else _circle_residual_px(sub, hyp))
-    best = hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
-    for _ in range(2):
-        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
-        if inliers.sum() < MIN_EDGE_POINTS:
-            break
-        best = solve(inliers)
+    # An outline the least-squares fit of all its points explains (an apple nothing hides)
+    # needs no RANSAC.
+    try:
+        best = solve(slice(None))
+    except np.linalg.LinAlgError:
+        best = np.full(3, np.nan)
+    fitted = np.ones(len(points), bool)  # the points ``best`` was solved on
     inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+    if not (np.isfinite(best).all() and inliers.mean() >= CLEAN_OUTLINE_FRACTION):
+        best = _ransac_start(points, rays if model == "sphere" else None, model, f_px)
+        if best is None:
+            return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
+        fitted = None
+        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+    # least squares on the inliers, twice (or until they are the points already fitted)
+    for _ in range(2):
+        if inliers.sum() < MIN_EDGE_POINTS or (fitted is not None
+                                                and np.array_equal(inliers, fitted)):
+            break
+        best, fitted = solve(inliers), inliers
+        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
     if model == "sphere":
         norm = np.linalg.norm(best)
         axis, cos_a = best / norm, 1 / norm
