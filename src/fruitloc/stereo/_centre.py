@@ -56,6 +56,7 @@ RANSAC_SCORE_POINTS = 200
 # in these steps; then this many Gauss-Newton steps on both views' inliers.
 ANCHOR_RANGE_PX = 4.0
 ANCHOR_STEP_PX = 0.25
+COARSE_STEP_PX = 1.0  # the searches are first made at this spacing, then refined around the best
 JOINT_ITERATIONS = 3
 # Plausibility of a fit: apples are 40-140 mm across (small cider apples to the largest dessert
 # varieties), and the two views of one sphere give radii within 25 % of each other (exact
@@ -279,15 +280,24 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
         disparities_px = disparity + np.arange(-ANCHOR_RANGE_PX, ANCHOR_RANGE_PX + 1e-9,
                                                ANCHOR_STEP_PX)
     trial = disparities_px[disparities_px > 0]
-    d_m = f_px * rect.baseline_m / (trial * axis[2])        # depth Z = D axis_z
-    centres = anchor_origin_m + d_m[:, None] * axis
-    w = _cone_of_sphere(centres - other_origin_m, d_m * anchor.sin_half_angle)
-    res = _cone_residual_px(other_rays, w, f_px)             # (D, N)
-    inlier = np.abs(res) <= INLIER_PX
-    count = inlier.sum(axis=1)
-    sq = np.where(inlier, res**2, 0.0).sum(axis=1)
-    best = np.lexsort((sq, -count))[0]
-    return centres[best], float(d_m[best] * anchor.sin_half_angle), int(count[best])
+
+    def best_of(disparity_px: np.ndarray) -> tuple[np.ndarray, float, int, float]:
+        d_m = f_px * rect.baseline_m / (disparity_px * axis[2])        # depth Z = D axis_z
+        centres = anchor_origin_m + d_m[:, None] * axis
+        w = _cone_of_sphere(centres - other_origin_m, d_m * anchor.sin_half_angle)
+        res = _cone_residual_px(other_rays, w, f_px)                    # (D, N)
+        inlier = np.abs(res) <= INLIER_PX
+        count = inlier.sum(axis=1)
+        k = np.lexsort((np.where(inlier, res**2, 0.0).sum(axis=1), -count))[0]
+        return centres[k], float(d_m[k] * anchor.sin_half_angle), int(count[k]), disparity_px[k]
+
+    if len(trial) < 2:
+        return best_of(trial)[:3] if len(trial) else (np.full(3, np.nan), np.nan, 0)
+    # every COARSE_STEP_PX first, then every step within one coarse step of the best
+    step = float(np.min(np.diff(trial)))
+    stride = max(1, int(round(COARSE_STEP_PX / step)))
+    coarse = best_of(trial[::stride])[3]
+    return best_of(trial[np.abs(trial - coarse) <= stride * step + 1e-9])[:3]
 
 
 def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.ndarray,
