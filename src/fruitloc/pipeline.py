@@ -201,10 +201,13 @@ class StereoLocator:
         candidates = set(matches.unmatched) | {
             i for i in matches.left_only if matches.costs[i] <= DEFAULT_RELAXED_MAX_COST}
         fruits: list[Fruit] = []
+        if not len(right):
+            return fruits
         h, w = right.image_hw
+        silhouettes = {m.value for m in SILHOUETTE_METHODS}
         for i in sorted(candidates):
             box = matches.matched_boxes_xyxy[i]
-            if not len(right) or not np.isfinite(box).all():
+            if not np.isfinite(box).all():
                 continue
             size = np.tile(box[2:] - box[:2], 2)
             window = np.clip(box + WINDOW_MARGIN * size * [-1, -1, 1, 1], 0, [w, h, w, h])
@@ -221,7 +224,7 @@ class StereoLocator:
                                 match_cost=float(matches.costs[i]), left_image=left_rect,
                                 right_image=right_rect,
                                 disparity_hint_px=float(left.boxes_xyxy[i, 0] - box[0]))
-            if not loc or "fallback" in loc.method:
+            if not loc or loc.method not in silhouettes:  # no four-point fallback on a window
                 continue
             fruit = loc.to_fruit(first_id + len(fruits), score=float(left.scores[i]),
                                  box_left=left.boxes_xyxy[i], box_right=window, left_index=i,

@@ -129,10 +129,11 @@ def test_anchored_search_finds_the_depth_from_the_other_views_outline():
     centre_m, r = np.array([0.06, -0.03, 0.8]), 0.04
     left = fit_view(sphere_mask(centre_m, r, 0), RECT)
     right_rays = _rays(edge_points(sphere_mask(centre_m, r, BASELINE_M)), RECT)
-    # start 2.1 px of disparity off (5 cm at 0.8 m): the search comes back to the truth
-    start_z = FX * BASELINE_M / (FX * BASELINE_M / centre_m[2] + 2.1)
+    # search +-4 px around a start 2.1 px of disparity off (5 cm at 0.8 m): it comes back
+    start_px = FX * BASELINE_M / centre_m[2] + 2.1
+    trial = start_px + np.arange(-4.0, 4.0 + 1e-9, ANCHOR_STEP_PX)
     found, radius, inliers = _anchored(left, np.zeros(3), right_rays,
-                                       np.array([BASELINE_M, 0, 0]), RECT, start_z)
+                                       np.array([BASELINE_M, 0, 0]), RECT, trial)
     step_m = centre_m[2] ** 2 / (FX * BASELINE_M) * ANCHOR_STEP_PX   # one search step
     assert abs(found[2] - centre_m[2]) <= step_m
     assert radius == pytest.approx(r, rel=0.02) and inliers > 0.9 * len(right_rays)

@@ -179,9 +179,8 @@ def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px:
         hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
     if not len(hyp):
         return None
-    score_on = slice(None, None, max(1, len(points) // RANSAC_SCORE_POINTS))
-    res = (_cone_residual_px(rays[score_on], hyp, f_px) if model == "sphere"
-           else _circle_residual_px(points[score_on], hyp))
+    res = (_cone_residual_px(_spread(rays), hyp, f_px) if model == "sphere"
+           else _circle_residual_px(_spread(points), hyp))
     return hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
 
 
@@ -253,6 +252,11 @@ def _cone_of_sphere(centre_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
     return centre_m / dist / cos_a
 
 
+def _spread(points: np.ndarray) -> np.ndarray:
+    """At most about :data:`RANSAC_SCORE_POINTS` evenly spread outline points."""
+    return points[:: max(1, len(points) // RANSAC_SCORE_POINTS)]
+
+
 def _axis(fit: ViewFit, rect) -> np.ndarray:
     """Unit direction (3,) of a view fit's cone axis, in its camera's (rectified) frame."""
     axis = np.array([(fit.centre_px[0] - rect.cx_px) / rect.fx_px,
@@ -261,25 +265,22 @@ def _axis(fit: ViewFit, rect) -> np.ndarray:
 
 
 def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarray,
-              other_origin_m: np.ndarray, rect, depth_m: float | None,
-              disparities_px: np.ndarray | None = None) -> tuple[np.ndarray, float, int]:
+              other_origin_m: np.ndarray, rect, disparities_px: np.ndarray
+              ) -> tuple[np.ndarray, float, int]:
     """The sphere on the ``anchor`` view's cone whose cone in the other view explains most of
     that view's outline rays: its centre (3,) in the rectified left frame, its radius and that
     inlier count.
 
     On the anchor's cone a sphere is fixed by its distance ``D`` from the anchor camera (centre
-    ``origin + D axis``, radius ``D sin alpha``). ``D`` is searched in steps of
-    ``ANCHOR_STEP_PX`` of disparity within ``ANCHOR_RANGE_PX`` of the free fit's depth
-    ``depth_m`` (or over the given ``disparities_px``); the best step (most inliers, then the
-    smallest squared residual) is kept.
+    ``origin + D axis``, radius ``D sin alpha``). ``D`` is searched over the evenly spaced
+    ``disparities_px`` (``f B / Z``), every :data:`COARSE_STEP_PX` first and then every one
+    within a coarse step of the best; the best (most inliers, then the smallest squared
+    residual) is kept.
     """
     f_px = float(rect.fx_px)
     axis = _axis(anchor, rect)
-    if disparities_px is None:
-        disparity = f_px * rect.baseline_m / depth_m
-        disparities_px = disparity + np.arange(-ANCHOR_RANGE_PX, ANCHOR_RANGE_PX + 1e-9,
-                                               ANCHOR_STEP_PX)
-    trial = disparities_px[disparities_px > 0]
+    trial = np.asarray(disparities_px, np.float64)
+    trial = trial[trial > 0]
 
     def best_of(disparity_px: np.ndarray) -> tuple[np.ndarray, float, int, float]:
         d_m = f_px * rect.baseline_m / (disparity_px * axis[2])        # depth Z = D axis_z
@@ -352,15 +353,14 @@ def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
     search spans :data:`ANCHOR_RANGE_PX` around the views' own fit and, when given, around
     ``disparity_hint_px`` (the template match's) and everything between."""
     origin_l, origin_r = np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0])
-    rays_l, rays_r = (_rays(p[:: max(1, len(p) // RANSAC_SCORE_POINTS)], rect)
-                      for p in (left_points, right_points))
+    rays_l, rays_r = (_rays(_spread(p), rect) for p in (left_points, right_points))
     n_l, n_r = len(rays_l), len(rays_r)
     own = rect.fx_px * rect.baseline_m / position_m[2]
     ends = (own, disparity_hint_px) if math.isfinite(disparity_hint_px) else (own,)
     trial = np.arange(min(ends) - ANCHOR_RANGE_PX, max(ends) + ANCHOR_RANGE_PX + 1e-9,
                       ANCHOR_STEP_PX)
-    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, None, trial)
-    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, None, trial)
+    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, trial)
+    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, trial)
     score_l = left.inlier_fraction * n_l + in_right
     score_r = right.inlier_fraction * n_r + in_left
     centre, radius = (on_left, r_l) if score_l >= score_r else (on_right, r_r)
@@ -396,7 +396,7 @@ def _rescue(left: ViewFit, right: ViewFit, left_points: np.ndarray, right_points
     """
     anchor_is_left = left.inlier_fraction >= right.inlier_fraction
     origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
-    points = [p[:: max(1, len(p) // RANSAC_SCORE_POINTS)] for p in (left_points, right_points)]
+    points = [_spread(p) for p in (left_points, right_points)]
     rays = [_rays(p, rect) for p in points]
     a, o = (0, 1) if anchor_is_left else (1, 0)
     anchor = left if anchor_is_left else right
@@ -409,7 +409,7 @@ def _rescue(left: ViewFit, right: ViewFit, left_points: np.ndarray, right_points
     trial = np.arange(fb / (d_far * axis_z), fb / (d_near * axis_z), RESCUE_STEP_PX)
     if not len(trial):
         return None
-    centre, radius, _ = _anchored(anchor, origins[a], rays[o], origins[o], rect, None, trial)
+    centre, radius, _ = _anchored(anchor, origins[a], rays[o], origins[o], rect, trial)
     centre, radius = _joint_refine(centre, radius, ((rays[0], origins[0]), (rays[1], origins[1])),
                                    float(rect.fx_px))
     if min(_coverage(points[k], rays[k], centre, radius, origins[k], rect)
