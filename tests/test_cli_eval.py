@@ -1,4 +1,4 @@
-"""``fruitloc eval stereo`` on two tiny rendered scenes; bad --data folders."""
+"""``fruitloc eval stereo`` on two tiny rendered scenes; bad --data folders; every point method."""
 
 from __future__ import annotations
 
@@ -82,3 +82,14 @@ def test_eval_stereo_every_scene_bad_exits_1(tmp_path, capsys):
     assert rc == 1
     assert json.loads((tmp_path / "r.json").read_text())["n_failed"] == 1
     assert "skipped scene_0000" in captured.err and "Failed scenes" in captured.out
+
+
+def test_every_point_method_runs_the_whole_pipeline(scenes):
+    from fruitloc.metrics import evaluate_stereo
+    from fruitloc.pipeline import StereoConfig
+    from fruitloc.stereo import POINT_METHODS
+
+    dirs = sorted(scenes.glob("scene_*"))
+    for points in POINT_METHODS:
+        report = evaluate_stereo(dirs, StereoConfig(points=points))
+        assert report["n_failed"] == 0, (points, report["failures"])
