@@ -1,4 +1,4 @@
-"""``fruitloc eval stereo`` on two tiny rendered scenes; bad --data folders; every point method."""
+"""``fruitloc eval stereo`` on tiny rendered scenes (every point method); bad --data folders."""
 
 from __future__ import annotations
 
