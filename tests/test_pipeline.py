@@ -43,4 +43,5 @@ def test_windowed_apples_are_not_counted_as_dropped():
     result = StereoResult([], matches, views, views, image, image, windowed=(1, 2))
     assert result.rejected == {"left_only": 1, "right_only": 1, "unmatched": 0,
                                "unlocalized": 0, "duplicates": 0}
+    assert result.left_only == (0,) and result.unmatched == ()
 

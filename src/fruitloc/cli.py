@@ -251,10 +251,10 @@ def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Pa
 
 def _annotated(result) -> np.ndarray:
     from fruitloc.viz import annotate_stereo
-    m = result.matches
     return annotate_stereo(result.left_rect, result.right_rect, result.left, result.right,
-                           result.fruits, left_only=m.left_only, right_only=m.right_only,
-                           unmatched=m.unmatched, unlocalized=result.failed)
+                           result.fruits, left_only=result.left_only,
+                           right_only=result.matches.right_only, unmatched=result.unmatched,
+                           unlocalized=result.failed)
 
 
 def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:

@@ -114,13 +114,21 @@ class StereoResult:
     #                                 detection (StereoConfig.window_fallback)
 
     @property
+    def left_only(self) -> tuple[int, ...]:
+        """Left apples dropped for a refused template match (not those ``windowed``)."""
+        return tuple(i for i in self.matches.left_only if i not in self.windowed)
+
+    @property
+    def unmatched(self) -> tuple[int, ...]:
+        """Left apples matched but not detected on the right (not those ``windowed``)."""
+        return tuple(i for i in self.matches.unmatched if i not in self.windowed)
+
+    @property
     def rejected(self) -> dict[str, int]:
         """Dropped apples by reason; a ``windowed`` apple is no longer counted as dropped."""
-        windowed = set(self.windowed)
-        return {"left_only": len(set(self.matches.left_only) - windowed),
-                "right_only": self.matches.n_right_only,
-                "unmatched": len(set(self.matches.unmatched) - windowed),
-                "unlocalized": len(self.failed), "duplicates": len(self.duplicates)}
+        return {"left_only": len(self.left_only), "right_only": self.matches.n_right_only,
+                "unmatched": len(self.unmatched), "unlocalized": len(self.failed),
+                "duplicates": len(self.duplicates)}
 
 
 #: Two reported apples whose centres are closer than this fraction of the sum of their radii
