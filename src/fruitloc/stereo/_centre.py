@@ -351,15 +351,22 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
     return params[:3], float(params[3])
 
 
-def _joint_sphere(left: ViewFit, right: ViewFit, left_points: np.ndarray,
-                  right_points: np.ndarray, rect, position_m: np.ndarray,
-                  disparity_hint_px: float = math.nan) -> tuple[np.ndarray, float]:
+def _outlines(left_points: np.ndarray, right_points: np.ndarray, rect) -> list[tuple]:
+    """``(points, rays, camera origin)`` of each view's outline (spread by :func:`_spread`),
+    left then right, for the joint fits."""
+    origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
+    points = [_spread(p) for p in (left_points, right_points)]
+    return [(p, _rays(p, rect), o) for p, o in zip(points, origins)]
+
+
+def _joint_sphere(left: ViewFit, right: ViewFit, outlines: list[tuple], rect,
+                  position_m: np.ndarray, disparity_hint_px: float = math.nan
+                  ) -> tuple[np.ndarray, float]:
     """One sphere (centre, radius) for both views: :func:`_anchored` with each view as the
     anchor, the start with more inliers in both views kept, then :func:`_joint_refine`. The
     search spans :data:`ANCHOR_RANGE_PX` around the views' own fit and, when given, around
     ``disparity_hint_px`` (the template match's) and everything between."""
-    origin_l, origin_r = np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0])
-    rays_l, rays_r = (_rays(_spread(p), rect) for p in (left_points, right_points))
+    (_, rays_l, origin_l), (_, rays_r, origin_r) = outlines
     n_l, n_r = len(rays_l), len(rays_r)
     own = rect.fx_px * rect.baseline_m / position_m[2]
     ends = (own, disparity_hint_px) if math.isfinite(disparity_hint_px) else (own,)
@@ -388,8 +395,8 @@ def _coverage(points_px: np.ndarray, rays: np.ndarray, centre_m: np.ndarray, rad
     return len(np.unique(sectors % COVERAGE_SECTORS)) / COVERAGE_SECTORS
 
 
-def _rescue(left: ViewFit, right: ViewFit, left_points: np.ndarray, right_points: np.ndarray,
-            rect) -> tuple[np.ndarray, float] | None:
+def _rescue(left: ViewFit, right: ViewFit, outlines: list[tuple], rect
+            ) -> tuple[np.ndarray, float] | None:
     """One sphere for two views whose own fits disagree, or None.
 
     A mask that merges two touching apples (or splits one) gives a cone fitted to the wrong
@@ -401,9 +408,7 @@ def _rescue(left: ViewFit, right: ViewFit, left_points: np.ndarray, right_points
     two different apples paired do not get there.
     """
     anchor_is_left = left.inlier_fraction >= right.inlier_fraction
-    origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
-    points = [_spread(p) for p in (left_points, right_points)]
-    rays = [_rays(p, rect) for p in points]
+    points, rays, origins = zip(*outlines)
     a, o = (0, 1) if anchor_is_left else (1, 0)
     anchor = left if anchor_is_left else right
     if anchor.inlier_fraction < MIN_ANCHOR_INLIERS:
@@ -484,8 +489,9 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          (v - rect.cy_px) * z / rect.fy_px, z])
     joint_radius = np.nan
     if model == "sphere" and joint:
-        position, joint_radius = _joint_sphere(left, right, left_points, right_points, rect,
-                                               position, disparity_hint_px)
+        outlines = _outlines(left_points, right_points, rect)
+        position, joint_radius = _joint_sphere(left, right, outlines, rect, position,
+                                               disparity_hint_px)
     if model == "sphere":
         right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
         radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
@@ -496,8 +502,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     # Two checks that a fit found the apple and not some other arc of a broken outline: both
     # views must see the same sphere (or one found by _rescue), and it must be apple-sized.
     if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
-        rescued = (_rescue(left, right, left_points, right_points, rect)
-                   if model == "sphere" and joint else None)
+        rescued = _rescue(left, right, outlines, rect) if model == "sphere" and joint else None
         if rescued is None:
             return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
                              f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
