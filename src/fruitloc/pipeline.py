@@ -14,7 +14,9 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -22,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fruitloc._view_process import view_process
 from fruitloc.camera import StereoRig
-from fruitloc.errors import expect
+from fruitloc.errors import FruitlocError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
 from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
                              StereoMatches, localize_pair, match_apples)
@@ -46,6 +49,12 @@ WINDOW_MARGIN = 0.1
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
+@functools.lru_cache(maxsize=8)
+def shared_apple_segmenter(name: str) -> Segmenter:
+    """One segmenter per registry name, shared by every locator (a model is loaded once)."""
+    return apple_segmenter(name)
+
+
 @dataclass(frozen=True)
 class StereoConfig:
     """Settings of :class:`StereoLocator` (the CLI's flags become one of these).
@@ -61,8 +70,11 @@ class StereoConfig:
     second_chance : pair a match refused by its cost (up to ``DEFAULT_RELAXED_MAX_COST``) when
         its box overlaps an untaken right detection by IoU >= ``DEFAULT_RELAXED_MIN_IOU``
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
-    parallel_views : segment the right view on a second thread while the left one runs
-        (the segmenter must be safe to call from two threads; every registered one is).
+    parallel_views : segment the right view in a second process while the left one runs
+        here (:mod:`fruitloc._view_process`: the two views then take the time of one on two
+        cores); a segmenter passed to :class:`StereoLocator` as an object runs on a second
+        thread instead, which saves time only where it releases Python's lock (onnxruntime
+        does; the colour rules mostly do not).
     window_fallback : silhouette methods only: left apples matched in the right image but not
         paired (``unmatched``, or ``left_only`` at a cost up to ``DEFAULT_RELAXED_MAX_COST``)
         are fitted to the right detections' outline inside the matched box
@@ -182,7 +194,11 @@ class StereoLocator:
                  segmenter: Segmenter | Callable[[np.ndarray], Instances] | None = None) -> None:
         self.rig = rig
         self.config = config
-        self.segmenter = segmenter if segmenter is not None else apple_segmenter(config.segmenter)
+        self.segmenter = (segmenter if segmenter is not None
+                          else shared_apple_segmenter(config.segmenter))
+        # started now, so that its imports overlap with whatever the caller does next
+        self._view_process = (view_process(config.segmenter)
+                              if segmenter is None and config.parallel_views else None)
         self.rig.rectification  # compute remap tables once, not on the first pair
 
     def _max_disparity_px(self) -> float | None:
@@ -195,6 +211,25 @@ class StereoLocator:
     def _apples(self, image: np.ndarray) -> Instances:
         instances = self.segmenter(image)
         return instances.of_label("apple") if "apple" in instances.label_names else instances
+
+    def _both_views(self, left_rect: np.ndarray, right_rect: np.ndarray
+                    ) -> tuple[Instances, Instances]:
+        """Both views' apples, the right one segmented beside the left (``parallel_views``)."""
+        process = self._view_process
+        if process is not None and not process.alive:  # it died: start another one
+            process = self._view_process = view_process(self.config.segmenter)
+        right_job = (process.submit(right_rect) if process is not None
+                     else _VIEW_POOL.submit(self._apples, right_rect))
+        left = self._apples(left_rect)
+        try:
+            return left, right_job.result()
+        except RuntimeError as exc:
+            if isinstance(exc, FruitlocError):
+                raise
+            # the process failed, not the segmenter: this pair is still segmented here
+            warnings.warn(f"{exc}; segmenting the right view in this process", RuntimeWarning,
+                          stacklevel=3)
+            return left, self._apples(right_rect)
 
     def _located_in_window(self, left: Instances, right: Instances, matches: StereoMatches,
                            rect, first_id: int, left_rect: np.ndarray,
@@ -255,9 +290,7 @@ class StereoLocator:
             left_rect, right_rect = self.rig.rectify(left_bgr, right_bgr)
         with clock.stage("segment"):
             if self.config.parallel_views:
-                # OpenCV and onnxruntime release the GIL: the two views run on two cores.
-                right_job = _VIEW_POOL.submit(self._apples, right_rect)
-                left, right = self._apples(left_rect), right_job.result()
+                left, right = self._both_views(left_rect, right_rect)
             else:
                 left, right = self._apples(left_rect), self._apples(right_rect)
         with clock.stage("match"):

@@ -88,15 +88,15 @@ def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfi
     """
     from tqdm import tqdm
 
-    from fruitloc.pipeline import StereoConfig, StereoLocator
-    from fruitloc.segmentation import make_segmenter
+    from fruitloc.pipeline import StereoConfig, StereoLocator, shared_apple_segmenter
     from fruitloc.synth import load_scene
 
     config = StereoConfig() if config is None else config
     if not isinstance(config, StereoConfig):
         raise InputError(f"expected a StereoConfig, got {type(config).__name__}")
     scene_dirs = [Path(p) for p in scene_dirs]
-    segmenter = make_segmenter(config.segmenter) if segmenter_for_scene is None else None
+    if segmenter_for_scene is None:
+        shared_apple_segmenter(config.segmenter)  # an unknown name or missing model fails here
     ev = LocalizationEval()
     failures: list[dict[str, str]] = []
     bar = tqdm(scene_dirs, desc=f"eval {config.segmenter}/{config.points}", unit="pair",
@@ -104,7 +104,8 @@ def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfi
     for scene_dir in bar:
         try:
             scene = load_scene(scene_dir)
-            seg = segmenter_for_scene(scene) if segmenter_for_scene is not None else segmenter
+            # None: the locator's own (config.segmenter, built once and shared by every locator)
+            seg = segmenter_for_scene(scene) if segmenter_for_scene is not None else None
             result = StereoLocator(scene.rig, config, segmenter=seg).locate(scene.left, scene.right)
             ev.update_from_result(result, scene.truth["apples"], scene=scene_dir.name)
         except _SCENE_ERRORS as exc:

@@ -1,0 +1,102 @@
+"""The second process that segments the right view (fruitloc._view_process)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from fruitloc._view_process import ViewProcess, _pack, _unpack, view_process
+from fruitloc.errors import InputError
+from fruitloc.pipeline import StereoConfig, StereoLocator, shared_apple_segmenter
+from fruitloc.synth import render_stereo, sample_stereo_scene
+from fruitloc.types import Instances
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="the view process needs POSIX")
+
+
+@pytest.fixture(scope="module")
+def pair():
+    scene = sample_stereo_scene(3, image_wh=(320, 240), n_apples=4, rectified=True)
+    return scene, render_stereo(scene, 3)
+
+
+def test_pack_round_trip_keeps_masks_outside_their_box():
+    masks = np.zeros((2, 20, 30), bool)
+    masks[0, 2:8, 3:9] = True
+    masks[1, 10:15, 20:30] = True
+    masks[1, 0, 0] = True  # outside its box: the whole extent is sent instead
+    boxes = np.array([[3, 2, 9, 8], [20, 10, 30, 15]], float)
+    inst = Instances(boxes, masks, np.array([0.9, 0.5]), np.zeros(2, np.int64))
+    back = _unpack(_pack(inst))
+    assert (back.masks == masks).all() and (back.boxes_xyxy == boxes).all()
+    assert (back.scores == inst.scores).all() and back.label_names == inst.label_names
+    empty = _unpack(_pack(Instances.empty((20, 30))))
+    assert len(empty) == 0 and empty.masks.shape == (0, 20, 30)
+
+
+def test_same_instances_as_in_this_process(pair):
+    _, render = pair
+    process = view_process("color")
+    here = shared_apple_segmenter("color")(render.right)
+    there = process.submit(render.right).result(timeout=60)
+    assert len(here) > 0
+    assert (there.masks == here.masks).all() and (there.boxes_xyxy == here.boxes_xyxy).all()
+    assert (there.scores == here.scores).all()
+    # requests queued without waiting still get their own replies, in order
+    jobs = [process.submit(image) for image in (render.left, render.right, render.left)]
+    assert [len(j.result(timeout=60)) for j in jobs] == [len(shared_apple_segmenter("color")(im))
+                                                         for im in (render.left, render.right,
+                                                                    render.left)]
+
+
+def test_bad_input_raises_the_segmenters_error(pair):
+    with pytest.raises(InputError, match="uint8"):
+        view_process("color").submit(np.zeros((10, 10, 3), np.float64)).result(timeout=60)
+
+
+def test_unknown_segmenter_fails_every_request():
+    process = ViewProcess("no-such-segmenter")
+    try:
+        with pytest.raises(InputError, match="no-such-segmenter"):
+            process.submit(np.zeros((8, 8, 3), np.uint8)).result(timeout=60)
+        assert not process.alive
+    finally:
+        process.close()
+
+
+def test_locator_same_fruits_with_and_without_the_process(pair):
+    scene, render = pair
+    a = StereoLocator(scene.rig).locate(render.left, render.right)
+    b = StereoLocator(scene.rig, StereoConfig(parallel_views=False)).locate(render.left,
+                                                                           render.right)
+    assert len(a.fruits) == len(b.fruits) > 0
+    for fa, fb in zip(a.fruits, b.fruits):
+        assert np.array_equal(fa.position_m, fb.position_m)
+
+
+def test_a_dead_process_is_replaced(pair):
+    scene, render = pair
+    locator = StereoLocator(scene.rig)
+    first = locator.locate(render.left, render.right)
+    dead = locator._view_process
+    dead._child.kill()
+    dead._child.wait()
+    second = locator.locate(render.left, render.right)
+    assert locator._view_process is not dead and locator._view_process.alive
+    assert len(second.fruits) == len(first.fruits)
+
+
+def test_a_failed_request_is_segmented_here(pair, monkeypatch):
+    from concurrent.futures import Future
+
+    scene, render = pair
+    locator = StereoLocator(scene.rig)
+    first = locator.locate(render.left, render.right)
+    failed = Future()
+    failed.set_exception(RuntimeError("the view process is gone"))
+    monkeypatch.setattr(locator._view_process, "submit", lambda image: failed)
+    with pytest.warns(RuntimeWarning, match="segmenting the right view in this process"):
+        second = locator.locate(render.left, render.right)
+    assert len(second.fruits) == len(first.fruits)
