@@ -32,17 +32,35 @@ OUT = ROOT / "results" / "timing.md"
 STAGES = ("rectify", "segment", "match", "localize", "total")
 
 
-def stage_medians(scene_dirs, config: StereoConfig, repeats: int) -> dict[str, float]:
-    samples: dict[str, list[float]] = {k: [] for k in STAGES}
+def host_speed_ms(runs: int = 5) -> float:
+    """Median time of a fixed pure-Python loop (3 million additions): a yardstick for comparing
+    this table with one made on another host, or on this one while it was busier."""
+    times = []
+    for _ in range(runs):
+        start, total = time.perf_counter(), 0
+        for i in range(3_000_000):
+            total += i
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def stage_medians(scene_dirs, configs: dict[str, StereoConfig], repeats: int
+                  ) -> dict[str, dict[str, float]]:
+    """Median stage times of each configuration. The configurations take turns on each pair
+    (one run of each, ``repeats`` times), so a host whose speed drifts slows them alike."""
+    samples = {name: {k: [] for k in STAGES} for name in configs}
     for d in scene_dirs:
         scene = load_scene(d)
-        locator = StereoLocator(scene.rig, config)
-        locator.locate(scene.left, scene.right)  # warm-up: remap tables, first-call costs
+        locators = {name: StereoLocator(scene.rig, c) for name, c in configs.items()}
+        for locator in locators.values():
+            locator.locate(scene.left, scene.right)  # warm-up: remap tables, first-call costs
         for _ in range(repeats):
-            timing = locator.locate(scene.left, scene.right).timing_ms
-            for k in STAGES:
-                samples[k].append(timing.get(k, 0.0))
-    return {k: statistics.median(v) for k, v in samples.items()}
+            for name, locator in locators.items():
+                timing = locator.locate(scene.left, scene.right).timing_ms
+                for k in STAGES:
+                    samples[name][k].append(timing.get(k, 0.0))
+    return {name: {k: statistics.median(v) for k, v in stages.items()}
+            for name, stages in samples.items()}
 
 
 def twenty_apples(repeats: int) -> dict[str, float]:
@@ -54,11 +72,11 @@ def twenty_apples(repeats: int) -> dict[str, float]:
     from fruitloc.types import Instances
     views = [Instances.from_masks(np.array([labels == i + 1 for i in range(len(scene.apples))]))
              for labels in (render.left_visible, render.right_visible)]
-    out = {}
     max_disparity_px = rect.fx_px * rect.baseline_m / DEFAULT_MIN_DEPTH_M
-    for method in ("four", "sphere", "sphere+texture"):
-        match_ms, localize_ms = [], []
-        for _ in range(repeats + 1):
+    methods = ("four", "sphere", "sphere+texture")
+    times = {method: ([], []) for method in methods}  # match ms, localize ms
+    for repeat in range(repeats + 1):  # the first round is a warm-up
+        for method in methods:  # taking turns, as in stage_medians
             t0 = time.perf_counter()
             m = match_apples(render.left, render.right, views[0].boxes_xyxy, views[1].boxes_xyxy,
                              left_masks=views[0].masks, right_masks=views[1].masks, two_way=True,
@@ -68,13 +86,14 @@ def twenty_apples(repeats: int) -> dict[str, float]:
                 localize_pair(views[0].masks[p.left], views[1].masks[p.right], rect, method=method,
                               left_box_xyxy=views[0].boxes_xyxy[p.left],
                               right_box_xyxy=views[1].boxes_xyxy[p.right],
-                              left_image=render.left, right_image=render.right)
+                              left_image=render.left, right_image=render.right,
+                              disparity_hint_px=p.disparity_px)
             t2 = time.perf_counter()
-            match_ms.append((t1 - t0) * 1e3)
-            localize_ms.append((t2 - t1) * 1e3)
-        out[method] = (len(m.pairs), statistics.median(match_ms[1:]),
-                       statistics.median(localize_ms[1:]))
-    return out
+            if repeat:
+                times[method][0].append((t1 - t0) * 1e3)
+                times[method][1].append((t2 - t1) * 1e3)
+    return {method: (len(m.pairs), statistics.median(match_ms), statistics.median(localize_ms))
+            for method, (match_ms, localize_ms) in times.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,25 +111,26 @@ def main(argv: list[str] | None = None) -> int:
              f"{args.repeats}`  ",
              f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
              f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
-             f"Python {platform.python_version()}.", "",
+             f"Python {platform.python_version()}; host yardstick (a 3-million-addition Python "
+             f"loop, `host_speed_ms`): {host_speed_ms():.0f} ms before, {{after}} ms after.", "",
              "| configuration | " + " | ".join(STAGES) + " |",
              "|---|" + "---:|" * len(STAGES)]
-    for name, config in (("color + sphere (default)", StereoConfig()),
-                         ("color + sphere+texture", StereoConfig(points="sphere+texture")),
-                         ("color + four (paper 000)", StereoConfig(points="four")),
-                         ("color + four, paper's matching (whole box, one way, whole row)",
-                          StereoConfig(points="four", masked_template=False, two_way=False,
-                                       second_chance=False, min_depth_m=None)),
-                         ("color + sphere, views one after the other",
-                          StereoConfig(parallel_views=False))):
-        med = stage_medians(dirs, config, args.repeats)
+    configs = {
+        "color + sphere (default)": StereoConfig(),
+        "color + sphere+texture": StereoConfig(points="sphere+texture"),
+        "color + four (paper 000)": StereoConfig(points="four"),
+        "color + four, paper's matching (whole box, one way, whole row)":
+            StereoConfig(points="four", masked_template=False, two_way=False,
+                         second_chance=False, min_depth_m=None),
+        "color + sphere, views one after the other": StereoConfig(parallel_views=False)}
+    for name, med in stage_medians(dirs, configs, args.repeats).items():
         lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")
     lines += ["", "Matching and localization alone, 20 unoccluded apples with true masks "
               f"(median of {args.repeats} runs):", "",
               "| centre method | pairs | match ms | localize ms | together ms |", "|---|---:|---:|---:|---:|"]
     for method, (n, match_ms, loc_ms) in twenty_apples(args.repeats).items():
         lines.append(f"| {method} | {n} | {match_ms:.1f} | {loc_ms:.1f} | {match_ms + loc_ms:.1f} |")
-    text = "\n".join(lines) + "\n"
+    text = ("\n".join(lines) + "\n").replace("{after}", f"{host_speed_ms():.0f}")
     OUT.write_text(text)
     print(text)
     return 0

@@ -208,6 +208,10 @@ def _serve(read_fd: int, write_fd: int) -> None:
         replies.flush()
 
     name = pickle.load(requests)
+    # One OpenCV thread: the other core is this process's parent's, segmenting the left view.
+    import cv2
+
+    cv2.setNumThreads(1)
     try:
         from fruitloc.segmentation import apple_segmenter
 

@@ -221,3 +221,34 @@ def test_an_unmatched_apple_is_located_in_its_matched_window(points):
     assert np.linalg.norm(fruits[0].position_m - centre_m) < 0.0014
     # without the window (the whole merged detection) the views disagree
     assert not fit_centre(left.masks[0], right.masks[0], rig.rectification, joint=False)
+
+
+def test_angular_residuals_are_the_angle_inside_the_cone_with_their_derivatives():
+    from fruitloc.stereo._centre import _angular_residuals_px
+
+    params = np.array([0.05, -0.02, 0.8, 0.04])
+    rng = np.random.default_rng(0)
+    origins = np.where(rng.random((50, 1)) < 0.5, 0.0, np.array([[0.08, 0.0, 0.0]]))
+    # rays at angles alpha + [-3, 3] px / f from each camera's axis, all the way round it
+    axis = (params[:3] - origins) / np.linalg.norm(params[:3] - origins, axis=1, keepdims=True)
+    e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axis, e1)
+    theta = (np.arcsin(params[3] / np.linalg.norm(params[:3] - origins, axis=1))
+             + rng.uniform(-3, 3, 50) / FX)[:, None]
+    phi = rng.uniform(0, 2 * np.pi, (50, 1))
+    rays = np.cos(theta) * axis + np.sin(theta) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    res, jac = _angular_residuals_px(params, rays, origins, FX)
+    q = params[:3] - origins
+    d = np.linalg.norm(q, axis=1)
+    angle_px = FX * (np.arcsin(params[3] / d) - np.arccos(np.sum(rays * q, axis=1) / d))
+    inside_band = np.abs(angle_px) <= 1.0
+    assert 10 <= inside_band.sum() < 50
+    assert np.abs(res - angle_px)[inside_band].max() < 1e-6
+    assert (np.sign(res) == np.sign(angle_px)).all()
+    step = 1e-7
+    numeric = np.stack([(_angular_residuals_px(params + step * e, rays, origins, FX)[0]
+                         - _angular_residuals_px(params - step * e, rays, origins, FX)[0])
+                        / (2 * step) for e in np.eye(4)], axis=1)
+    np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-3)
+    assert _angular_residuals_px(params, rays, origins, FX, jacobian=False)[1] is None

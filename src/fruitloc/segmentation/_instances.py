@@ -88,7 +88,7 @@ def clean_mask(mask: np.ndarray, *, open_radius_px: int = DEFAULT_OPEN_RADIUS_PX
 
 
 def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
-           ) -> tuple[np.ndarray, int]:
+           ) -> tuple[np.ndarray, np.ndarray, int]:
     """Label the distance-transform maxima with the seed (fruit) each one belongs to.
 
     Candidates are the 3 x 3 local maxima of ``dist`` (a plateau counts once, at its first
@@ -99,21 +99,25 @@ def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
 
     Returns
     -------
-    owner : ndarray of shape (H, W), int32
-        At each candidate pixel its seed number (1..n), 0 elsewhere.
+    plateaus : ndarray of shape (H, W), int32
+        The candidates' plateaus, numbered 1.., 0 elsewhere.
+    plateau_seed : ndarray of shape (n_plateaus + 1,), int32
+        Each plateau's seed number (1..n); ``plateau_seed[plateaus]`` labels every candidate
+        pixel with its seed (0 elsewhere).
     n : int
         Number of seeds.
     """
-    owner = np.zeros(dist.shape, np.int32)
     is_peak = (dist == cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (dist > 0)  # 3 x 3 maxima
-    plateaus, n_plateaus = ndimage.label(is_peak, structure=np.ones((3, 3)))
+    n_plateaus, plateaus = cv2.connectedComponents(is_peak.view(np.uint8), connectivity=8,
+                                                  ltype=cv2.CV_32S)
+    n_plateaus -= 1  # less the background
     if n_plateaus == 0:
-        return owner, 0
-    points = ndimage.labeled_comprehension(
-        dist, plateaus, np.arange(1, n_plateaus + 1), lambda v, p: p[0], np.int64, -1,
-        pass_positions=True)
-    rows, cols = np.unravel_index(points, dist.shape)
-    order = np.argsort(-dist[rows, cols], kind="stable")
+        return plateaus, np.zeros(1, np.int32), 0
+    # each plateau's first pixel in raster order; strongest first, then in raster order
+    at = np.flatnonzero(plateaus)
+    _, first = np.unique(plateaus.ravel()[at], return_index=True)
+    rows, cols = np.unravel_index(at[first], dist.shape)
+    order = np.lexsort((at[first], -dist[rows, cols]))
     t = np.linspace(0.0, 1.0, _SADDLE_SAMPLES)
     kept_in_blob: dict[int, list[tuple[int, int, int]]] = {}
     plateau_seed = np.zeros(n_plateaus + 1, np.int32)
@@ -134,8 +138,7 @@ def _seeds(dist: np.ndarray, blobs: np.ndarray, saddle_fraction: float
             joined = n
             same_blob.append((r, c, n))
         plateau_seed[i + 1] = joined
-    owner = plateau_seed[plateaus]
-    return owner, n
+    return plateaus, plateau_seed, n
 
 
 def _ascent_roots(dist: np.ndarray) -> np.ndarray:
@@ -157,9 +160,10 @@ def _ascent_roots(dist: np.ndarray) -> np.ndarray:
         pointer = jumped
 
 
-def _drain_to_seeds(dist: np.ndarray, owner: np.ndarray, blobs: np.ndarray,
-                    blob_stats: np.ndarray) -> np.ndarray:
-    """``owner`` at the maximum each pixel of ``dist > 0`` drains to, blob by blob.
+def _drain_to_seeds(dist: np.ndarray, plateaus: np.ndarray, plateau_seed: np.ndarray,
+                    blobs: np.ndarray, blob_stats: np.ndarray) -> np.ndarray:
+    """The seed (:func:`_seeds`) of the maximum each pixel of ``dist > 0`` drains to, blob by
+    blob.
 
     Steepest ascent never leaves a blob (its 8-neighbours are the blob or background at 0),
     so each blob's bounding box is worked on alone: the cost follows the apples' area, not the
@@ -171,7 +175,7 @@ def _drain_to_seeds(dist: np.ndarray, owner: np.ndarray, blobs: np.ndarray,
         sub = dist[window]
         inside = (sub > 0) & (blobs[window] == k)  # other blobs' pixels in the box: not ours
         if inside.any():
-            drained = owner[window].ravel()[_ascent_roots(sub)]
+            drained = plateau_seed[plateaus[window]].ravel()[_ascent_roots(sub)]
             markers[window][inside] = drained[inside]
     return markers
 
@@ -394,21 +398,40 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
            (open_radius_px, close_radius_px))
     expect(0 < saddle_fraction <= 1, "saddle_fraction in (0, 1]", saddle_fraction)
     image_hw = (int(mask.shape[0]), int(mask.shape[1]))
+    masks, boxes, scores = [], [], []
+    for window, piece in _pieces(mask, min_area_px, open_radius_px, close_radius_px, fill_holes,
+                                 saddle_fraction, split_circles):
+        rows, cols = window
+        full = np.zeros(image_hw, bool)
+        full[window] = piece
+        masks.append(full)
+        boxes.append((cols.start, rows.start, cols.stop, rows.stop))
+        scores.append(_circularity(piece))
+    if not masks:
+        return Instances.empty(image_hw, APPLE_LABEL_NAMES)
+    return Instances(np.asarray(boxes, np.float64), np.stack(masks), np.asarray(scores),
+                     np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
 
+
+def _pieces(mask: np.ndarray, min_area_px: int, open_radius_px: int, close_radius_px: int,
+            fill_holes: bool, saddle_fraction: float, split_circles: bool
+            ) -> list[tuple[tuple[slice, slice], np.ndarray]]:
+    """Steps 1-6 of :func:`split_instances`: ``(window, piece)`` of each instance, ``piece``
+    its bool mask inside the tight bounding slices ``window`` (rows, columns)."""
     clean = clean_mask(mask, open_radius_px=open_radius_px, close_radius_px=close_radius_px,
                        fill_holes=fill_holes)
     n_blobs, blobs, stats, _ = cv2.connectedComponentsWithStats(clean.astype(np.uint8), 8)
     small = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] < min_area_px)
     clean &= ~np.isin(blobs, small[small > 0])
     if not clean.any():
-        return Instances.empty(image_hw, APPLE_LABEL_NAMES)
+        return []
 
     # Pad so blobs touching the image border keep a finite distance there.
     dist = cv2.distanceTransform(np.pad(clean, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
-    owner, n_seeds = _seeds(dist, blobs, saddle_fraction)
+    plateaus, plateau_seed, n_seeds = _seeds(dist, blobs, saddle_fraction)
     # Each pixel belongs to the seed whose maximum it drains to (a watershed by steepest
     # ascent of the distance transform), so touching fruit part at the neck between them.
-    markers = _drain_to_seeds(dist, owner, blobs, stats)
+    markers = _drain_to_seeds(dist, plateaus, plateau_seed, blobs, stats)
 
     # Any mask pixel left unlabelled goes to the nearest instance pixel, so the union of the
     # instances is the cleaned mask, edges included.
@@ -420,21 +443,14 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
     if split_circles:
         labels, n_seeds = _split_by_circles(labels, n_seeds, dist, min_area_px)
 
-    areas = np.bincount(labels.ravel(), minlength=n_seeds + 1)
-    masks, boxes, scores = [], [], []
+    pieces = []
     for k, window in enumerate(ndimage.find_objects(labels), start=1):
-        if window is None or areas[k] < max(min_area_px, 1):
+        if window is None:
             continue
-        rows, cols = window  # the tight bounding slices of piece k
-        piece = np.zeros(image_hw, bool)
-        piece[window] = labels[window] == k
-        masks.append(piece)
-        boxes.append((cols.start, rows.start, cols.stop, rows.stop))
-        scores.append(_circularity(piece[window]))
-    if not masks:
-        return Instances.empty(image_hw, APPLE_LABEL_NAMES)
-    return Instances(np.asarray(boxes, np.float64), np.stack(masks), np.asarray(scores),
-                     np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
+        piece = labels[window] == k
+        if np.count_nonzero(piece) >= max(min_area_px, 1):
+            pieces.append((window, piece))
+    return pieces
 
 
 def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
@@ -460,27 +476,41 @@ def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
         params[key] = int(round(params.get(key, default) * scale))
     small_wh = (max(1, round(w * scale)), max(1, round(h * scale)))
     small = cv2.resize(mask.view(np.uint8), small_wh, interpolation=cv2.INTER_AREA) > 0
-    coarse = split_instances(small, **params)
-    if not len(coarse):
+    coarse = _pieces(small, params.get("min_area_px", DEFAULT_MIN_AREA_PX),
+                     params.get("open_radius_px", DEFAULT_OPEN_RADIUS_PX),
+                     params.get("close_radius_px", DEFAULT_CLOSE_RADIUS_PX),
+                     params.get("fill_holes", True),
+                     params.get("saddle_fraction", DEFAULT_SADDLE_FRACTION),
+                     params.get("split_circles", True))
+    if not coarse:
         return Instances.empty((h, w), APPLE_LABEL_NAMES)
     grow = _disc(edge_px)
     masks = np.zeros((len(coarse), h, w), bool)
     boxes = np.zeros((len(coarse), 4))
-    for k, small_mask in enumerate(coarse.masks):
+    scores = np.zeros(len(coarse))
+    for k, ((win_rows, win_cols), piece) in enumerate(coarse):
+        scores[k] = _circularity(piece)
         # Work inside the instance's box (grown by the edge band), not the whole image.
-        x1, y1, x2, y2 = coarse.boxes_xyxy[k] / scale
-        c0, r0 = max(0, int(x1) - 2 * edge_px - 2), max(0, int(y1) - 2 * edge_px - 2)
-        c1, r1 = min(w, int(np.ceil(x2)) + 2 * edge_px + 2), min(h, int(np.ceil(y2)) + 2 * edge_px + 2)
+        c0 = max(0, int(win_cols.start / scale) - 2 * edge_px - 2)
+        r0 = max(0, int(win_rows.start / scale) - 2 * edge_px - 2)
+        c1 = min(w, int(np.ceil(win_cols.stop / scale)) + 2 * edge_px + 2)
+        r1 = min(h, int(np.ceil(win_rows.stop / scale)) + 2 * edge_px + 2)
+        # each full-resolution pixel's coarse pixel, in the piece's window (outside: empty)
         rows = np.minimum((np.arange(r0, r1) * scale).astype(int), small.shape[0] - 1)
         cols = np.minimum((np.arange(c0, c1) * scale).astype(int), small.shape[1] - 1)
-        big = small_mask[np.ix_(rows, cols)].view(np.uint8)
+        rows, cols = rows - win_rows.start, cols - win_cols.start
+        padded = np.pad(piece, 1)  # its border row and column stand for "outside the window"
+        rows = np.clip(rows + 1, 0, padded.shape[0] - 1)
+        cols = np.clip(cols + 1, 0, padded.shape[1] - 1)
+        big = padded[np.ix_(rows, cols)].view(np.uint8)
         inner = cv2.erode(big, grow).view(bool)
         band = cv2.dilate(big, grow).view(bool)
-        piece = inner | (band & mask[r0:r1, c0:c1])
-        masks[k, r0:r1, c0:c1] = piece
-        ys, xs = np.flatnonzero(piece.any(axis=1)), np.flatnonzero(piece.any(axis=0))
+        piece_full = inner | (band & mask[r0:r1, c0:c1])
+        masks[k, r0:r1, c0:c1] = piece_full
+        ys, xs = np.flatnonzero(piece_full.any(axis=1)), np.flatnonzero(piece_full.any(axis=0))
         if len(ys):
             boxes[k] = (c0 + xs[0], r0 + ys[0], c0 + xs[-1] + 1, r0 + ys[-1] + 1)
     keep = boxes[:, 2] > boxes[:, 0]
-    return Instances(boxes[keep], masks[keep], coarse.scores[keep],
-                     np.zeros(int(keep.sum()), np.int64), APPLE_LABEL_NAMES)
+    if not keep.all():  # (indexing copies every mask)
+        boxes, masks, scores = boxes[keep], masks[keep], scores[keep]
+    return Instances(boxes, masks, scores, np.zeros(len(boxes), np.int64), APPLE_LABEL_NAMES)

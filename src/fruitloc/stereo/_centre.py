@@ -302,22 +302,33 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
 
 
 def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.ndarray,
-                          f_px: float) -> tuple[np.ndarray, np.ndarray]:
+                          f_px: float, jacobian: bool = True
+                          ) -> tuple[np.ndarray, np.ndarray | None]:
     """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m`` ((3,), or (N, 3): each
-    ray's own camera): each ray's angle inside the sphere's cone, ``f (alpha - theta)`` pixels
-    (N,), and its derivatives (N, 4)."""
+    ray's own camera): each ray's angle inside the sphere's cone, ``f sin(alpha - theta)``
+    pixels (N,), and its derivatives (N, 4) (None unless ``jacobian``).
+
+    The sine of the angle is the angle to within 2e-7 of a pixel inside the 1 px inlier band
+    (``f = 1000`` px) and orders rays the same way; unlike ``arcsin`` and ``arccos``, which
+    took half of this function's time, it needs no transcendental function."""
     q = np.broadcast_to(params[:3] - origin_m, rays.shape)
-    d = np.sqrt(np.einsum("ij,ij->i", q, q))
+    d2 = np.einsum("ij,ij->i", q, q)
+    d = np.sqrt(d2)
     r = float(params[3])
     axis = q / d[:, None]
     cos_t = np.clip(np.einsum("ij,ij->i", rays, axis), -1.0, 1.0)
     sin_t = np.sqrt(np.clip(1 - cos_t**2, 1e-12, None))
-    tangent = np.sqrt(np.clip(d * d - r * r, 1e-12, None))
-    res = f_px * (np.arcsin(np.minimum(r / d, 1.0)) - np.arccos(cos_t))
+    tangent = np.sqrt(np.clip(d2 - r * r, 1e-12, None))
+    sin_a, cos_a = np.minimum(r / d, 1.0), tangent / d
+    res = f_px * (sin_a * cos_t - cos_a * sin_t)
+    if not jacobian:
+        return res, None
+    # d sin(alpha - theta) = cos(alpha - theta) (d alpha - d theta)
+    scale = f_px * (cos_a * cos_t + sin_a * sin_t)
     jac = np.empty((len(rays), 4))
-    jac[:, :3] = f_px * (-r * q / (d * d * tangent)[:, None]
-                         + (rays - cos_t[:, None] * axis) / (d * sin_t)[:, None])
-    jac[:, 3] = f_px / tangent
+    jac[:, :3] = scale[:, None] * (-r * q / (d2 * tangent)[:, None]
+                                   + (rays - cos_t[:, None] * axis) / (d * sin_t)[:, None])
+    jac[:, 3] = scale / tangent
     return res, jac
 
 
@@ -333,7 +344,8 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
     start = params = np.r_[centre_m, radius_m]
     used = None  # the inliers of the last round
     for _ in range(2):
-        keep = np.abs(_angular_residuals_px(params, all_rays, all_origins, f_px)[0]) <= INLIER_PX
+        res, _ = _angular_residuals_px(params, all_rays, all_origins, f_px, jacobian=False)
+        keep = np.abs(res) <= INLIER_PX
         if used is not None and np.array_equal(keep, used):
             break
         used, rays, origins = keep, all_rays[keep], all_origins[keep]
@@ -385,7 +397,8 @@ def _coverage(points_px: np.ndarray, rays: np.ndarray, centre_m: np.ndarray, rad
               origin_m: np.ndarray, rect) -> float:
     """Share of the sphere's outline in one view that the mask's edge shows: the fraction of
     :data:`COVERAGE_SECTORS` equal angles around the outline's centre holding an inlier."""
-    res, _ = _angular_residuals_px(np.r_[centre_m, radius_m], rays, origin_m, float(rect.fx_px))
+    res, _ = _angular_residuals_px(np.r_[centre_m, radius_m], rays, origin_m, float(rect.fx_px),
+                                   jacobian=False)
     inliers = points_px[np.abs(res) <= INLIER_PX]
     q = centre_m - origin_m
     u0 = rect.cx_px + rect.fx_px * q[0] / q[2]
