@@ -96,6 +96,7 @@ class ViewProcess:
         self._free: list[shared_memory.SharedMemory] = []
         self._failure: Exception | None = None
         self._send(name)
+        atexit.register(self.close)
         threading.Thread(target=self._read_replies, name=f"fruitloc-view-{name}",
                          daemon=True).start()
 
@@ -158,7 +159,8 @@ class ViewProcess:
                 future.set_exception(failure)
 
     def close(self) -> None:
-        """Stop the child (it exits once its request pipe closes) and free the memory."""
+        """Stop the child (it exits once its request pipe closes) and free the memory; at exit
+        this runs by itself."""
         try:
             self._requests.close()
         except OSError:
@@ -189,14 +191,6 @@ def view_process(name: str) -> ViewProcess | None:
         if process is None or not process.alive:
             process = _PROCESSES[name] = ViewProcess(name)
         return process
-
-
-@atexit.register
-def _close_all() -> None:
-    with _PROCESSES_LOCK:
-        for process in _PROCESSES.values():
-            process.close()
-        _PROCESSES.clear()
 
 
 def _serve(read_fd: int, write_fd: int) -> None:
