@@ -53,6 +53,7 @@ def stage_medians(scene_dirs, configs: dict[str, StereoConfig], repeats: int
         scene = load_scene(d)
         locators = {name: StereoLocator(scene.rig, c) for name, c in configs.items()}
         for locator in locators.values():
+            locator.wait_ready(60)
             locator.locate(scene.left, scene.right)  # warm-up: remap tables, first-call costs
         for _ in range(repeats):
             for name, locator in locators.items():

@@ -59,6 +59,7 @@ def test_bad_input_raises_the_segmenters_error(pair):
 def test_unknown_segmenter_fails_every_request():
     process = ViewProcess("no-such-segmenter")
     try:
+        assert not process.wait_ready(60)
         with pytest.raises(InputError, match="no-such-segmenter"):
             process.submit(np.zeros((8, 8, 3), np.uint8)).result(timeout=60)
         assert not process.alive
@@ -68,7 +69,9 @@ def test_unknown_segmenter_fails_every_request():
 
 def test_locator_same_fruits_with_and_without_the_process(pair):
     scene, render = pair
-    a = StereoLocator(scene.rig).locate(render.left, render.right)
+    locator = StereoLocator(scene.rig)
+    assert locator.wait_ready(60)
+    a = locator.locate(render.left, render.right)
     b = StereoLocator(scene.rig, StereoConfig(parallel_views=False)).locate(render.left,
                                                                            render.right)
     assert len(a.fruits) == len(b.fruits) > 0
@@ -83,8 +86,8 @@ def test_a_dead_process_is_replaced(pair):
     dead = locator._view_process
     dead._child.kill()
     dead._child.wait()
-    second = locator.locate(render.left, render.right)
-    assert locator._view_process is not dead and locator._view_process.alive
+    second = locator.locate(render.left, render.right)  # on a thread: the new one is starting
+    assert locator._view_process is not dead and locator._view_process.wait_ready(60)
     assert len(second.fruits) == len(first.fruits)
 
 
@@ -93,6 +96,7 @@ def test_a_failed_request_is_segmented_here(pair, monkeypatch):
 
     scene, render = pair
     locator = StereoLocator(scene.rig)
+    assert locator.wait_ready(60)
     first = locator.locate(render.left, render.right)
     failed = Future()
     failed.set_exception(RuntimeError("the view process is gone"))
@@ -100,3 +104,9 @@ def test_a_failed_request_is_segmented_here(pair, monkeypatch):
     with pytest.warns(RuntimeWarning, match="segmenting the right view in this process"):
         second = locator.locate(render.left, render.right)
     assert len(second.fruits) == len(first.fruits)
+
+
+def test_no_view_process_for_a_segmenter_object_or_when_off(pair):
+    scene, render = pair
+    assert not StereoLocator(scene.rig, segmenter=shared_apple_segmenter("color")).wait_ready(0)
+    assert not StereoLocator(scene.rig, StereoConfig(parallel_views=False)).wait_ready(0)

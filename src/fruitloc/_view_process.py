@@ -95,6 +95,7 @@ class ViewProcess:
         self._pending: deque[tuple[Future, shared_memory.SharedMemory]] = deque()
         self._free: list[shared_memory.SharedMemory] = []
         self._failure: Exception | None = None
+        self._ready = threading.Event()  # the child has built its segmenter
         self._send(name)
         atexit.register(self.close)
         threading.Thread(target=self._read_replies, name=f"fruitloc-view-{name}",
@@ -103,6 +104,16 @@ class ViewProcess:
     @property
     def alive(self) -> bool:
         return self._failure is None and self._child.poll() is None
+
+    @property
+    def ready(self) -> bool:
+        """The child has started (imports and segmenter built: about 0.4 s) and is alive."""
+        return self._ready.is_set() and self.alive
+
+    def wait_ready(self, timeout_s: float | None = None) -> bool:
+        """Wait until :attr:`ready` (or the child failed); returns :attr:`ready`."""
+        self._ready.wait(timeout_s)
+        return self.ready
 
     def _send(self, message: object) -> None:
         pickle.dump(message, self._requests, _PROTOCOL)
@@ -136,6 +147,7 @@ class ViewProcess:
             status, *body = pickle.load(self._replies)
             if status != "ready":
                 raise _error(*body)
+            self._ready.set()
             while True:
                 status, *body = pickle.load(self._replies)
                 with self._lock:
@@ -153,6 +165,7 @@ class ViewProcess:
             failure = exc
         with self._lock:
             self._failure = failure
+            self._ready.set()  # (wait_ready returns; ready stays False)
             while self._pending:
                 future, memory = self._pending.popleft()
                 self._free.append(memory)
@@ -165,6 +178,8 @@ class ViewProcess:
             self._requests.close()
         except OSError:
             pass
+        if not self._ready.is_set():
+            self._child.kill()  # still importing: nothing to finish
         try:
             self._child.wait(timeout=5)
         except subprocess.TimeoutExpired:

@@ -201,6 +201,14 @@ class StereoLocator:
                               if segmenter is None and config.parallel_views else None)
         self.rig.rectification  # compute remap tables once, not on the first pair
 
+    def wait_ready(self, timeout_s: float | None = None) -> bool:
+        """Wait until the view process (``parallel_views``) has started, about 0.4 s after the
+        locator was made; until then pairs are segmented here, the right view on a thread. A
+        node that times its first pairs calls this once first. True when the process is
+        running; False where there is none (a segmenter object, ``parallel_views`` off, not
+        POSIX) or it failed to start."""
+        return self._view_process is not None and self._view_process.wait_ready(timeout_s)
+
     def _max_disparity_px(self) -> float | None:
         """The disparity of the nearest depth searched for (None: no limit)."""
         if self.config.min_depth_m is None:
@@ -214,11 +222,13 @@ class StereoLocator:
 
     def _both_views(self, left_rect: np.ndarray, right_rect: np.ndarray
                     ) -> tuple[Instances, Instances]:
-        """Both views' apples, the right one segmented beside the left (``parallel_views``)."""
+        """Both views' apples, the right one segmented beside the left (``parallel_views``):
+        in the view process once it has started, on a thread until then (so a single pair
+        does not wait for it)."""
         process = self._view_process
         if process is not None and not process.alive:  # it died: start another one
             process = self._view_process = view_process(self.config.segmenter)
-        right_job = (process.submit(right_rect) if process is not None
+        right_job = (process.submit(right_rect) if process is not None and process.ready
                      else _VIEW_POOL.submit(self._apples, right_rect))
         left = self._apples(left_rect)
         try:
