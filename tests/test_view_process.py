@@ -110,3 +110,14 @@ def test_no_view_process_for_a_segmenter_object_or_when_off(pair):
     scene, render = pair
     assert not StereoLocator(scene.rig, segmenter=shared_apple_segmenter("color")).wait_ready(0)
     assert not StereoLocator(scene.rig, StereoConfig(parallel_views=False)).wait_ready(0)
+
+
+def test_close_twice_and_submit_after_close(pair):
+    _, render = pair
+    process = ViewProcess("color")
+    assert process.wait_ready(60)
+    assert len(process.submit(render.right).result(timeout=60)) > 0
+    process.close()
+    process.close()
+    with pytest.raises(RuntimeError):
+        process.submit(render.right).result(timeout=60)

@@ -136,7 +136,7 @@ class ViewProcess:
             self._pending.append((future, memory))
             try:
                 self._send((memory.name, image.shape, image.dtype.str))
-            except OSError as exc:  # the child is gone; the reader thread says why
+            except (OSError, ValueError) as exc:  # the child is gone, or closed here
                 self._pending.pop()
                 self._free.append(memory)
                 future.set_exception(RuntimeError(f"the view process is gone: {exc}"))
@@ -174,6 +174,9 @@ class ViewProcess:
     def close(self) -> None:
         """Stop the child (it exits once its request pipe closes) and free the memory; at exit
         this runs by itself."""
+        with self._lock:
+            self._failure = self._failure or RuntimeError(f"the view process for {self.name!r} "
+                                                          "was closed")
         try:
             self._requests.close()
         except OSError:
@@ -188,7 +191,10 @@ class ViewProcess:
         with self._lock:
             for memory in self._free + [m for _, m in self._pending]:
                 memory.close()
-                memory.unlink()
+                try:
+                    memory.unlink()
+                except FileNotFoundError:  # closed twice: the reader thread freed it since
+                    pass
             self._free.clear()
 
 

@@ -228,13 +228,14 @@ class StereoLocator:
         process = self._view_process
         if process is not None and not process.alive:  # it died: start another one
             process = self._view_process = view_process(self.config.segmenter)
-        right_job = (process.submit(right_rect) if process is not None and process.ready
+        elsewhere = process is not None and process.ready
+        right_job = (process.submit(right_rect) if elsewhere
                      else _VIEW_POOL.submit(self._apples, right_rect))
         left = self._apples(left_rect)
         try:
             return left, right_job.result()
         except RuntimeError as exc:
-            if isinstance(exc, FruitlocError):
+            if not elsewhere or isinstance(exc, FruitlocError):
                 raise
             # the process failed, not the segmenter: this pair is still segmented here
             warnings.warn(f"{exc}; segmenting the right view in this process", RuntimeWarning,
