@@ -64,7 +64,7 @@ def stage_medians(scene_dirs, configs: dict[str, StereoConfig], repeats: int
             for name, stages in samples.items()}
 
 
-def twenty_apples(repeats: int) -> dict[str, float]:
+def twenty_apples(repeats: int) -> dict[str, tuple[int, float, float]]:
     """match + localize of 20 unoccluded apples with their true masks (segmentation excluded)."""
     scene = sample_stereo_scene(20, image_wh=(1280, 960), n_apples=20, occluders=False,
                                 rectified=True, lighting="overcast", distance_range_m=(0.9, 1.5))
@@ -107,15 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"expected {args.pairs} scenes in {SET} (run bench/stereo.py first), got {len(dirs)}",
               file=sys.stderr)
         return 2
-    lines = ["# Per-stage time per pair", "",
-             f"Command: `.venv/bin/python bench/timing.py --pairs {args.pairs} --repeats "
-             f"{args.repeats}`  ",
-             f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
-             f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
-             f"Python {platform.python_version()}; host yardstick (a 3-million-addition Python "
-             f"loop, `host_speed_ms`): {host_speed_ms():.0f} ms before, {{after}} ms after.", "",
-             "| configuration | " + " | ".join(STAGES) + " |",
-             "|---|" + "---:|" * len(STAGES)]
+    before_ms = host_speed_ms()
     configs = {
         "color + sphere (default)": StereoConfig(),
         "color + sphere+texture": StereoConfig(points="sphere+texture"),
@@ -124,14 +116,24 @@ def main(argv: list[str] | None = None) -> int:
             StereoConfig(points="four", masked_template=False, two_way=False,
                          second_chance=False, min_depth_m=None),
         "color + sphere, views one after the other": StereoConfig(parallel_views=False)}
-    for name, med in stage_medians(dirs, configs, args.repeats).items():
+    stages = stage_medians(dirs, configs, args.repeats)
+    twenty = twenty_apples(args.repeats)
+    lines = ["# Per-stage time per pair", "",
+             f"Command: `.venv/bin/python bench/timing.py --pairs {args.pairs} --repeats "
+             f"{args.repeats}`  ",
+             f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
+             f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
+             f"Python {platform.python_version()}; host yardstick (a 3-million-addition Python "
+             f"loop, `host_speed_ms`): {before_ms:.0f} ms before, {host_speed_ms():.0f} ms after.",
+             "", "| configuration | " + " | ".join(STAGES) + " |", "|---|" + "---:|" * len(STAGES)]
+    for name, med in stages.items():
         lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")
     lines += ["", "Matching and localization alone, 20 unoccluded apples with true masks "
               f"(median of {args.repeats} runs):", "",
               "| centre method | pairs | match ms | localize ms | together ms |", "|---|---:|---:|---:|---:|"]
-    for method, (n, match_ms, loc_ms) in twenty_apples(args.repeats).items():
+    for method, (n, match_ms, loc_ms) in twenty.items():
         lines.append(f"| {method} | {n} | {match_ms:.1f} | {loc_ms:.1f} | {match_ms + loc_ms:.1f} |")
-    text = ("\n".join(lines) + "\n").replace("{after}", f"{host_speed_ms():.0f}")
+    text = "\n".join(lines) + "\n"
     OUT.write_text(text)
     print(text)
     return 0

@@ -2,9 +2,9 @@
 
 Python threads share one interpreter lock, and the colour segmenters spend most of their time
 in small NumPy steps that hold it: on this machine's 2 cores, segmenting the right view on a
-second thread beside the left one saved nothing (both views 48.1 ms one after the other, 50.3
-ms on two threads), while two processes each ran at the speed of one (25.3 ms alone, 25.6 ms
-side by side). So the right view goes to a child process: it builds the segmenter from its
+second thread beside the left one saved nothing (both views 34.4 ms one after the other, 37.9
+ms on two threads), while two processes each ran at the speed of one (19.2 ms alone, 18.3 and
+19.9 ms side by side). So the right view goes to a child process: it builds the segmenter from its
 registry name, reads each image from shared memory and sends back the instances with each
 mask cut to its box and bit-packed; a reader thread here turns each reply into the result of
 the request's :class:`~concurrent.futures.Future`, so requests never get out of step with their
@@ -107,7 +107,7 @@ class ViewProcess:
 
     @property
     def ready(self) -> bool:
-        """The child has started (imports and segmenter built: about 0.4 s) and is alive."""
+        """The child has started (imports and segmenter built: about 0.35 s) and is alive."""
         return self._ready.is_set() and self.alive
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
@@ -248,10 +248,7 @@ def _serve(read_fd: int, write_fd: int) -> None:
             resource_tracker.unregister(memory._name, "shared_memory")  # noqa: SLF001
         image = np.ndarray(shape, np.dtype(dtype), buffer=memory.buf)
         try:
-            instances = segmenter(image)
-            if "apple" in instances.label_names:
-                instances = instances.of_label("apple")
-            reply("ok", _pack(instances))
+            reply("ok", _pack(segmenter(image)))
         except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
             reply("error", type(exc).__name__, str(exc))
         del image

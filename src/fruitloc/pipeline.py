@@ -49,6 +49,11 @@ WINDOW_MARGIN = 0.1
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
+def _apples_of(instances: Instances) -> Instances:
+    """The apples of a segmenter's output (a calyx class, where there is one, is dropped)."""
+    return instances.of_label("apple") if "apple" in instances.label_names else instances
+
+
 @functools.lru_cache(maxsize=8)
 def shared_apple_segmenter(name: str) -> Segmenter:
     """One segmenter per registry name, shared by every locator (a model is loaded once)."""
@@ -202,7 +207,7 @@ class StereoLocator:
         self.rig.rectification  # compute remap tables once, not on the first pair
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
-        """Wait until the view process (``parallel_views``) has started, about 0.4 s after the
+        """Wait until the view process (``parallel_views``) has started, about 0.35 s after the
         locator was made; until then pairs are segmented here, the right view on a thread. A
         node that times its first pairs calls this once first. True when the process is
         running; False where there is none (a segmenter object, ``parallel_views`` off, not
@@ -217,8 +222,7 @@ class StereoLocator:
         return float(rect.fx_px * rect.baseline_m / self.config.min_depth_m)
 
     def _apples(self, image: np.ndarray) -> Instances:
-        instances = self.segmenter(image)
-        return instances.of_label("apple") if "apple" in instances.label_names else instances
+        return _apples_of(self.segmenter(image))
 
     def _both_views(self, left_rect: np.ndarray, right_rect: np.ndarray
                     ) -> tuple[Instances, Instances]:
@@ -233,7 +237,7 @@ class StereoLocator:
                      else _VIEW_POOL.submit(self._apples, right_rect))
         left = self._apples(left_rect)
         try:
-            return left, right_job.result()
+            return left, _apples_of(right_job.result())
         except RuntimeError as exc:
             if not elsewhere or isinstance(exc, FruitlocError):
                 raise

@@ -110,8 +110,12 @@ def test_only_specks_gives_empty_instances():
     (np.zeros((5, 5), bool), {"open_radius_px": -1}),
 ])
 def test_bad_input_raises(bad, kwargs):
+    from fruitloc.segmentation import split_instances_scaled
+
     with pytest.raises(InputError, match="expected"):
         split_instances(bad, **kwargs)
+    with pytest.raises(InputError, match="expected"):  # the coarse path checks them too
+        split_instances_scaled(bad, 0.5, **kwargs)
 
 
 def test_scaled_split_keeps_full_resolution_edges():

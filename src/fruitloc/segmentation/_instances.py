@@ -390,17 +390,12 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
     >>> len(split_instances(m, min_area_px=50))
     2
     """
-    mask = np.asarray(mask)
-    expect(mask.ndim == 2, "a mask of shape (H, W)", f"shape {mask.shape}")
-    expect(mask.dtype == bool, "a bool mask", f"dtype {mask.dtype}")
-    expect(min_area_px >= 0, "min_area_px >= 0", min_area_px)
-    expect(open_radius_px >= 0 and close_radius_px >= 0, "radii >= 0",
-           (open_radius_px, close_radius_px))
-    expect(0 < saddle_fraction <= 1, "saddle_fraction in (0, 1]", saddle_fraction)
+    mask = _check_mask(mask)
     image_hw = (int(mask.shape[0]), int(mask.shape[1]))
     masks, boxes, scores = [], [], []
-    for window, piece in _pieces(mask, min_area_px, open_radius_px, close_radius_px, fill_holes,
-                                 saddle_fraction, split_circles):
+    for window, piece in _pieces(mask, min_area_px=min_area_px, open_radius_px=open_radius_px,
+                                 close_radius_px=close_radius_px, fill_holes=fill_holes,
+                                 saddle_fraction=saddle_fraction, split_circles=split_circles):
         rows, cols = window
         full = np.zeros(image_hw, bool)
         full[window] = piece
@@ -413,11 +408,32 @@ def split_instances(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
                      np.zeros(len(masks), np.int64), APPLE_LABEL_NAMES)
 
 
-def _pieces(mask: np.ndarray, min_area_px: int, open_radius_px: int, close_radius_px: int,
-            fill_holes: bool, saddle_fraction: float, split_circles: bool
+def _check_mask(mask: object) -> np.ndarray:
+    mask = np.asarray(mask)
+    expect(mask.ndim == 2, "a mask of shape (H, W)", f"shape {mask.shape}")
+    expect(mask.dtype == bool, "a bool mask", f"dtype {mask.dtype}")
+    return mask
+
+
+def _check_params(min_area_px: int = DEFAULT_MIN_AREA_PX,
+                  open_radius_px: int = DEFAULT_OPEN_RADIUS_PX,
+                  close_radius_px: int = DEFAULT_CLOSE_RADIUS_PX,
+                  saddle_fraction: float = DEFAULT_SADDLE_FRACTION, **_: object) -> None:
+    expect(min_area_px >= 0, "min_area_px >= 0", min_area_px)
+    expect(open_radius_px >= 0 and close_radius_px >= 0, "radii >= 0",
+           (open_radius_px, close_radius_px))
+    expect(0 < saddle_fraction <= 1, "saddle_fraction in (0, 1]", saddle_fraction)
+
+
+def _pieces(mask: np.ndarray, *, min_area_px: int = DEFAULT_MIN_AREA_PX,
+            open_radius_px: int = DEFAULT_OPEN_RADIUS_PX,
+            close_radius_px: int = DEFAULT_CLOSE_RADIUS_PX, fill_holes: bool = True,
+            saddle_fraction: float = DEFAULT_SADDLE_FRACTION, split_circles: bool = True
             ) -> list[tuple[tuple[slice, slice], np.ndarray]]:
-    """Steps 1-6 of :func:`split_instances`: ``(window, piece)`` of each instance, ``piece``
-    its bool mask inside the tight bounding slices ``window`` (rows, columns)."""
+    """Steps 1-6 of :func:`split_instances` (same parameters): ``(window, piece)`` of each
+    instance, ``piece`` its bool mask inside the tight bounding slices ``window`` (rows,
+    columns)."""
+    _check_params(min_area_px, open_radius_px, close_radius_px, saddle_fraction)
     clean = clean_mask(mask, open_radius_px=open_radius_px, close_radius_px=close_radius_px,
                        fill_holes=fill_holes)
     n_blobs, blobs, stats, _ = cv2.connectedComponentsWithStats(clean.astype(np.uint8), 8)
@@ -468,6 +484,8 @@ def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
     expect(0 < scale <= 1, "scale in (0, 1]", scale)
     if scale == 1:
         return split_instances(mask, **split_params)
+    mask = _check_mask(mask)
+    _check_params(**split_params)  # at full resolution: scaling rounds a -1 to 0
     h, w = mask.shape
     params = dict(split_params)
     params["min_area_px"] = int(round(params.get("min_area_px", DEFAULT_MIN_AREA_PX) * scale**2))
@@ -476,12 +494,7 @@ def split_instances_scaled(mask: np.ndarray, scale: float, *, edge_px: int = 2,
         params[key] = int(round(params.get(key, default) * scale))
     small_wh = (max(1, round(w * scale)), max(1, round(h * scale)))
     small = cv2.resize(mask.view(np.uint8), small_wh, interpolation=cv2.INTER_AREA) > 0
-    coarse = _pieces(small, params.get("min_area_px", DEFAULT_MIN_AREA_PX),
-                     params.get("open_radius_px", DEFAULT_OPEN_RADIUS_PX),
-                     params.get("close_radius_px", DEFAULT_CLOSE_RADIUS_PX),
-                     params.get("fill_holes", True),
-                     params.get("saddle_fraction", DEFAULT_SADDLE_FRACTION),
-                     params.get("split_circles", True))
+    coarse = _pieces(small, **params)
     if not coarse:
         return Instances.empty((h, w), APPLE_LABEL_NAMES)
     grow = _disc(edge_px)
