@@ -5,7 +5,9 @@ default, default sampler: 3-12 apples at 0.5-1.5 m, leaves and branches occludin
 cycling day / overcast / night), takes each apple's truth visible box (``box_left``), makes
 pseudo-masks from the boxes exactly as the real applebbch81 boxes get them
 (:func:`fruitloc.datasets._pseudo_masks.pseudo_masks`) and reports the mean mask IoU against the
-truth visible masks, per method (``ellipse``, ``colour``, ``grabcut``) and per occlusion class.
+truth visible masks, per method (``ellipse``, ``colour``, ``grabcut``) and per occlusion class,
+and the mean IoU of each pseudo-mask's own box with the box it was made from (what a detector
+trained on the masks learns as its boxes).
 Apples with fewer than ``--min-pixels`` visible pixels are left out (annotators box what they
 can see). Writes ``bench/results/pseudo_masks.md``.
 
@@ -36,6 +38,18 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.logical_and(a, b).sum() / union) if union else 0.0
 
 
+def _mask_box_iou(mask: np.ndarray, box) -> float:
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return 0.0
+    a = np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], np.float64)
+    b = np.asarray(box, np.float64)
+    iw = max(min(a[2], b[2]) - max(a[0], b[0]), 0.0)
+    ih = max(min(a[3], b[3]) - max(a[1], b[1]), 0.0)
+    inter = iw * ih
+    return float(inter / (np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2]) - inter))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=40)
@@ -47,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     w, h = (int(v) for v in args.size.split("x"))
     methods = list(PseudoMaskMethod)
     ious: dict[PseudoMaskMethod, list[float]] = {m: [] for m in methods}
+    box_ious: dict[PseudoMaskMethod, list[float]] = {m: [] for m in methods}
     classes: list[str] = []
     seconds = dict.fromkeys(methods, 0.0)
     for k in range(args.count):
@@ -65,21 +80,22 @@ def main(argv: list[str] | None = None) -> int:
             masks = pseudo_masks(render.left, boxes, method=m)
             seconds[m] += time.perf_counter() - t0
             ious[m] += [_iou(p, t) for p, t in zip(masks, truth)]
+            box_ious[m] += [_mask_box_iou(p, b) for p, b in zip(masks, boxes)]
     n = len(classes)
     cls = np.array(classes)
     lines = ["# Pseudo-masks from boxes vs synthetic truth", "",
              f"`{shlex.join(['bench/pseudo_masks.py', *(argv if argv is not None else sys.argv[1:])])}`"
              f": {args.count} scenes {w}x{h}, {n} apples with >= {args.min_pixels} visible px; "
              "mean mask IoU of the pseudo-mask made from the truth visible box against the "
-             "truth visible mask.", "",
-             "| method | mean IoU | " + " | ".join(OCCLUSION_CLASSES) + " | ms / box |",
-             "|---|---|" + "---|" * len(OCCLUSION_CLASSES) + "---|"]
+             "truth visible mask; box IoU: the pseudo-mask's own box against the box.", "",
+             "| method | mean IoU | " + " | ".join(OCCLUSION_CLASSES) + " | box IoU | ms / box |",
+             "|---|---|" + "---|" * len(OCCLUSION_CLASSES) + "---|---|"]
     for m in methods:
         v = np.array(ious[m])
         per = [f"{v[cls == c].mean():.3f} ({(cls == c).sum()})" if (cls == c).any() else "-"
                for c in OCCLUSION_CLASSES]
         lines.append(f"| {m.value} | {v.mean():.3f} | " + " | ".join(per)
-                     + f" | {1000 * seconds[m] / max(n, 1):.1f} |")
+                     + f" | {np.mean(box_ious[m]):.3f} | {1000 * seconds[m] / max(n, 1):.1f} |")
     text = "\n".join(lines) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)

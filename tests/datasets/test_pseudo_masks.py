@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fruitloc.datasets._pseudo_masks import PseudoMaskMethod, ellipse_mask, pseudo_masks
+from fruitloc.datasets._pseudo_masks import (PseudoMaskMethod, ellipse_mask, pseudo_masks,
+                                             stretch_to_box)
 from fruitloc.errors import InputError
 
 HW = (120, 160)
@@ -69,6 +70,26 @@ def test_flat_image_falls_back_to_the_ellipse():
     img = np.full((*HW, 3), 128, np.uint8)
     box = np.array([[40.0, 30.0, 90.0, 80.0]])
     assert np.array_equal(pseudo_masks(img, box)[0], ellipse_mask(box[0], HW))
+
+
+def _mask_box(mask):
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    return (cols[0], rows[0], cols[-1] + 1, rows[-1] + 1)
+
+
+@pytest.mark.parametrize("method", list(PseudoMaskMethod))
+def test_masks_span_their_boxes(method):
+    # A box tight around the visible fruit: each mask reaches all four of its sides.
+    img, _, box = _scene(1, occluder=True)
+    assert _mask_box(pseudo_masks(img, box, method=method)[0]) == tuple(box[0].astype(int))
+
+
+def test_stretch_to_box_scales_the_mask_onto_the_box():
+    mask = np.zeros((40, 50), bool)
+    mask[10:20, 5:15] = True                            # a 10 x 10 square
+    out = stretch_to_box(mask, (20.0, 4.0, 40.0, 34.0))
+    assert _mask_box(out) == (20, 4, 40, 34) and out.sum() == 20 * 30
+    assert not stretch_to_box(np.zeros((4, 4), bool), (0, 0, 2, 2)).any()
 
 
 def test_ellipse_mask_is_inscribed():

@@ -11,7 +11,7 @@ import yaml
 
 import fruitloc.train._data as data_mod
 from fruitloc.errors import InputError
-from fruitloc.train import YoloSegDataConfig, build_yolo_seg_dataset, polygon_line, simplified_polygon
+from fruitloc.train import YoloSegDataConfig, build_yolo_seg_dataset, polygon_line, polygon_onto_box, simplified_polygon
 
 TILE = 96
 
@@ -89,6 +89,10 @@ def test_builder_writes_polygons_and_data_yaml(tmp_path, real_root, monkeypatch)
     # The real apple's polygon hugs the disc: its centroid is the disc's centre.
     xy = np.array(train["real_p1_0"][0][1:]).reshape(-1, 2) * TILE
     assert np.allclose(xy.mean(axis=0), (30, 30), atol=1.5)
+    # Ultralytics takes each training box from the polygon's extent: the labelled box, exactly.
+    label = np.loadtxt(real_root / "labels" / "p1_0.txt", ndmin=2)[0, 1:] * TILE
+    box = np.r_[label[:2] - label[2:] / 2, label[:2] + label[2:] / 2]
+    assert np.allclose(np.r_[xy.min(axis=0), xy.max(axis=0)], box, atol=1e-3)
 
 
 def test_builder_reuses_a_matching_build_and_replaces_another(tmp_path, real_root, monkeypatch):
@@ -146,6 +150,8 @@ def test_polygon_helpers():
     line = polygon_line(1, np.array([[0.0, 0.0], [60.0, 0.0], [30.0, 50.0]]), (60, 50))
     assert line == "1 0.000000 0.000000 1.000000 0.000000 0.500000 1.000000"
     assert simplified_polygon(np.zeros((5, 5), bool)) is None
+    onto = polygon_onto_box(poly, (10.0, 5.0, 50.0, 45.0))
+    assert np.allclose(np.r_[onto.min(axis=0), onto.max(axis=0)], (10, 5, 50, 45))
 
 
 def test_bad_configs_raise(tmp_path, real_root):

@@ -15,7 +15,12 @@ each box gets a pseudo-mask:
    fruit-coloured core;
 4. the largest connected part of GrabCut's foreground, holes filled. Where GrabCut collapses
    (less than ``MIN_AREA_OF_ELLIPSE`` of the ellipse's area left, or overlapping the ellipse with
-   IoU below ``MIN_IOU_WITH_ELLIPSE``) the mask falls back to the ellipse.
+   IoU below ``MIN_IOU_WITH_ELLIPSE``) the mask falls back to the ellipse;
+5. **stretched to the box**: a labelled box is tight around the visible fruit, so the mask's
+   own box is scaled onto it (per axis). Without this the colour model and GrabCut leave masks
+   whose boxes overlap the labelled ones with IoU 0.79 on average (applebbch81 ``train.txt``),
+   and a detector trained on them (Ultralytics derives each training box from its polygon)
+   learns boxes too small for the labels it is scored against.
 
 How good these masks are, against exact synthetic truth: ``bench/pseudo_masks.py``.
 
@@ -190,7 +195,32 @@ def pseudo_masks(image_bgr: np.ndarray, boxes_xyxy, *,
                 else ellipse
             continue
         masks[i] = _grabcut_one(image_bgr, box, ellipse, core, inside_box, coloured)
+    for i, box in enumerate(boxes):
+        masks[i] = stretch_to_box(masks[i], box)
     return masks
+
+
+def pixel_box(box_xyxy, image_hw: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The pixels ``(c0, r0, c1, r1)`` (end-exclusive) whose centres a pixel-edge box
+    ``(x1, y1, x2, y2)`` covers, clipped to the image; at least one pixel each way."""
+    x1, y1, x2, y2 = (float(v) for v in box_xyxy)
+    h, w = image_hw
+    c0, r0 = min(max(int(round(x1)), 0), w - 1), min(max(int(round(y1)), 0), h - 1)
+    return c0, r0, max(min(int(round(x2)), w), c0 + 1), max(min(int(round(y2)), h), r0 + 1)
+
+
+def stretch_to_box(mask: np.ndarray, box_xyxy) -> np.ndarray:
+    """``mask`` (bool (H, W)) with its own bounding box scaled and moved onto ``box_xyxy``'s
+    pixels (:func:`pixel_box`), per axis; an empty mask stays empty."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not len(rows):
+        return mask
+    c0, r0, c1, r1 = pixel_box(box_xyxy, mask.shape)
+    piece = mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1].astype(np.uint8) * 255
+    out = np.zeros_like(mask)
+    out[r0:r1, c0:c1] = cv2.resize(piece, (c1 - c0, r1 - r0),
+                                   interpolation=cv2.INTER_LINEAR) >= 128
+    return out
 
 
 def _grabcut_one(image_bgr, box, ellipse, core, inside_box, coloured) -> np.ndarray:

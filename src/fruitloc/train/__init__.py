@@ -3,7 +3,7 @@ the Ultralytics YOLO-seg recipe (:mod:`fruitloc.train._yolo`, needs the ``train`
 imported only when called, so ``import fruitloc.train`` never imports torch)."""
 
 from fruitloc.train._data import (CLASS_NAMES, YoloSegDataConfig, build_yolo_seg_dataset,
-                                  polygon_line, simplified_polygon)
+                                  polygon_line, polygon_onto_box, simplified_polygon)
 
 __all__ = ["CLASS_NAMES", "YoloSegDataConfig", "build_yolo_seg_dataset", "polygon_line",
-           "simplified_polygon"]
+           "polygon_onto_box", "simplified_polygon"]

@@ -18,8 +18,8 @@ Sources:
   ``images/NAME.jpg``, ``labels/NAME.txt`` hold YOLO boxes ``0 cx cy w h``): the ``train.txt``
   tiles go to ``train`` and the ``val.txt`` tiles to ``val`` (for monitoring only; the split is
   the source's, by photo, never re-split by tile). Each box becomes an ``apple`` polygon from
-  its pseudo-mask (:func:`fruitloc.datasets._pseudo_masks.pseudo_masks`). Real tiles have no
-  calyx labels.
+  its pseudo-mask (:func:`fruitloc.datasets._pseudo_masks.pseudo_masks`), its extent set to the
+  labelled box (:func:`polygon_onto_box`). Real tiles have no calyx labels.
 - **synthetic** (``synthetic_count`` scenes from :func:`fruitloc.synth.sample_stereo_scene`,
   seeds ``scene_seed(synthetic_seed, k)``): the left view only, rendered directly at
   ``tile_px`` x ``tile_px`` (the sampler scales the focal length with the width, so apples
@@ -71,6 +71,9 @@ CROP_JITTER = 0.08
 SYNTH_JPEG_QUALITY = 92
 LIGHTINGS = ("day", "overcast", "night")
 BUILD_FILE = "build.json"
+# Raised whenever the labels written for the same config change, so an older build is rebuilt
+# (2: real polygons stretched onto their labelled boxes).
+LABELS_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,17 @@ def simplified_polygon(mask: np.ndarray,
     return poly if len(poly) >= 3 else None
 
 
+def polygon_onto_box(polygon: np.ndarray, box_xyxy) -> np.ndarray:
+    """``polygon`` (K, 2) scaled and moved per axis so that its extent is ``box_xyxy`` exactly.
+
+    Ultralytics derives each training box from its polygon's extent, and a contour through the
+    mask's edge pixel centres spans a pixel less than the labelled box it was made from."""
+    lo, hi = polygon.min(axis=0), polygon.max(axis=0)
+    box = np.asarray(box_xyxy, np.float64)
+    scale = (box[2:] - box[:2]) / np.maximum(hi - lo, 1e-9)
+    return box[:2] + (polygon - lo) * scale
+
+
 def polygon_line(cls: int, polygon: np.ndarray, size_wh: tuple[int, int]) -> str:
     """One YOLO-seg label line ``cls x1 y1 ...``, vertices ``(u, v)`` divided by the image size
     ``(W, H)`` and clipped to [0, 1] (Ultralytics multiplies back and fills the polygon with
@@ -193,7 +207,9 @@ def _write_real(images: list, split: str, out: Path, method: str, progress: bool
         h, w = image.shape[:2]
         boxes = np.array([a.box_xyxy for a in labelled.annotations], np.float64).reshape(-1, 4)
         masks = pseudo_masks(image, boxes, method=method)
-        lines = _label_lines(masks, APPLE_CLASS, 1, (w, h))
+        lines = [polygon_line(APPLE_CLASS, polygon_onto_box(poly, box), (w, h))
+                 for box, m in zip(boxes, masks)
+                 if (poly := simplified_polygon(m)) is not None]
         name = f"real_{img_path.stem}"
         _link_or_copy(img_path, out / "images" / split / f"{name}{img_path.suffix}")
         (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
@@ -287,7 +303,7 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
 
     The folder is built in a temporary sibling and renamed into place, so an interrupted build
     leaves nothing half-written; an existing folder whose ``build.json`` records the same
-    config is reused as it is, any other is replaced. A progress bar shows on a terminal only.
+    config and ``LABELS_VERSION`` is reused as it is, any other is replaced. A progress bar shows on a terminal only.
 
     Raises
     ------
@@ -297,7 +313,8 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
     """
     expect(isinstance(config, YoloSegDataConfig), "a YoloSegDataConfig", type(config).__name__)
     out = Path(out_dir).absolute()
-    record = {"config": asdict(config), "class_names": list(CLASS_NAMES)}
+    record = {"config": asdict(config), "class_names": list(CLASS_NAMES),
+              "labels_version": LABELS_VERSION}
     if (out / BUILD_FILE).is_file() and (out / "data.yaml").is_file():
         built = json.loads((out / BUILD_FILE).read_text())
         if {k: built.get(k) for k in record} == json.loads(json.dumps(record)):

@@ -1,7 +1,8 @@
-# fruitloc YOLO-seg recipe, stage 3 after yolo_cpu_stage2.yaml (CPU budget; measured, NOT shipped: README model card): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
+# fruitloc YOLO-seg recipe, stage 3 after yolo_cpu_stage2.yaml (CPU budget; README model card): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
 # Relative paths resolve against the current directory (run from the repository root).
-# Starts from stage 2 (yolo_cpu_stage2.yaml, trained into out/yolo_s2) and goes on at 416 px:
-# its box AP was still rising. Local weights only: nothing is downloaded.
+# Starts from stage 2 (yolo_cpu_stage2.yaml, trained into out/yolo_s2) and goes on at 416 px
+# on labels whose real boxes are exact (LABELS_VERSION 2: pseudo-mask polygons stretched onto
+# their labelled boxes; stages 1-2 learnt from boxes of IoU 0.79 with the labels). Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; a model trained on applebbch81 must credit
 # "AppleBBCH81, LatHort / CC BY 4.0".
 
@@ -18,7 +19,7 @@ data:
   pseudo_mask_method: grabcut    # grabcut | colour | ellipse
 
 train:
-  epochs: 7                      # what fits in 45 minutes at 416 px on the 2 cores
+  epochs: 10                     # about an hour at 416 px on the 2 cores
   imgsz: 640                     # on a GPU
   imgsz_cpu: 416                 # on the CPU
   batch: 16
