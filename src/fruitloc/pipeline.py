@@ -224,35 +224,27 @@ class StereoLocator:
     def _apples(self, image: np.ndarray) -> Instances:
         return _apples_of(self.segmenter(image))
 
-    def _both_views(self, left_bgr: np.ndarray, right_bgr: np.ndarray, clock: _Stopwatch
-                    ) -> tuple[np.ndarray, np.ndarray, Instances, Instances]:
-        """Both views rectified and their apples, the right view segmented beside the left
-        (``parallel_views``): in the view process once it has started, on a thread until then
-        (so a single pair does not wait for it). The right view is rectified and sent first,
-        so that the left one's rectification overlaps its segmentation."""
-        self.rig.check_images(left_bgr, right_bgr)
+    def _both_views(self, left_rect: np.ndarray, right_rect: np.ndarray
+                    ) -> tuple[Instances, Instances]:
+        """Both views' apples, the right one segmented beside the left (``parallel_views``):
+        in the view process once it has started, on a thread until then (so a single pair
+        does not wait for it)."""
         process = self._view_process
         if process is not None and not process.alive:  # it died: start another one
             process = self._view_process = view_process(self.config.segmenter)
         elsewhere = process is not None and process.ready
-        with clock.stage("rectify"):
-            right_rect = self.rig.rectify_view(right_bgr, "right")
         right_job = (process.submit(right_rect) if elsewhere
                      else _VIEW_POOL.submit(self._apples, right_rect))
-        with clock.stage("rectify"):
-            left_rect = self.rig.rectify_view(left_bgr, "left")
-        with clock.stage("segment"):
-            left = self._apples(left_rect)
-            try:
-                right = _apples_of(right_job.result())
-            except RuntimeError as exc:
-                if not elsewhere or isinstance(exc, FruitlocError):
-                    raise
-                # the process failed, not the segmenter: this pair is still segmented here
-                warnings.warn(f"{exc}; segmenting the right view in this process",
-                              RuntimeWarning, stacklevel=3)
-                right = self._apples(right_rect)
-        return left_rect, right_rect, left, right
+        left = self._apples(left_rect)
+        try:
+            return left, _apples_of(right_job.result())
+        except RuntimeError as exc:
+            if not elsewhere or isinstance(exc, FruitlocError):
+                raise
+            # the process failed, not the segmenter: this pair is still segmented here
+            warnings.warn(f"{exc}; segmenting the right view in this process", RuntimeWarning,
+                          stacklevel=3)
+            return left, self._apples(right_rect)
 
     def _located_in_window(self, left: Instances, right: Instances, matches: StereoMatches,
                            rect, first_id: int, left_rect: np.ndarray,
@@ -309,12 +301,12 @@ class StereoLocator:
         check_image_bgr(right_bgr)
         clock = _Stopwatch()
         start = time.perf_counter()
-        if self.config.parallel_views:
-            left_rect, right_rect, left, right = self._both_views(left_bgr, right_bgr, clock)
-        else:
-            with clock.stage("rectify"):
-                left_rect, right_rect = self.rig.rectify(left_bgr, right_bgr)
-            with clock.stage("segment"):
+        with clock.stage("rectify"):
+            left_rect, right_rect = self.rig.rectify(left_bgr, right_bgr)
+        with clock.stage("segment"):
+            if self.config.parallel_views:
+                left, right = self._both_views(left_rect, right_rect)
+            else:
                 left, right = self._apples(left_rect), self._apples(right_rect)
         with clock.stage("match"):
             matches = match_apples(left_rect, right_rect, left.boxes_xyxy, right.boxes_xyxy,

@@ -120,17 +120,3 @@ def test_rectification_aligns_rows_and_maps_back_to_left_frame():
     z = rect.fx_px * rect.baseline_m / (ul[0] - ur[0])
     point_in_rect = np.array([(ul[0] - rect.cx_px) * z / rect.fx_px, (ul[1] - rect.cy_px) * z / rect.fy_px, z])
     np.testing.assert_allclose(rect.left_from_rect @ point_in_rect, point_in_left, atol=1e-6)
-
-
-def test_rectify_view_is_one_side_of_rectify():
-    D = np.array([-0.1, 0.02, 0.001, -0.001, 0])
-    rig = StereoRig((64, 48), K * [[0.05], [0.05], [1]], D, K * [[0.05], [0.05], [1]], D,
-                    _rot(0.01, 0.015, -0.004), np.array([-0.09, 0.0, 0.0]))
-    rng = np.random.default_rng(0)
-    left, right = (rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(2))
-    pair = rig.rectify(left, right)
-    assert not np.array_equal(pair[0], left)                      # the maps do something
-    np.testing.assert_array_equal(rig.rectify_view(left, "left"), pair[0])
-    np.testing.assert_array_equal(rig.rectify_view(right, "right"), pair[1])
-    with pytest.raises(InputError, match="side"):
-        rig.rectify_view(left, "centre")

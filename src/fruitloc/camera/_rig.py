@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fruitloc.errors import CalibrationError, InputError, expect
+from fruitloc.errors import CalibrationError, InputError
 
 _MATRIX_SHAPES = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "T": (3, 1)}
 _ALIASES = {"K1": ("K1", "M1"), "K2": ("K2", "M2"), "D1": ("D1",), "D2": ("D2",),
@@ -170,17 +170,12 @@ class StereoRig:
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Undistort and row-align a pair (``cv2.remap``, bilinear); a no-op on rectified rigs."""
         self.check_images(left, right)
-        return self.rectify_view(left, "left"), self.rectify_view(right, "right")
-
-    def rectify_view(self, image: np.ndarray, side: str) -> np.ndarray:
-        """One view of a pair (``side`` ``"left"`` or ``"right"``) as :meth:`rectify` gives it;
-        the image's size is not checked (:meth:`check_images` does)."""
-        expect(side in ("left", "right"), "side 'left' or 'right'", repr(side))
-        maps = self.rectification.maps
-        if maps is None:
-            return image
-        x_map, y_map = maps[:2] if side == "left" else maps[2:]
-        return cv2.remap(image, x_map, y_map, cv2.INTER_LINEAR)
+        rect = self.rectification
+        if rect.maps is None:
+            return left, right
+        l1, l2, r1, r2 = rect.maps
+        return (cv2.remap(left, l1, l2, cv2.INTER_LINEAR),
+                cv2.remap(right, r1, r2, cv2.INTER_LINEAR))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as OpenCV FileStorage (``.yaml``/``.yml`` or ``.xml``), atomically."""
