@@ -1,0 +1,31 @@
+# fruitloc YOLO-seg recipe, stage 4 after yolo_cpu_stage3.yaml (CPU budget; measured: README model card): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
+# Relative paths resolve against the current directory (run from the repository root).
+# Starts from stage 3 (yolo_cpu_stage3.yaml, trained into out/yolo_s3) and goes on at 416 px
+# on the same dataset, mosaic off, with a fresh learning-rate decay.
+#
+# Local weights only: nothing is downloaded.
+# Ultralytics is AGPL-3.0; a model trained on applebbch81 must credit
+# "AppleBBCH81, LatHort / CC BY 4.0".
+
+model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralytics), 2 classes
+
+data_yaml: out/yolo_s3/dataset/data.yaml   # stage 3's dataset (LABELS_VERSION 2), reused as built
+
+train:
+  epochs: 5                      # about 35 minutes at 416 px on the 2 cores
+  imgsz: 640                     # on a GPU
+  imgsz_cpu: 416                 # on the CPU
+  batch: 16
+  seed: 0
+  deterministic: true
+  workers: 2
+  patience: 30                   # early stop after this many epochs without val improvement
+  init_weights: out/yolo_s3/run/weights/last.pt    # stage 3 (a local file of an earlier run)
+  extra:                         # any other Ultralytics train() argument, passed as it is
+    close_mosaic: 5              # mosaic off throughout: a last fine-tune on whole tiles
+    warmup_epochs: 1             # the weights are trained already: a short warm-up
+
+export:
+  opset: 17                      # ONNX opset (onnxruntime >= 1.12 runs it)
+  weights: last                  # the final epoch: the monitoring set holds val.txt tiles, so
+                                 # Ultralytics' best.pt would be a choice made on them
