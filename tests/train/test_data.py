@@ -11,7 +11,8 @@ import yaml
 
 import fruitloc.train._data as data_mod
 from fruitloc.errors import InputError
-from fruitloc.train import YoloSegDataConfig, build_yolo_seg_dataset, polygon_line, polygon_onto_box, simplified_polygon
+from fruitloc.train import (YoloSegDataConfig, build_yolo_seg_dataset, polygon_line,
+                            polygon_onto_box, simplified_polygon)
 
 TILE = 96
 

@@ -200,7 +200,7 @@ def pseudo_masks(image_bgr: np.ndarray, boxes_xyxy, *,
     return masks
 
 
-def pixel_box(box_xyxy, image_hw: tuple[int, int]) -> tuple[int, int, int, int]:
+def _pixel_box(box_xyxy, image_hw: tuple[int, int]) -> tuple[int, int, int, int]:
     """The pixels ``(c0, r0, c1, r1)`` (end-exclusive) whose centres a pixel-edge box
     ``(x1, y1, x2, y2)`` covers, clipped to the image; at least one pixel each way."""
     x1, y1, x2, y2 = (float(v) for v in box_xyxy)
@@ -211,11 +211,11 @@ def pixel_box(box_xyxy, image_hw: tuple[int, int]) -> tuple[int, int, int, int]:
 
 def stretch_to_box(mask: np.ndarray, box_xyxy) -> np.ndarray:
     """``mask`` (bool (H, W)) with its own bounding box scaled and moved onto ``box_xyxy``'s
-    pixels (:func:`pixel_box`), per axis; an empty mask stays empty."""
+    pixels (:func:`_pixel_box`), per axis; an empty mask stays empty."""
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if not len(rows):
         return mask
-    c0, r0, c1, r1 = pixel_box(box_xyxy, mask.shape)
+    c0, r0, c1, r1 = _pixel_box(box_xyxy, mask.shape)
     piece = mask[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1].astype(np.uint8) * 255
     out = np.zeros_like(mask)
     out[r0:r1, c0:c1] = cv2.resize(piece, (c1 - c0, r1 - r0),

@@ -303,7 +303,8 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
 
     The folder is built in a temporary sibling and renamed into place, so an interrupted build
     leaves nothing half-written; an existing folder whose ``build.json`` records the same
-    config and ``LABELS_VERSION`` is reused as it is, any other is replaced. A progress bar shows on a terminal only.
+    config and ``LABELS_VERSION`` is reused as it is, any other is replaced. A progress bar
+    shows on a terminal only.
 
     Raises
     ------
