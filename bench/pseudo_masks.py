@@ -15,6 +15,7 @@ Usage (from the repository root)::
 
     .venv/bin/python bench/pseudo_masks.py                 # 40 scenes, about a minute
     .venv/bin/python bench/pseudo_masks.py --count 10
+    .venv/bin/python bench/pseudo_masks.py --dataset out/yolo_s3/dataset   # training boxes
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc.datasets._pseudo_masks import PseudoMaskMethod, pseudo_masks
+from fruitloc.metrics import box_iou
 from fruitloc.synth import OCCLUSION_CLASSES, render_stereo, sample_stereo_scene, scene_seed
 
 LIGHTINGS = ("day", "overcast", "night")
@@ -42,12 +44,22 @@ def _mask_box_iou(mask: np.ndarray, box) -> float:
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if not len(rows):
         return 0.0
-    a = np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], np.float64)
-    b = np.asarray(box, np.float64)
-    iw = max(min(a[2], b[2]) - max(a[0], b[0]), 0.0)
-    ih = max(min(a[3], b[3]) - max(a[1], b[1]), 0.0)
-    inter = iw * ih
-    return float(inter / (np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2]) - inter))
+    return float(box_iou([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], box)[0, 0])
+
+
+def labelled_box_ious(dataset: Path, real_root: Path) -> np.ndarray:
+    """IoU of each real training polygon's extent (the box Ultralytics trains on) in a built
+    ``dataset`` (``labels/train/real_NAME.txt``) with the labelled box of ``real_root``
+    (``labels/NAME.txt``), each polygon against its best-overlapping label."""
+    ious = []
+    for path in sorted((dataset / "labels" / "train").glob("real_*.txt")):
+        rows = (real_root / "labels" / path.name[len("real_"):]).read_text().split("\n")
+        label = np.array([r.split() for r in rows if r.strip()], np.float64).reshape(-1, 5)
+        boxes = np.c_[label[:, 1:3] - label[:, 3:5] / 2, label[:, 1:3] + label[:, 3:5] / 2]
+        for line in path.read_text().splitlines():
+            xy = np.array(line.split()[1:], np.float64).reshape(-1, 2)
+            ious.append(box_iou(np.r_[xy.min(axis=0), xy.max(axis=0)], boxes).max())
+    return np.array(ious)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,7 +69,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT of the rendered views")
     parser.add_argument("--min-pixels", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path("bench/results/pseudo_masks.md"))
+    parser.add_argument("--dataset", type=Path, help="instead: a built training dataset "
+                        "(OUT/dataset of fruitloc train), whose real polygons' extents are "
+                        "compared with the labelled boxes of --real")
+    parser.add_argument("--real", type=Path, default=Path("../shared/data/applebbch81"))
     args = parser.parse_args(argv)
+    if args.dataset is not None:
+        ious = labelled_box_ious(args.dataset, args.real)
+        print(f"{len(ious)} real training boxes: IoU with their labels mean {ious.mean():.3f}, "
+              f"median {np.median(ious):.3f}, >= 0.75 for {(ious >= 0.75).mean():.1%}")
+        return 0
     w, h = (int(v) for v in args.size.split("x"))
     methods = list(PseudoMaskMethod)
     ious: dict[PseudoMaskMethod, list[float]] = {m: [] for m in methods}

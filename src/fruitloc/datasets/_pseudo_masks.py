@@ -18,7 +18,7 @@ each box gets a pseudo-mask:
    IoU below ``MIN_IOU_WITH_ELLIPSE``) the mask falls back to the ellipse;
 5. **stretched to the box**: a labelled box is tight around the visible fruit, so the mask's
    own box is scaled onto it (per axis). Without this the colour model and GrabCut leave masks
-   whose boxes overlap the labelled ones with IoU 0.79 on average (applebbch81 ``train.txt``),
+   whose boxes overlap the labelled ones with IoU 0.76 on average (applebbch81 ``train.txt``),
    and a detector trained on them (Ultralytics derives each training box from its polygon)
    learns boxes too small for the labels it is scored against.
 

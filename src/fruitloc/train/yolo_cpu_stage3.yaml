@@ -2,7 +2,7 @@
 # Relative paths resolve against the current directory (run from the repository root).
 # Starts from stage 2 (yolo_cpu_stage2.yaml, trained into out/yolo_s2) and goes on at 416 px
 # on labels whose real boxes are exact (LABELS_VERSION 2: pseudo-mask polygons stretched onto
-# their labelled boxes; stages 1-2 learnt from boxes of IoU 0.79 with the labels).
+# their labelled boxes; stages 1-2 learnt from boxes of IoU 0.76 with the labels).
 # Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; a model trained on applebbch81 must credit
 # "AppleBBCH81, LatHort / CC BY 4.0".
