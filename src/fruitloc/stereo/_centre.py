@@ -33,6 +33,7 @@ mask meets the image border, since the outline is cut there.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -40,6 +41,7 @@ import numpy as np
 
 from fruitloc._geometry import kasa_circle
 from fruitloc.errors import expect
+from fruitloc.stereo import _kernels
 
 # RANSAC: this many random triples; a point is an inlier within this many pixels of the fit.
 # 1 px covers the +-0.5 px quantisation of edge midpoints with margin; 96 triples find an
@@ -131,12 +133,6 @@ def _rays(points_px: np.ndarray, rect) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
-def _solve_cone(rays: np.ndarray) -> np.ndarray:
-    """Least-squares ``w`` with ``rays @ w = 1``, shape (3,) (normal equations: the rays are
-    unit vectors spread over a cone, well conditioned, and lstsq's SVD costs more)."""
-    return np.linalg.solve(rays.T @ rays, rays.sum(axis=0))
-
-
 def _cone_residual_px(rays: np.ndarray, w: np.ndarray, f_px: float) -> np.ndarray:
     """Signed distance of each ray from the cone, in pixels (positive: inside the silhouette)."""
     w = w.reshape(-1, 3)
@@ -153,11 +149,15 @@ def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
     return c[:, 2:3] - d
 
 
-def _ransac_triples(n: int, rng: np.random.Generator) -> np.ndarray:
-    """(T, 3) indices of random triples of distinct points."""
-    idx = rng.integers(0, n, (RANSAC_TRIPLES, 3))
+@functools.lru_cache(maxsize=1024)
+def _ransac_triples(n: int) -> np.ndarray:
+    """(T, 3) indices of random triples of distinct points among ``n``: the same ones for every
+    outline of ``n`` points (a fixed seed: the fit of a given mask is reproducible), so kept."""
+    idx = np.random.default_rng(_RANSAC_SEED).integers(0, n, (RANSAC_TRIPLES, 3))
     distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])
-    return idx[distinct]
+    idx = idx[distinct]
+    idx.flags.writeable = False
+    return idx
 
 
 def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px: float
@@ -165,7 +165,7 @@ def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px:
     """The RANSAC hypothesis (cone ``w`` or circle ``(u, v, r)``) with the most inliers among
     :data:`RANSAC_TRIPLES` random triples, scored on at most :data:`RANSAC_SCORE_POINTS`
     evenly spread outline points; None if every triple is degenerate."""
-    triples = _ransac_triples(len(points), np.random.default_rng(_RANSAC_SEED))
+    triples = _ransac_triples(len(points))
     if model == "sphere":
         a = rays[triples]                                     # (T, 3, 3)
         ok = np.abs(np.linalg.det(a)) > 1e-15
@@ -185,14 +185,16 @@ def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px:
 
 
 def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
-             box_xyxy: np.ndarray | None = None, points: np.ndarray | None = None) -> ViewFit:
+             box_xyxy: np.ndarray | None = None, points: np.ndarray | None = None,
+             rays: np.ndarray | None = None) -> ViewFit:
     """Fit the apple's outline in one rectified view (``model`` ``"sphere"`` or ``"circle"``).
 
     Robust to a partly hidden outline: RANSAC on point triples scores each hypothesis by its
     inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice. An outline
     whose least-squares fit already explains :data:`CLEAN_OUTLINE_FRACTION` of it skips the
     RANSAC (same development-set figures; the fits of 18 unoccluded apples 12.9 -> 8.7 ms).
-    ``points``: the mask's :func:`edge_points`, when the caller has them already.
+    ``points``: the mask's :func:`edge_points`, when the caller has them already (and
+    ``rays``, their rays, for ``sphere``).
     """
     expect(model in ("sphere", "circle"), "model 'sphere' or 'circle'", repr(model))
     points = edge_points(mask, box_xyxy) if points is None else points
@@ -202,33 +204,33 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
                        f"{len(points)} outline points, need {MIN_EDGE_POINTS}")
     f_px = float(rect.fx_px)
     if model == "sphere":
-        rays = _rays(points, rect)
-        residual = lambda p: _cone_residual_px(rays, p, f_px)  # noqa: E731
-        solve = lambda sel: _solve_cone(rays[sel])             # noqa: E731
+        rays = _rays(points, rect) if rays is None else rays
+        residual = lambda p: _kernels.cone_residual_px(rays, p, f_px)  # noqa: E731
+        solve = lambda keep: _kernels.solve_cone(rays, keep)           # noqa: E731
     else:
-        residual = lambda p: _circle_residual_px(points, p)    # noqa: E731
-        solve = lambda sel: kasa_circle(points[sel])          # noqa: E731
+        residual = lambda p: _circle_residual_px(points, p)[0]         # noqa: E731
+        solve = lambda sel: kasa_circle(points[sel])                  # noqa: E731
     # An outline the least-squares fit of all its points explains (an apple nothing hides)
     # needs no RANSAC.
+    fitted = np.ones(len(points), bool)  # the points ``best`` was solved on
     try:
-        best = solve(slice(None))
+        best = solve(fitted)
     except np.linalg.LinAlgError:
         best = np.full(3, np.nan)
-    fitted = np.ones(len(points), bool)  # the points ``best`` was solved on
-    inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+    inliers = np.abs(residual(best)) <= INLIER_PX
     if not (np.isfinite(best).all() and inliers.mean() >= CLEAN_OUTLINE_FRACTION):
         best = _ransac_start(points, rays if model == "sphere" else None, model, f_px)
         if best is None:
             return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
         fitted = None
-        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+        inliers = np.abs(residual(best)) <= INLIER_PX
     # least squares on the inliers, twice (or until they are the points already fitted)
     for _ in range(2):
         if inliers.sum() < MIN_EDGE_POINTS or (fitted is not None
                                                 and np.array_equal(inliers, fitted)):
             break
         best, fitted = solve(inliers), inliers
-        inliers = np.abs(residual(best[None])[0]) <= INLIER_PX
+        inliers = np.abs(residual(best)) <= INLIER_PX
     if model == "sphere":
         norm = np.linalg.norm(best)
         axis, cos_a = best / norm, 1 / norm
@@ -242,14 +244,6 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     else:
         centre, radius_px, sin_a = best[:2], float(best[2]), np.nan
     return ViewFit(centre, float(radius_px), sin_a, float(inliers.mean()), len(points))
-
-
-def _cone_of_sphere(centre_m: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
-    """Cone vectors ``w = axis / cos(alpha)`` (D, 3) of spheres (D, 3), radii (D,), seen from
-    the origin."""
-    dist = np.linalg.norm(centre_m, axis=1, keepdims=True)
-    cos_a = np.sqrt(np.clip(1 - (radius_m[:, None] / dist) ** 2, 1e-12, None))
-    return centre_m / dist / cos_a
 
 
 def _spread(points: np.ndarray) -> np.ndarray:
@@ -285,11 +279,9 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     def best_of(disparity_px: np.ndarray) -> tuple[np.ndarray, float, int, float]:
         d_m = f_px * rect.baseline_m / (disparity_px * axis[2])        # depth Z = D axis_z
         centres = anchor_origin_m + d_m[:, None] * axis
-        w = _cone_of_sphere(centres - other_origin_m, d_m * anchor.sin_half_angle)
-        res = _cone_residual_px(other_rays, w, f_px)                    # (D, N)
-        inlier = np.abs(res) <= INLIER_PX
-        count = inlier.sum(axis=1)
-        k = np.lexsort((np.where(inlier, res**2, 0.0).sum(axis=1), -count))[0]
+        count, sq_sum = _kernels.anchored_scores(centres, d_m * anchor.sin_half_angle,
+                                                 other_rays, other_origin_m, f_px, INLIER_PX)
+        k = np.lexsort((sq_sum, -count))[0]
         return centres[k], float(d_m[k] * anchor.sin_half_angle), int(count[k]), disparity_px[k]
 
     if len(trial) < 2:
@@ -306,30 +298,17 @@ def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.nda
                           ) -> tuple[np.ndarray, np.ndarray | None]:
     """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m`` ((3,), or (N, 3): each
     ray's own camera): each ray's angle inside the sphere's cone, ``f sin(alpha - theta)``
-    pixels (N,), and its derivatives (N, 4) (None unless ``jacobian``).
+    pixels (N,), and its derivatives (N, 4) (None unless ``jacobian``); computed by
+    :func:`fruitloc.stereo._kernels.angular_residuals_px`.
 
     The sine of the angle is the angle to within 2e-7 of a pixel inside the 1 px inlier band
-    (``f = 1000`` px) and orders rays the same way; unlike ``arcsin`` and ``arccos``, which
-    took half of this function's time, it needs no transcendental function."""
-    q = np.broadcast_to(params[:3] - origin_m, rays.shape)
-    d2 = np.einsum("ij,ij->i", q, q)
-    d = np.sqrt(d2)
-    r = float(params[3])
-    axis = q / d[:, None]
-    cos_t = np.clip(np.einsum("ij,ij->i", rays, axis), -1.0, 1.0)
-    sin_t = np.sqrt(np.clip(1 - cos_t**2, 1e-12, None))
-    tangent = np.sqrt(np.clip(d2 - r * r, 1e-12, None))
-    sin_a, cos_a = np.minimum(r / d, 1.0), tangent / d
-    res = f_px * (sin_a * cos_t - cos_a * sin_t)
-    if not jacobian:
-        return res, None
-    # d sin(alpha - theta) = cos(alpha - theta) (d alpha - d theta)
-    scale = f_px * (cos_a * cos_t + sin_a * sin_t)
-    jac = np.empty((len(rays), 4))
-    jac[:, :3] = scale[:, None] * (-r * q / (d2 * tangent)[:, None]
-                                   + (rays - cos_t[:, None] * axis) / (d * sin_t)[:, None])
-    jac[:, 3] = scale / tangent
-    return res, jac
+    (``f = 1000`` px) and orders rays the same way; unlike ``arcsin`` and ``arccos`` it needs
+    no transcendental function."""
+    origins = np.ascontiguousarray(np.broadcast_to(origin_m, rays.shape), np.float64)
+    res, jac = _kernels.angular_residuals_px(np.asarray(params, np.float64),
+                                             np.ascontiguousarray(rays, np.float64), origins,
+                                             float(f_px), jacobian)
+    return res, jac if jacobian else None
 
 
 def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
@@ -338,37 +317,22 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
     (``views``: (rays, camera origin) pairs), then once more over the inliers of the result if
     they changed; the start itself if the steps leave a sphere in front of both cameras. Each
     round stops once a step moves the sphere by under 0.1 mm. (The second round took the
-    development set's median from 0.80 to 0.73 mm and its p95 from 7.20 to 7.02 mm.)"""
-    all_rays = np.concatenate([v[0] for v in views])
-    all_origins = np.concatenate([np.broadcast_to(o, v.shape) for v, o in views])
-    start = params = np.r_[centre_m, radius_m]
-    used = None  # the inliers of the last round
-    for _ in range(2):
-        res, _ = _angular_residuals_px(params, all_rays, all_origins, f_px, jacobian=False)
-        keep = np.abs(res) <= INLIER_PX
-        if used is not None and np.array_equal(keep, used):
-            break
-        used, rays, origins = keep, all_rays[keep], all_origins[keep]
-        for _ in range(JOINT_ITERATIONS):
-            res, jac = _angular_residuals_px(params, rays, origins, f_px)
-            try:
-                step = np.linalg.solve(jac.T @ jac, jac.T @ res)
-            except np.linalg.LinAlgError:
-                break
-            params = params - step
-            if np.abs(step).max() < 1e-4:  # converging quadratically: the next step is ~1e-8 m
-                break
-    if not (np.isfinite(params).all() and 0 < params[3] < params[2]):
-        params = start
+    development set's median from 0.80 to 0.73 mm and its p95 from 7.20 to 7.02 mm.) The loop
+    is :func:`fruitloc.stereo._kernels.joint_refine`."""
+    rays = np.ascontiguousarray(np.concatenate([v[0] for v in views]), np.float64)
+    origins = np.ascontiguousarray(np.concatenate([np.broadcast_to(o, v.shape) for v, o in views]),
+                                   np.float64)
+    params = _kernels.joint_refine(np.r_[centre_m, radius_m].astype(np.float64), rays, origins,
+                                   float(f_px), INLIER_PX, JOINT_ITERATIONS)
     return params[:3], float(params[3])
 
 
-def _outlines(left_points: np.ndarray, right_points: np.ndarray, rect) -> list[tuple]:
+def _outlines(points: tuple[np.ndarray, np.ndarray], rays: tuple[np.ndarray, np.ndarray],
+              rect) -> list[tuple]:
     """``(points, rays, camera origin)`` of each view's outline (spread by :func:`_spread`),
     left then right, for the joint fits."""
     origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
-    points = [_spread(p) for p in (left_points, right_points)]
-    return [(p, _rays(p, rect), o) for p, o in zip(points, origins)]
+    return [(_spread(p), _spread(r), o) for p, r, o in zip(points, rays, origins)]
 
 
 def _joint_sphere(left: ViewFit, right: ViewFit, outlines: list[tuple], rect,
@@ -487,8 +451,10 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     """
     left_points = edge_points(left_mask, left_box_xyxy)
     right_points = edge_points(right_mask, right_box_xyxy)
-    left = fit_view(left_mask, rect, model=model, points=left_points)
-    right = fit_view(right_mask, rect, model=model, points=right_points)
+    rays = (_rays(left_points, rect), _rays(right_points, rect)) if model == "sphere" else None
+    left_rays, right_rays = rays or (None, None)
+    left = fit_view(left_mask, rect, model=model, points=left_points, rays=left_rays)
+    right = fit_view(right_mask, rect, model=model, points=right_points, rays=right_rays)
     nan3 = np.full(3, np.nan)
     if not (left and right):
         why = "; ".join(f"{v}: {f.reason}" for v, f in (("left", left), ("right", right)) if not f)
@@ -502,7 +468,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          (v - rect.cy_px) * z / rect.fy_px, z])
     joint_radius = np.nan
     if model == "sphere" and joint:
-        outlines = _outlines(left_points, right_points, rect)
+        outlines = _outlines((left_points, right_points), rays, rect)
         position, joint_radius = _joint_sphere(left, right, outlines, rect, position,
                                                disparity_hint_px)
     if model == "sphere":

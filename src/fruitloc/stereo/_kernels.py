@@ -1,0 +1,196 @@
+"""Compiled inner loops of the sphere fits (:mod:`fruitloc.stereo._centre`), with numba.
+
+The fits run a few hundred rays per view through a handful of formulas, some twenty times per
+pair; as NumPy expressions each step is a dozen array operations on a few hundred numbers, so
+the time went to calling them rather than to the arithmetic (the issue's 20-apple budget). Here
+each loop is one pass over the rays. The formulas are the NumPy ones of ``_centre`` (same
+clipping, same order of operations where it matters), so results agree to rounding.
+
+Compiled on first use and cached next to this file (or in numba's user cache when that is not
+writable), so only the first run on a machine pays the compile time (a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _ray_angle(params, rays, origins, i, f_px, jacobian):
+    """Ray ``i``'s ``f sin(alpha - theta)`` (see ``_centre._angular_residuals_px``) and, when
+    ``jacobian``, its four derivatives (else zeros), as a tuple of five floats. (Indexing the
+    arrays here, not passing row views, halves the time.)"""
+    qx, qy, qz = params[0] - origins[i, 0], params[1] - origins[i, 1], params[2] - origins[i, 2]
+    r = params[3]
+    d2 = qx * qx + qy * qy + qz * qz
+    d = math.sqrt(d2)
+    ax, ay, az = qx / d, qy / d, qz / d
+    cos_t = min(1.0, max(-1.0, rays[i, 0] * ax + rays[i, 1] * ay + rays[i, 2] * az))
+    sin_t = math.sqrt(max(1.0 - cos_t * cos_t, 1e-12))
+    tangent = math.sqrt(max(d2 - r * r, 1e-12))
+    sin_a, cos_a = min(r / d, 1.0), tangent / d
+    res = f_px * (sin_a * cos_t - cos_a * sin_t)
+    if not jacobian:
+        return res, 0.0, 0.0, 0.0, 0.0
+    scale = f_px * (cos_a * cos_t + sin_a * sin_t)
+    k_centre, k_ray = -r / (d2 * tangent), 1.0 / (d * sin_t)
+    return (res, scale * (k_centre * qx + (rays[i, 0] - cos_t * ax) * k_ray),
+            scale * (k_centre * qy + (rays[i, 1] - cos_t * ay) * k_ray),
+            scale * (k_centre * qz + (rays[i, 2] - cos_t * az) * k_ray), scale / tangent)
+
+
+@njit(cache=True)
+def angular_residuals_px(params, rays, origins, f_px, jacobian):
+    """Residuals (N,) of rays (N, 3) from their cameras ``origins`` (N, 3) against the sphere
+    ``params`` (x, y, z, r), and their derivatives (N, 4) (shape (0, 4) unless ``jacobian``)."""
+    n = rays.shape[0]
+    res = np.empty(n)
+    jac = np.empty((n if jacobian else 0, 4))
+    for i in range(n):
+        res[i], j0, j1, j2, j3 = _ray_angle(params, rays, origins, i, f_px, jacobian)
+        if jacobian:
+            jac[i, 0], jac[i, 1], jac[i, 2], jac[i, 3] = j0, j1, j2, j3
+    return res, jac
+
+
+@njit(cache=True)
+def _solve(a, b):
+    """``a x = b`` for a small square ``a`` by Gaussian elimination with partial pivoting (as
+    LAPACK's gesv, which np.linalg.solve calls); None where a pivot is exactly zero (singular)."""
+    a, b = a.copy(), b.copy()
+    n = a.shape[0]
+    for col in range(n):
+        p = col
+        for row in range(col + 1, n):
+            if abs(a[row, col]) > abs(a[p, col]):
+                p = row
+        if a[p, col] == 0.0:
+            return None
+        if p != col:
+            for k in range(n):
+                a[col, k], a[p, k] = a[p, k], a[col, k]
+            b[col], b[p] = b[p], b[col]
+        for row in range(col + 1, n):
+            f = a[row, col] / a[col, col]
+            for k in range(col, n):
+                a[row, k] -= f * a[col, k]
+            b[row] -= f * b[col]
+    x = np.empty(n)
+    for row in range(n - 1, -1, -1):
+        s = b[row]
+        for k in range(row + 1, n):
+            s -= a[row, k] * x[k]
+        x[row] = s / a[row, row]
+    return x
+
+
+@njit(cache=True)
+def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
+    """``_centre._joint_refine``'s loop: up to two rounds of Gauss-Newton on (x, y, z, r) over
+    the rays within ``inlier_px`` of the round's start, each of at most ``iterations`` steps,
+    stopping once a step is under 1e-4 m; the start where the result is not a sphere in front
+    of the cameras."""
+    n = rays.shape[0]
+    params = start.copy()
+    used = np.zeros(n, np.bool_)
+    for round_ in range(2):
+        keep = np.empty(n, np.bool_)
+        same = round_ > 0
+        for i in range(n):
+            keep[i] = abs(_ray_angle(params, rays, origins, i, f_px, False)[0]) <= inlier_px
+            same = same and keep[i] == used[i]
+        if same:
+            break
+        used = keep
+        for _ in range(iterations):
+            normal = np.zeros((4, 4))
+            gradient = np.zeros(4)
+            for i in range(n):
+                if keep[i]:
+                    res, j0, j1, j2, j3 = _ray_angle(params, rays, origins, i, f_px, True)
+                    gradient[0] += j0 * res
+                    gradient[1] += j1 * res
+                    gradient[2] += j2 * res
+                    gradient[3] += j3 * res
+                    normal[0, 0] += j0 * j0
+                    normal[0, 1] += j0 * j1
+                    normal[0, 2] += j0 * j2
+                    normal[0, 3] += j0 * j3
+                    normal[1, 1] += j1 * j1
+                    normal[1, 2] += j1 * j2
+                    normal[1, 3] += j1 * j3
+                    normal[2, 2] += j2 * j2
+                    normal[2, 3] += j2 * j3
+                    normal[3, 3] += j3 * j3
+            for a in range(4):
+                for b in range(a):
+                    normal[a, b] = normal[b, a]
+            step = _solve(normal, gradient)
+            if step is None:
+                break
+            params = params - step
+            if np.abs(step).max() < 1e-4:
+                break
+    finite = True
+    for k in range(4):
+        finite = finite and math.isfinite(params[k])
+    if not (finite and 0.0 < params[3] < params[2]):
+        return start.copy()
+    return params
+
+
+@njit(cache=True)
+def anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px):
+    """For each trial sphere (centres (D, 3), radii (D,)), the number of ``other_rays`` (N, 3)
+    within ``inlier_px`` of its cone seen from ``other_origin`` (3,), and the sum of their
+    squared residuals (``_cone_residual_px`` of ``_cone_of_sphere``)."""
+    n_trials, n = centres.shape[0], other_rays.shape[0]
+    counts = np.zeros(n_trials, np.int64)
+    sq_sums = np.zeros(n_trials)
+    for k in range(n_trials):
+        qx = centres[k, 0] - other_origin[0]
+        qy = centres[k, 1] - other_origin[1]
+        qz = centres[k, 2] - other_origin[2]
+        dist = math.sqrt(qx * qx + qy * qy + qz * qz)
+        cos_a = math.sqrt(max(1.0 - (radii[k] / dist) ** 2, 1e-12))
+        sin_a = math.sqrt(max(1.0 - cos_a * cos_a, 1e-12))
+        ax, ay, az = qx / dist, qy / dist, qz / dist
+        for i in range(n):
+            res = ((ax * other_rays[i, 0] + ay * other_rays[i, 1] + az * other_rays[i, 2])
+                   - cos_a) / sin_a * f_px
+            if abs(res) <= inlier_px:
+                counts[k] += 1
+                sq_sums[k] += res * res
+    return counts, sq_sums
+
+
+@njit(cache=True)
+def cone_residual_px(rays, w, f_px):
+    """``_centre._cone_residual_px`` of one cone ``w`` (3,): signed pixels (N,)."""
+    norm = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    cos_a = 1.0 / norm
+    sin_a = math.sqrt(max(1.0 - cos_a * cos_a, 1e-12))
+    res = np.empty(rays.shape[0])
+    for i in range(rays.shape[0]):
+        res[i] = ((w[0] * rays[i, 0] + w[1] * rays[i, 1] + w[2] * rays[i, 2]) / norm
+                  - cos_a) / sin_a * f_px
+    return res
+
+
+@njit(cache=True)
+def solve_cone(rays, keep):
+    """``_centre._solve_cone`` of the rays where ``keep``: least-squares ``w`` (3,) with
+    ``rays @ w = 1`` by the normal equations; NaN where they are singular."""
+    normal = np.zeros((3, 3))
+    total = np.zeros(3)
+    for i in range(rays.shape[0]):
+        if keep[i]:
+            for a in range(3):
+                total[a] += rays[i, a]
+                for b in range(3):
+                    normal[a, b] += rays[i, a] * rays[i, b]
+    w = _solve(normal, total)
+    return np.full(3, np.nan) if w is None else w

@@ -1,0 +1,80 @@
+"""The compiled loops of the sphere fits against the NumPy expressions they replace."""
+
+import numpy as np
+import pytest
+
+from fruitloc.stereo import _kernels
+
+FX = 1000.0
+
+
+def _rays(rng, n):
+    rays = np.column_stack([rng.normal(0, 0.1, (n, 2)), np.ones(n)])
+    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+
+def test_solve_is_gaussian_elimination_and_says_singular():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(4, 4)), rng.normal(size=4)
+    np.testing.assert_allclose(_kernels._solve(a, b), np.linalg.solve(a, b), rtol=1e-12)
+    a[:, 2] = 0.0
+    assert _kernels._solve(a, b) is None
+
+
+def test_solve_cone_is_least_squares_of_the_kept_rays():
+    rng = np.random.default_rng(1)
+    rays = _rays(rng, 40)
+    keep = rng.random(40) < 0.7
+    expected = np.linalg.lstsq(rays[keep], np.ones(keep.sum()), rcond=None)[0]
+    np.testing.assert_allclose(_kernels.solve_cone(rays, keep), expected, rtol=1e-9)
+    assert np.isnan(_kernels.solve_cone(rays, np.zeros(40, bool))).all()
+
+
+def test_cone_residual_is_the_signed_pixel_distance_from_the_cone():
+    # a cone of half-angle alpha around the optical axis: w = (0, 0, 1 / cos alpha)
+    alpha = 0.05
+    theta = alpha + np.array([-2.0, 0.0, 1.5]) / FX  # angles of three rays from the axis
+    rays = np.column_stack([np.sin(theta), np.zeros(3), np.cos(theta)])
+    res = _kernels.cone_residual_px(rays, np.array([0.0, 0.0, 1 / np.cos(alpha)]), FX)
+    np.testing.assert_allclose(res, (np.cos(theta) - np.cos(alpha)) / np.sin(alpha) * FX,
+                               rtol=1e-9, atol=1e-9)
+    # which is (alpha - theta) f to first order (second order: 0.04 px at 2 px here)
+    np.testing.assert_allclose(res, [2.0, 0.0, -1.5], atol=0.05)
+
+
+def test_anchored_scores_count_the_inliers_of_each_trial_sphere():
+    rng = np.random.default_rng(2)
+    rays = _rays(rng, 300)
+    centres = np.array([[0.0, 0.0, 1.0], [0.02, -0.01, 0.9]])
+    radii = np.array([0.04, 0.05])
+    origin = np.array([0.08, 0.0, 0.0])
+    counts, sq_sums = _kernels.anchored_scores(centres, radii, rays, origin, FX, 1.0)
+    for k in range(2):
+        q = centres[k] - origin
+        dist = np.linalg.norm(q)
+        cos_a = np.sqrt(1 - (radii[k] / dist) ** 2)
+        res = (rays @ (q / dist) - cos_a) / np.sqrt(1 - cos_a**2) * FX
+        inliers = np.abs(res) <= 1.0
+        assert counts[k] == inliers.sum()
+        assert sq_sums[k] == pytest.approx((res[inliers] ** 2).sum(), rel=1e-9)
+
+
+def test_joint_refine_finds_the_sphere_whose_cones_the_rays_touch():
+    # rays tangent to a known sphere from both cameras, the refinement started 3 mm off
+    truth = np.array([0.03, -0.02, 0.8, 0.04])
+    origins = np.repeat([[0.0, 0.0, 0.0], [0.08, 0.0, 0.0]], 100, axis=0)
+    axis = truth[:3] - origins
+    dist = np.linalg.norm(axis, axis=1, keepdims=True)
+    axis /= dist
+    e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axis, e1)
+    alpha = np.arcsin(truth[3] / dist)
+    phi = np.tile(np.linspace(0, 2 * np.pi, 100, endpoint=False), 2)[:, None]
+    rays = np.cos(alpha) * axis + np.sin(alpha) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    start = truth + np.array([0.002, -0.001, 0.002, 0.001])
+    found = _kernels.joint_refine(start, rays, origins, FX, 1.0, 3)
+    np.testing.assert_allclose(found, truth, atol=1e-6)
+    # a start behind the camera is refused: the start comes back
+    behind = np.array([0.0, 0.0, -1.0, 0.04])
+    np.testing.assert_array_equal(_kernels.joint_refine(behind, rays, origins, FX, 1.0, 3), behind)
