@@ -111,20 +111,11 @@ def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
             for i in range(n):
                 if keep[i]:
                     res, j0, j1, j2, j3 = _ray_angle(params, rays, origins, i, f_px, True)
-                    gradient[0] += j0 * res
-                    gradient[1] += j1 * res
-                    gradient[2] += j2 * res
-                    gradient[3] += j3 * res
-                    normal[0, 0] += j0 * j0
-                    normal[0, 1] += j0 * j1
-                    normal[0, 2] += j0 * j2
-                    normal[0, 3] += j0 * j3
-                    normal[1, 1] += j1 * j1
-                    normal[1, 2] += j1 * j2
-                    normal[1, 3] += j1 * j3
-                    normal[2, 2] += j2 * j2
-                    normal[2, 3] += j2 * j3
-                    normal[3, 3] += j3 * j3
+                    jac = (j0, j1, j2, j3)
+                    for a in range(4):
+                        gradient[a] += jac[a] * res
+                        for b in range(a, 4):
+                            normal[a, b] += jac[a] * jac[b]
             for a in range(4):
                 for b in range(a):
                     normal[a, b] = normal[b, a]
