@@ -78,3 +78,17 @@ def test_joint_refine_finds_the_sphere_whose_cones_the_rays_touch():
     # a start behind the camera is refused: the start comes back
     behind = np.array([0.0, 0.0, -1.0, 0.04])
     np.testing.assert_array_equal(_kernels.joint_refine(behind, rays, origins, FX, 1.0, 3), behind)
+
+
+def test_ransac_cone_picks_the_cone_most_rays_lie_on():
+    # 60 rays on a cone of half-angle 0.05 around the optical axis, 40 inside it (a leaf edge)
+    alpha = 0.05
+    phi = np.linspace(0, 2 * np.pi, 100, endpoint=False)
+    theta = np.where(np.arange(100) < 60, alpha, alpha * 0.6)
+    rays = np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                            np.cos(theta)])
+    triples = np.random.default_rng(0).integers(0, 100, (64, 3))
+    w = _kernels.ransac_cone(rays, triples, rays, FX, 1.0)
+    np.testing.assert_allclose(w, [0.0, 0.0, 1 / np.cos(alpha)], atol=1e-9)
+    # every triple degenerate (three times the same ray): no cone
+    assert np.isnan(_kernels.ransac_cone(rays, np.zeros((5, 3), np.int64), rays, FX, 1.0)).all()

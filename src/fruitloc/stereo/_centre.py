@@ -133,15 +133,6 @@ def _rays(points_px: np.ndarray, rect) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
-def _cone_residual_px(rays: np.ndarray, w: np.ndarray, f_px: float) -> np.ndarray:
-    """Signed distance of each ray from the cone, in pixels (positive: inside the silhouette)."""
-    w = w.reshape(-1, 3)
-    norm = np.linalg.norm(w, axis=1, keepdims=True)
-    axis, cos_a = w / norm, 1 / norm
-    sin_a = np.sqrt(np.clip(1 - cos_a**2, 1e-12, None))
-    return (axis @ rays.T - cos_a) / sin_a * f_px  # (T, N)
-
-
 def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
     """Signed distance to the circle in pixels (positive: inside)."""
     c = circle.reshape(-1, 3)
@@ -167,20 +158,17 @@ def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px:
     evenly spread outline points; None if every triple is degenerate."""
     triples = _ransac_triples(len(points))
     if model == "sphere":
-        a = rays[triples]                                     # (T, 3, 3)
-        ok = np.abs(np.linalg.det(a)) > 1e-15
-        hyp = np.linalg.solve(a[ok], np.ones((ok.sum(), 3, 1)))[..., 0]
-    else:
-        p3 = points[triples]                                   # (T, 3, 2)
-        a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
-        ok = np.abs(np.linalg.det(a)) > 1e-9
-        uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
-        rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
-        hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
+        best = _kernels.ransac_cone(rays, triples, _spread(rays), f_px, INLIER_PX)
+        return best if np.isfinite(best).all() else None
+    p3 = points[triples]                                   # (T, 3, 2)
+    a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
+    ok = np.abs(np.linalg.det(a)) > 1e-9
+    uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
+    rho2 = uvk[:, 2] + uvk[:, 0]**2 + uvk[:, 1]**2
+    hyp = np.column_stack([uvk[:, :2], np.sqrt(np.clip(rho2, 0, None))])
     if not len(hyp):
         return None
-    res = (_cone_residual_px(_spread(rays), hyp, f_px) if model == "sphere"
-           else _circle_residual_px(_spread(points), hyp))
+    res = _circle_residual_px(_spread(points), hyp)
     return hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
 
 

@@ -185,3 +185,34 @@ def solve_cone(rays, keep):
                     normal[a, b] += rays[i, a] * rays[i, b]
     w = _solve(normal, total)
     return np.full(3, np.nan) if w is None else w
+
+
+@njit(cache=True)
+def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
+    """``_centre._ransac_start`` for cones: of the cones through the ray ``triples`` (T, 3)
+    (each solving ``rays[t] @ w = 1``; triples whose determinant is under 1e-15 skipped), the
+    first with the most ``score_rays`` within ``inlier_px``; NaN (3,) if every triple is
+    degenerate."""
+    best = np.full(3, np.nan)
+    best_count = -1
+    a = np.empty((3, 3))
+    ones = np.ones(3)
+    for t in range(triples.shape[0]):
+        for row in range(3):
+            for col in range(3):
+                a[row, col] = rays[triples[t, row], col]
+        det = (a[0, 0] * (a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1])
+               - a[0, 1] * (a[1, 0] * a[2, 2] - a[1, 2] * a[2, 0])
+               + a[0, 2] * (a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]))
+        if not abs(det) > 1e-15:
+            continue
+        w = _solve(a, ones)
+        if w is None:
+            continue
+        res = cone_residual_px(score_rays, w, f_px)
+        count = 0
+        for i in range(res.shape[0]):
+            count += abs(res[i]) <= inlier_px
+        if count > best_count:
+            best, best_count = w, count
+    return best
