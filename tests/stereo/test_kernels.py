@@ -92,3 +92,15 @@ def test_ransac_cone_picks_the_cone_most_rays_lie_on():
     np.testing.assert_allclose(w, [0.0, 0.0, 1 / np.cos(alpha)], atol=1e-9)
     # every triple degenerate (three times the same ray): no cone
     assert np.isnan(_kernels.ransac_cone(rays, np.zeros((5, 3), np.int64), rays, FX, 1.0)).all()
+
+
+def test_edge_points_are_numpys_row_and_column_changes_in_order():
+    mask = np.random.default_rng(3).random((30, 40)) < 0.5
+    m = mask.view(np.uint8)
+    v, u = np.nonzero(m[:, 1:] != m[:, :-1])
+    rows = np.stack([u + 0.5 + 7, v + 5.0], axis=1)
+    v, u = np.nonzero(m[1:] != m[:-1])
+    cols = np.stack([u + 7.0, v + 0.5 + 5], axis=1)
+    np.testing.assert_array_equal(_kernels.edge_points(mask, 7.0, 5.0),
+                                  np.concatenate([rows, cols]))
+    assert _kernels.edge_points(np.zeros((3, 3), bool), 0.0, 0.0).shape == (0, 2)

@@ -114,16 +114,10 @@ def edge_points(mask: np.ndarray, box_xyxy: np.ndarray | None = None) -> np.ndar
     h, w = mask.shape
     x0 = y0 = 0
     if box_xyxy is not None:
-        x0 = max(0, int(np.floor(box_xyxy[0])) - 1)
-        y0 = max(0, int(np.floor(box_xyxy[1])) - 1)
-        mask = mask[y0:min(h, int(np.ceil(box_xyxy[3])) + 1), x0:min(w, int(np.ceil(box_xyxy[2])) + 1)]
-    m = mask.view(np.uint8) if mask.dtype == bool else (mask != 0).view(np.uint8)
-    # A change between neighbours along a row (column) is an edge half-way between them.
-    v, u = np.nonzero(m[:, 1:] != m[:, :-1])
-    horizontal = np.stack([u + 0.5 + x0, v + float(y0)], axis=1)
-    v, u = np.nonzero(m[1:] != m[:-1])
-    vertical = np.stack([u + float(x0), v + 0.5 + y0], axis=1)
-    return np.concatenate([horizontal, vertical])
+        x0 = max(0, math.floor(box_xyxy[0]) - 1)
+        y0 = max(0, math.floor(box_xyxy[1]) - 1)
+        mask = mask[y0:min(h, math.ceil(box_xyxy[3]) + 1), x0:min(w, math.ceil(box_xyxy[2]) + 1)]
+    return _kernels.edge_points(np.ascontiguousarray(mask != 0), float(x0), float(y0))
 
 
 def _rays(points_px: np.ndarray, rect) -> np.ndarray:

@@ -216,3 +216,31 @@ def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
         if count > best_count:
             best, best_count = w, count
     return best
+
+
+@njit(cache=True)
+def edge_points(mask, x0, y0):
+    """``_centre.edge_points`` of a (cropped) bool ``mask`` whose top-left pixel is
+    ``(x0, y0)``: (N, 2) midpoints ``(u, v)``, the changes along rows first (row by row), then
+    those along columns (row by row), the order of NumPy's ``nonzero`` on each."""
+    h, w = mask.shape
+    count = 0
+    for v in range(h):
+        for u in range(w - 1):
+            count += mask[v, u] != mask[v, u + 1]
+    for v in range(h - 1):
+        for u in range(w):
+            count += mask[v, u] != mask[v + 1, u]
+    out = np.empty((count, 2))
+    k = 0
+    for v in range(h):
+        for u in range(w - 1):
+            if mask[v, u] != mask[v, u + 1]:
+                out[k, 0], out[k, 1] = u + 0.5 + x0, v + y0
+                k += 1
+    for v in range(h - 1):
+        for u in range(w):
+            if mask[v, u] != mask[v + 1, u]:
+                out[k, 0], out[k, 1] = u + x0, v + 0.5 + y0
+                k += 1
+    return out
