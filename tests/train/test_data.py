@@ -140,6 +140,15 @@ def test_synthetic_crops_centre_an_apple_and_label_calyxes_only(tmp_path):
     classes = {line.split()[0] for n in names
                for line in (path.parent / "labels" / "train" / f"{n}.txt").read_text().splitlines()}
     assert classes == {"1"}                                   # calyx only
+    # the floors: no apple, and no calyx, has 10**6 pixels
+    assert not data_mod.synthetic_crops(5, 320, 64, "day", 10**6, n_apples=4)
+    n_labels = lambda d: sum(len(p.read_text().splitlines())  # noqa: E731
+                             for p in (d / "labels" / "train").iterdir())
+    high = build_yolo_seg_dataset(tmp_path / "high", YoloSegDataConfig(
+        synthetic_count=1, tile_px=320, crop_px=64, crop_min_calyx_px=10**6,
+        sampling_options={"n_apples": 4, "occluders": False, "distance_range_m": [0.5, 0.7]}),
+        progress=False)
+    assert n_labels(path.parent) > 0 and n_labels(high.parent) == 0
 
 
 def test_polygon_helpers():
@@ -163,6 +172,8 @@ def test_bad_configs_raise(tmp_path, real_root):
         build_yolo_seg_dataset(tmp_path / "ds", YoloSegDataConfig(real_root=str(real_root)))
     with pytest.raises(InputError, match="synthetic_count"):
         YoloSegDataConfig(synthetic_count=-1)
+    with pytest.raises(InputError, match="crop_min_calyx_px"):
+        YoloSegDataConfig(synthetic_count=1, crop_px=64, crop_min_calyx_px=-1)
     with pytest.raises(InputError, match="crop_px"):
         YoloSegDataConfig(synthetic_count=1, crop_px=16)
     with pytest.raises(InputError, match="real_root None with crop_px"):

@@ -91,6 +91,9 @@ class YoloSegDataConfig:
     tile_px : side of the synthetic views, pixels (the real tiles are 640).
     pseudo_mask_method : ``grabcut``, ``colour`` or ``ellipse``.
     crop_px : None for whole views; else one crop of this side per apple (calyx stage).
+    crop_min_apple_px, crop_min_calyx_px : with ``crop_px``, an apple gets a crop from this
+        many visible pixels in the view, and a calyx a label from this many pixels in the crop
+        (defaults :data:`MIN_CROP_APPLE_PIXELS`, :data:`MIN_CROP_CALYX_PIXELS`).
     """
 
     real_root: str | None = None
@@ -103,9 +106,12 @@ class YoloSegDataConfig:
     pseudo_mask_method: str = "grabcut"
     sampling_options: dict = field(default_factory=dict)
     crop_px: int | None = None
+    crop_min_apple_px: int = MIN_CROP_APPLE_PIXELS
+    crop_min_calyx_px: int = MIN_CROP_CALYX_PIXELS
 
     def __post_init__(self) -> None:
-        for name in ("synthetic_count", "synthetic_val_count", "synthetic_seed", "tile_px"):
+        for name in ("synthetic_count", "synthetic_val_count", "synthetic_seed", "tile_px",
+                     "crop_min_apple_px", "crop_min_calyx_px"):
             v = getattr(self, name)
             expect(isinstance(v, int) and not isinstance(v, bool) and v >= 0,
                    f"{name} as an integer >= 0", repr(v))
@@ -233,9 +239,10 @@ def synthetic_view(seed: int, tile_px: int, lighting: str, **sampling_options):
             [render.left_calyx == i for i in ids])
 
 
-def synthetic_crops(seed: int, tile_px: int, crop_px: int, lighting: str, **sampling_options):
+def synthetic_crops(seed: int, tile_px: int, crop_px: int, lighting: str,
+                    min_apple_px: int = MIN_CROP_APPLE_PIXELS, **sampling_options):
     """Render one synthetic scene and cut a jittered crop around each apple with at least
-    ``MIN_CROP_APPLE_PIXELS`` visible; returns a list of (crop BGR, calyx masks in the crop)."""
+    ``min_apple_px`` visible; returns a list of (crop BGR, calyx masks in the crop)."""
     from fruitloc.segmentation._calyx import CROP_SCALE, crop_affine, cut_crop
     from fruitloc.types import boxes_from_masks
 
@@ -245,7 +252,7 @@ def synthetic_crops(seed: int, tile_px: int, crop_px: int, lighting: str, **samp
     visible = np.array([render.left_visible == i for i in ids]).reshape(-1, tile_px, tile_px)
     crops = []
     for box, mask in zip(boxes_from_masks(visible), visible):
-        if mask.sum() < MIN_CROP_APPLE_PIXELS:
+        if mask.sum() < min_apple_px:
             continue
         jitter = rng.uniform(-CROP_JITTER, CROP_JITTER, 3)
         affine = crop_affine(box, crop_px, CROP_SCALE * (1 + jitter[0]), tuple(jitter[1:]))
@@ -273,10 +280,10 @@ def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataC
         else:
             size = (config.crop_px, config.crop_px)
             samples = [(f"synth_{k:05d}_{i:02d}", image,
-                        _label_lines(calyxes, CALYX_CLASS, MIN_CROP_CALYX_PIXELS, size))
+                        _label_lines(calyxes, CALYX_CLASS, config.crop_min_calyx_px, size))
                        for i, (image, calyxes) in enumerate(synthetic_crops(
                            s, config.tile_px, config.crop_px, lighting,
-                           **config.sampling_options))]
+                           config.crop_min_apple_px, **config.sampling_options))]
         for name, image, lines in samples:
             if not cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image,
                                [cv2.IMWRITE_JPEG_QUALITY, SYNTH_JPEG_QUALITY]):
