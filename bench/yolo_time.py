@@ -20,6 +20,7 @@ import cv2
 
 from fruitloc.segmentation import (DEFAULT_CALYX_MODEL, DEFAULT_YOLO_INPUT_SCALE,
                                    DEFAULT_YOLO_MODEL, make_segmenter)
+from timing import host_speed_ms  # bench/timing.py, beside this file
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
             ms[name].append((time.perf_counter() - start) * 1e3)
     for name, values in ms.items():
         print(f"{name}: {statistics.median(values):.1f} ms per tile (median of {len(values)})")
+    print(f"host yardstick (bench/timing.py's host_speed_ms) after the run: {host_speed_ms():.0f} ms")
     return 0
 
 

@@ -1,0 +1,38 @@
+# fruitloc YOLO-seg recipe, stage 5 (CPU budget): `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
+# Relative paths resolve against the current directory (run from the repository root).
+# Goes on from stage 4 (yolo_cpu_stage4.yaml, trained into out/yolo_s4) for 4 epochs at
+# 416 px, with three times as many synthetic views (exact apple and calyx masks) as stages
+# 3-4: 480 of 1,717 training images instead of 160 of 1,397.
+# Local weights only: nothing is downloaded.
+# Ultralytics is AGPL-3.0; a model trained on applebbch81 must credit
+# "AppleBBCH81, LatHort / CC BY 4.0".
+
+model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralytics), 2 classes
+
+data:
+  real_root: ../shared/data/applebbch81   # train.txt -> train (pseudo-masks), val.txt -> val
+  real_train_limit: null         # null: every train.txt tile
+  real_val_limit: 100            # a fixed subset of val.txt, for monitoring only
+  synthetic_count: 480           # synthetic left views (exact apple + calyx masks) -> train
+  synthetic_val_count: 20        # more synthetic views -> val (calyx monitoring)
+  synthetic_seed: 0              # the first 160 are stages 3-4's views
+  tile_px: 640                   # synthetic views are rendered at the real tiles' size
+  pseudo_mask_method: grabcut    # grabcut | colour | ellipse
+
+train:
+  epochs: 4                      # about 35 minutes at 416 px on the 2 cores
+  imgsz: 640                     # on a GPU
+  imgsz_cpu: 416                 # on the CPU
+  batch: 16
+  seed: 0
+  deterministic: true
+  workers: 2
+  patience: 30
+  init_weights: out/yolo_s4/run/weights/last.pt   # stage 4 (a local file of an earlier run)
+  extra:                         # any other Ultralytics train() argument, passed as it is
+    close_mosaic: 2              # mosaic off for the last 2 epochs
+    warmup_epochs: 1             # the weights are trained already: a short warm-up
+
+export:
+  opset: 17                      # ONNX opset (onnxruntime >= 1.12 runs it)
+  weights: last                  # the final epoch (the monitoring set holds val.txt tiles)
