@@ -31,6 +31,7 @@ from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter,
 from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
                              StereoMatches, localize_pair, match_apples)
 from fruitloc.stereo import point_method as _point_method
+from fruitloc.stereo._centre import warm_up as _warm_up_fits
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
@@ -205,6 +206,8 @@ class StereoLocator:
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)
         self.rig.rectification  # compute remap tables once, not on the first pair
+        if _point_method(config.points) in SILHOUETTE_METHODS:
+            _warm_up_fits(self.rig.rectification)  # load the compiled fits, likewise
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
         """Wait until the view process (``parallel_views``) has started, about 0.35 s after the

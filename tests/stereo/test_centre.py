@@ -252,3 +252,13 @@ def test_angular_residuals_are_the_angle_inside_the_cone_with_their_derivatives(
                         / (2 * step) for e in np.eye(4)], axis=1)
     np.testing.assert_allclose(jac, numeric, rtol=1e-5, atol=1e-3)
     assert _angular_residuals_px(params, rays, origins, FX, jacobian=False)[1] is None
+
+
+def test_warm_up_runs_the_compiled_fits():
+    from fruitloc.stereo import _kernels
+    from fruitloc.stereo._centre import warm_up
+
+    warm_up(RECT)
+    for kernel in (_kernels.edge_points, _kernels.solve_cone, _kernels.ransac_cone,
+                   _kernels.anchored_scores, _kernels.joint_refine):
+        assert kernel.signatures  # loaded (or compiled) for at least one argument type

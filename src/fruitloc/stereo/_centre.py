@@ -474,3 +474,17 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
     return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
+
+
+
+def warm_up(rect) -> None:
+    """Load the compiled fits (:mod:`fruitloc.stereo._kernels`) now, so that a process's first
+    pair does not pay for it (about 0.3 s from numba's cache, a compile on a new machine): fits
+    a disc of radius 60 px seen in both views of ``rect``, whole and with a notch (RANSAC)."""
+    cx, cy = float(rect.cx_px), float(rect.cy_px)
+    v, u = np.mgrid[:int(cy) + 80, :int(cx) + 80]
+    for notch in (False, True):
+        left, right = ((u - (cx - shift)) ** 2 + (v - cy) ** 2 < 60**2 for shift in (0.0, 40.0))
+        if notch:
+            left &= ~((u > cx + 30) & (np.abs(v - cy) < 30))
+        fit_centre(left, right, rect)
