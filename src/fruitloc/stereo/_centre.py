@@ -476,7 +476,6 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
 
 
-
 def warm_up(rect) -> None:
     """Load the compiled fits (:mod:`fruitloc.stereo._kernels`) now, so that a process's first
     pair does not pay for it (about 0.3 s from numba's cache, a compile on a new machine): fits
