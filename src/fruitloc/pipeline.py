@@ -207,7 +207,7 @@ class StereoLocator:
                               if segmenter is None and config.parallel_views else None)
         self.rig.rectification  # compute remap tables once, not on the first pair
         if _point_method(config.points) in SILHOUETTE_METHODS:
-            _warm_up_fits(self.rig.rectification)  # load the compiled fits, likewise
+            _warm_up_fits()  # load the compiled fits, likewise (once per process)
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
         """Wait until the view process (``parallel_views``) has started, about 0.35 s after the

@@ -258,7 +258,7 @@ def test_warm_up_runs_the_compiled_fits():
     from fruitloc.stereo import _kernels
     from fruitloc.stereo._centre import warm_up
 
-    warm_up(RECT)
+    warm_up()
     for kernel in (_kernels.edge_points, _kernels.solve_cone, _kernels.ransac_cone,
                    _kernels.anchored_scores, _kernels.joint_refine):
         assert kernel.signatures  # loaded (or compiled) for at least one argument type

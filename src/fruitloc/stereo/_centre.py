@@ -36,6 +36,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -476,14 +477,17 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
 
 
-def warm_up(rect) -> None:
+@functools.cache
+def warm_up() -> None:
     """Load the compiled fits (:mod:`fruitloc.stereo._kernels`) now, so that a process's first
     pair does not pay for it (about 0.3 s from numba's cache, a compile on a new machine): fits
-    a disc of radius 60 px seen in both views of ``rect``, whole and with a notch (RANSAC)."""
-    cx, cy = float(rect.cx_px), float(rect.cy_px)
-    v, u = np.mgrid[:int(cy) + 80, :int(cx) + 80]
+    a disc of radius 60 px seen in both views of a made-up rectified rig, whole and with a notch
+    (RANSAC). Once per process: the loaded code is kept."""
+    rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06)
+    v, u = np.mgrid[:240, :320]
     for notch in (False, True):
-        left, right = ((u - (cx - shift)) ** 2 + (v - cy) ** 2 < 60**2 for shift in (0.0, 40.0))
+        left, right = ((u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < 60**2
+                       for shift in (0.0, 40.0))
         if notch:
-            left &= ~((u > cx + 30) & (np.abs(v - cy) < 30))
+            left &= ~((u > 190) & (np.abs(v - 120) < 30))
         fit_centre(left, right, rect)
