@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc.pipeline import DEFAULT_MIN_DEPTH_M, StereoConfig, StereoLocator
-from fruitloc.stereo import localize_pair, match_apples
+from fruitloc.stereo import localize_pairs, match_apples
 from fruitloc.synth import load_scene, render_stereo, sample_stereo_scene
 
 ROOT = Path(__file__).resolve().parent
@@ -83,12 +83,9 @@ def twenty_apples(repeats: int) -> dict[str, tuple[int, float, float]]:
                              left_masks=views[0].masks, right_masks=views[1].masks, two_way=True,
                              max_disparity_px=max_disparity_px)
             t1 = time.perf_counter()
-            for p in m.pairs:
-                localize_pair(views[0].masks[p.left], views[1].masks[p.right], rect, method=method,
-                              left_box_xyxy=views[0].boxes_xyxy[p.left],
-                              right_box_xyxy=views[1].boxes_xyxy[p.right],
-                              left_image=render.left, right_image=render.right,
-                              disparity_hint_px=p.disparity_px)
+            localize_pairs(m.pairs, views[0].masks, views[1].masks, views[0].boxes_xyxy,
+                           views[1].boxes_xyxy, rect, method=method, left_image=render.left,
+                           right_image=render.right)
             t2 = time.perf_counter()
             if repeat:
                 times[method][0].append((t1 - t0) * 1e3)

@@ -29,9 +29,9 @@ from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
 from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
-                             StereoMatches, localize_pair, match_apples)
+                             StereoMatches, localize_pair, localize_pairs, match_apples,
+                             warm_up)
 from fruitloc.stereo import point_method as _point_method
-from fruitloc.stereo._centre import warm_up as _warm_up_fits
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
@@ -206,8 +206,7 @@ class StereoLocator:
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)
         self.rig.rectification  # compute remap tables once, not on the first pair
-        if _point_method(config.points) in SILHOUETTE_METHODS:
-            _warm_up_fits()  # load the compiled fits, likewise (once per process)
+        warm_up()  # load the compiled stages, likewise (once per process)
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:
         """Wait until the view process (``parallel_views``) has started, about 0.35 s after the
@@ -323,13 +322,10 @@ class StereoLocator:
         rect = self.rig.rectification
         fruits, failed = [], []
         with clock.stage("localize"):
-            for pair in matches.pairs:
-                loc = localize_pair(left.masks[pair.left], right.masks[pair.right], rect,
-                                    method=self.config.points,
-                                    left_box_xyxy=left.boxes_xyxy[pair.left],
-                                    right_box_xyxy=right.boxes_xyxy[pair.right],
-                                    match_cost=pair.cost, left_image=left_rect,
-                                    right_image=right_rect, disparity_hint_px=pair.disparity_px)
+            located = localize_pairs(matches.pairs, left.masks, right.masks, left.boxes_xyxy,
+                                     right.boxes_xyxy, rect, method=self.config.points,
+                                     left_image=left_rect, right_image=right_rect)
+            for pair, loc in zip(matches.pairs, located):
                 if not loc:
                     failed.append(pair.left)
                     continue

@@ -254,11 +254,11 @@ def test_angular_residuals_are_the_angle_inside_the_cone_with_their_derivatives(
     assert _angular_residuals_px(params, rays, origins, FX, jacobian=False)[1] is None
 
 
-def test_warm_up_runs_the_compiled_fits():
-    from fruitloc.stereo import _kernels
-    from fruitloc.stereo._centre import warm_up
+def test_warm_up_loads_the_compiled_stages():
+    from fruitloc.stereo import _kernels, warm_up
 
     warm_up()
-    for kernel in (_kernels.edge_points, _kernels.solve_cone, _kernels.ransac_cone,
-                   _kernels.anchored_scores, _kernels.joint_refine):
+    for kernel in (_kernels.edge_points, _kernels.rays_of, _kernels.fit_cone,
+                   _kernels.anchored_search, _kernels.joint_refine, _kernels.four_points,
+                   _kernels.sqdiff_normed):
         assert kernel.signatures  # loaded (or compiled) for at least one argument type

@@ -2,10 +2,11 @@
 
 ``match_apples`` (template matching on the epipolar band, then IoU association) ->
 ``feature_point_pairs`` (``"two"`` or ``"four"`` points per mask) -> ``triangulate`` (rectified,
-``Z = f B / d``) -> ``rect_to_left``; ``localize_pair`` composes the last three for one apple.
+``Z = f B / d``) -> ``rect_to_left``; ``localize_pair`` composes the last three for one apple, ``localize_pairs`` for every
+matched apple of a pair.
 """
 
-from fruitloc.stereo._localize import PairLocation, localize_pair
+from fruitloc.stereo._localize import PairLocation, localize_pair, localize_pairs, warm_up
 from fruitloc.stereo._match import (DEFAULT_BAND_SLACK_PX, DEFAULT_MAX_COST, DEFAULT_MIN_IOU,
                                     DEFAULT_RELAXED_MAX_COST, StereoMatches, StereoPair, associate, match_apples,
                                     match_template_in_band, search_band)
@@ -17,6 +18,8 @@ __all__ = [
     "DEFAULT_BAND_SLACK_PX", "DEFAULT_MAX_COST", "DEFAULT_MIN_IOU", "DEFAULT_RELAXED_MAX_COST",
     "POINT_METHODS",
     "PairLocation", "PointMethod", "StereoMatches", "StereoPair", "Triangulation", "associate",
-    "feature_point_pairs", "feature_points", "localize_pair", "match_apples",
+    "feature_point_pairs", "feature_points", "localize_pair", "localize_pairs",
+    "match_apples",
     "match_template_in_band", "point_method", "rect_to_left", "search_band", "triangulate",
+    "warm_up",
 ]

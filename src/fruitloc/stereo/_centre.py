@@ -36,7 +36,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -123,9 +122,8 @@ def edge_points(mask: np.ndarray, box_xyxy: np.ndarray | None = None) -> np.ndar
 
 def _rays(points_px: np.ndarray, rect) -> np.ndarray:
     """Unit rays (N, 3) through pixels of a rectified view (both views share K)."""
-    rays = np.stack([(points_px[:, 0] - rect.cx_px) / rect.fx_px,
-                     (points_px[:, 1] - rect.cy_px) / rect.fy_px, np.ones(len(points_px))], axis=1)
-    return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+    return _kernels.rays_of(np.ascontiguousarray(points_px, np.float64), float(rect.fx_px),
+                            float(rect.fy_px), float(rect.cx_px), float(rect.cy_px))
 
 
 def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
@@ -146,16 +144,11 @@ def _ransac_triples(n: int) -> np.ndarray:
     return idx
 
 
-def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px: float
-                  ) -> np.ndarray | None:
-    """The RANSAC hypothesis (cone ``w`` or circle ``(u, v, r)``) with the most inliers among
-    :data:`RANSAC_TRIPLES` random triples, scored on at most :data:`RANSAC_SCORE_POINTS`
-    evenly spread outline points; None if every triple is degenerate."""
-    triples = _ransac_triples(len(points))
-    if model == "sphere":
-        best = _kernels.ransac_cone(rays, triples, _spread(rays), f_px, INLIER_PX)
-        return best if np.isfinite(best).all() else None
-    p3 = points[triples]                                   # (T, 3, 2)
+def _ransac_circle(points: np.ndarray) -> np.ndarray | None:
+    """The circle ``(u, v, r)`` through one of :data:`RANSAC_TRIPLES` random point triples with
+    the most inliers among at most :data:`RANSAC_SCORE_POINTS` evenly spread outline points;
+    None if every triple is degenerate (the cones' is :func:`fruitloc.stereo._kernels.ransac_cone`)."""
+    p3 = points[_ransac_triples(len(points))]             # (T, 3, 2)
     a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
     ok = np.abs(np.linalg.det(a)) > 1e-9
     uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
@@ -165,6 +158,33 @@ def _ransac_start(points: np.ndarray, rays: np.ndarray | None, model: str, f_px:
         return None
     res = _circle_residual_px(_spread(points), hyp)
     return hyp[np.argmax((np.abs(res) <= INLIER_PX).sum(axis=1))]
+
+
+def _fit_circle(points: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    """:func:`fit_view`'s circle fit, the steps of :func:`fruitloc.stereo._kernels.fit_cone`
+    with image circles (Kasa): ``(circle (u, v, r), inlier fraction, ok)``."""
+    def inliers_of(circle: np.ndarray) -> np.ndarray:
+        return np.abs(_circle_residual_px(points, circle)[0]) <= INLIER_PX
+
+    fitted = np.ones(len(points), bool)  # the points ``best`` was solved on
+    try:
+        best = kasa_circle(points)
+    except np.linalg.LinAlgError:
+        best = np.full(3, np.nan)
+    inliers = inliers_of(best)
+    if not (np.isfinite(best).all() and inliers.mean() >= CLEAN_OUTLINE_FRACTION):
+        best = _ransac_circle(points)
+        if best is None:
+            return np.full(3, np.nan), 0.0, False
+        fitted = None
+        inliers = inliers_of(best)
+    for _ in range(2):  # least squares on the inliers, twice (or until they are the fitted ones)
+        if inliers.sum() < MIN_EDGE_POINTS or (fitted is not None
+                                                and np.array_equal(inliers, fitted)):
+            break
+        best, fitted = kasa_circle(points[inliers]), inliers
+        inliers = inliers_of(best)
+    return best, float(inliers.mean()), True
 
 
 def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
@@ -188,37 +208,18 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     f_px = float(rect.fx_px)
     if model == "sphere":
         rays = _rays(points, rect) if rays is None else rays
-        residual = lambda p: _kernels.cone_residual_px(rays, p, f_px)  # noqa: E731
-        solve = lambda keep: _kernels.solve_cone(rays, keep)           # noqa: E731
+        best, inlier_fraction, ok = _kernels.fit_cone(
+            rays, _ransac_triples(len(points)), _spread_step(len(points)), f_px, INLIER_PX,
+            MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION)
     else:
-        residual = lambda p: _circle_residual_px(points, p)[0]         # noqa: E731
-        solve = lambda sel: kasa_circle(points[sel])                  # noqa: E731
-    # An outline the least-squares fit of all its points explains (an apple nothing hides)
-    # needs no RANSAC.
-    fitted = np.ones(len(points), bool)  # the points ``best`` was solved on
-    try:
-        best = solve(fitted)
-    except np.linalg.LinAlgError:
-        best = np.full(3, np.nan)
-    inliers = np.abs(residual(best)) <= INLIER_PX
-    if not (np.isfinite(best).all() and inliers.mean() >= CLEAN_OUTLINE_FRACTION):
-        best = _ransac_start(points, rays if model == "sphere" else None, model, f_px)
-        if best is None:
-            return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
-        fitted = None
-        inliers = np.abs(residual(best)) <= INLIER_PX
-    # least squares on the inliers, twice (or until they are the points already fitted)
-    for _ in range(2):
-        if inliers.sum() < MIN_EDGE_POINTS or (fitted is not None
-                                                and np.array_equal(inliers, fitted)):
-            break
-        best, fitted = solve(inliers), inliers
-        inliers = np.abs(residual(best)) <= INLIER_PX
+        best, inlier_fraction, ok = _fit_circle(points)
+    if not ok:
+        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
     if model == "sphere":
         norm = np.linalg.norm(best)
         axis, cos_a = best / norm, 1 / norm
         if axis[2] <= 0 or cos_a >= 1:
-            return ViewFit(nan2, np.nan, np.nan, float(inliers.mean()), len(points),
+            return ViewFit(nan2, np.nan, np.nan, float(inlier_fraction), len(points),
                            "outline does not fit a cone in front of the camera")
         centre = np.array([rect.cx_px + f_px * axis[0] / axis[2],
                            rect.cy_px + rect.fy_px * axis[1] / axis[2]])
@@ -226,12 +227,17 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
         radius_px = f_px * np.tan(np.arcsin(sin_a))
     else:
         centre, radius_px, sin_a = best[:2], float(best[2]), np.nan
-    return ViewFit(centre, float(radius_px), sin_a, float(inliers.mean()), len(points))
+    return ViewFit(centre, float(radius_px), sin_a, float(inlier_fraction), len(points))
+
+
+def _spread_step(n: int) -> int:
+    """Every how many of ``n`` outline points :func:`_spread` keeps one."""
+    return max(1, n // RANSAC_SCORE_POINTS)
 
 
 def _spread(points: np.ndarray) -> np.ndarray:
     """At most about :data:`RANSAC_SCORE_POINTS` evenly spread outline points."""
-    return points[:: max(1, len(points) // RANSAC_SCORE_POINTS)]
+    return points[:: _spread_step(len(points))]
 
 
 def _axis(fit: ViewFit, rect) -> np.ndarray:
@@ -254,26 +260,11 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     within a coarse step of the best; the best (most inliers, then the smallest squared
     residual) is kept.
     """
-    f_px = float(rect.fx_px)
-    axis = _axis(anchor, rect)
-    trial = np.asarray(disparities_px, np.float64)
-    trial = trial[trial > 0]
-
-    def best_of(disparity_px: np.ndarray) -> tuple[np.ndarray, float, int, float]:
-        d_m = f_px * rect.baseline_m / (disparity_px * axis[2])        # depth Z = D axis_z
-        centres = anchor_origin_m + d_m[:, None] * axis
-        count, sq_sum = _kernels.anchored_scores(centres, d_m * anchor.sin_half_angle,
-                                                 other_rays, other_origin_m, f_px, INLIER_PX)
-        k = np.lexsort((sq_sum, -count))[0]
-        return centres[k], float(d_m[k] * anchor.sin_half_angle), int(count[k]), disparity_px[k]
-
-    if len(trial) < 2:
-        return best_of(trial)[:3] if len(trial) else (np.full(3, np.nan), np.nan, 0)
-    # every COARSE_STEP_PX first, then every step within one coarse step of the best
-    step = float(np.min(np.diff(trial)))
-    stride = max(1, int(round(COARSE_STEP_PX / step)))
-    coarse = best_of(trial[::stride])[3]
-    return best_of(trial[np.abs(trial - coarse) <= stride * step + 1e-9])[:3]
+    centre, radius, count = _kernels.anchored_search(
+        _axis(anchor, rect), anchor_origin_m, float(anchor.sin_half_angle),
+        np.asarray(disparities_px, np.float64), float(rect.fx_px * rect.baseline_m),
+        other_rays, other_origin_m, float(rect.fx_px), INLIER_PX, COARSE_STEP_PX)
+    return centre, float(radius), int(count)
 
 
 def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.ndarray,
@@ -315,7 +306,8 @@ def _outlines(points: tuple[np.ndarray, np.ndarray], rays: tuple[np.ndarray, np.
     """``(points, rays, camera origin)`` of each view's outline (spread by :func:`_spread`),
     left then right, for the joint fits."""
     origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
-    return [(_spread(p), _spread(r), o) for p, r, o in zip(points, rays, origins)]
+    return [(_spread(p), np.ascontiguousarray(_spread(r)), o)  # one array type for the kernels
+            for p, r, o in zip(points, rays, origins)]
 
 
 def _joint_sphere(left: ViewFit, right: ViewFit, outlines: list[tuple], rect,
@@ -475,19 +467,3 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
     return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
-
-
-@functools.cache
-def warm_up() -> None:
-    """Load the compiled fits (:mod:`fruitloc.stereo._kernels`) now, so that a process's first
-    pair does not pay for it (about 0.3 s from numba's cache, a compile on a new machine): fits
-    a disc of radius 60 px seen in both views of a made-up rectified rig, whole and with a notch
-    (RANSAC). Once per process: the loaded code is kept."""
-    rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06)
-    v, u = np.mgrid[:240, :320]
-    for notch in (False, True):
-        left, right = ((u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < 60**2
-                       for shift in (0.0, 40.0))
-        if notch:
-            left &= ~((u > 190) & (np.abs(v - 120) < 30))
-        fit_centre(left, right, rect)

@@ -7,7 +7,8 @@ Here each loop is one pass over the rays. They replaced NumPy code of the same f
 the same clipping and order of operations, and gave the same positions to 1e-10 mm.
 
 Compiled on first use and cached next to this file (or in numba's user cache when that is not
-writable), so only the first run on a machine pays the compile time (a few seconds).
+writable), so only the first run on a machine pays the compile time (a few seconds). They
+release the interpreter lock (``nogil``), so the apples of a pair can be fitted on two threads.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ray_angle(params, rays, origins, i, f_px, jacobian):
     """Ray ``i``'s ``f sin(alpha - theta)`` (see ``_centre._angular_residuals_px``) and, when
     ``jacobian``, its four derivatives (else zeros), as a tuple of five floats. (Indexing the
@@ -43,7 +44,7 @@ def _ray_angle(params, rays, origins, i, f_px, jacobian):
             scale * (k_centre * qz + (rays[i, 2] - cos_t * az) * k_ray), scale / tangent)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def angular_residuals_px(params, rays, origins, f_px, jacobian):
     """Residuals (N,) of rays (N, 3) from their cameras ``origins`` (N, 3) against the sphere
     ``params`` (x, y, z, r), and their derivatives (N, 4) (shape (0, 4) unless ``jacobian``)."""
@@ -57,7 +58,7 @@ def angular_residuals_px(params, rays, origins, f_px, jacobian):
     return res, jac
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _solve(a, b):
     """``a x = b`` for a small square ``a`` by Gaussian elimination with partial pivoting (as
     LAPACK's gesv, which np.linalg.solve calls); None where a pivot is exactly zero (singular)."""
@@ -88,7 +89,7 @@ def _solve(a, b):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
     """``_centre._joint_refine``'s loop: up to two rounds of Gauss-Newton on (x, y, z, r) over
     the rays within ``inlier_px`` of the round's start, each of at most ``iterations`` steps,
@@ -134,7 +135,7 @@ def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
     return params
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px):
     """For each trial sphere (centres (D, 3), radii (D,)), the number of ``other_rays`` (N, 3)
     within ``inlier_px`` of its cone seen from ``other_origin`` (3,), and the sum of their
@@ -159,7 +160,7 @@ def anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px):
     return counts, sq_sums
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def cone_residual_px(rays, w, f_px):
     """``_centre._cone_residual_px`` of one cone ``w`` (3,): signed pixels (N,)."""
     norm = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -172,7 +173,7 @@ def cone_residual_px(rays, w, f_px):
     return res
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def solve_cone(rays, keep):
     """``_centre._solve_cone`` of the rays where ``keep``: least-squares ``w`` (3,) with
     ``rays @ w = 1`` by the normal equations; NaN where they are singular."""
@@ -188,7 +189,7 @@ def solve_cone(rays, keep):
     return np.full(3, np.nan) if w is None else w
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
     """``_centre._ransac_start`` for cones: of the cones through the ray ``triples`` (T, 3)
     (each solving ``rays[t] @ w = 1``; triples whose determinant is under 1e-15 skipped), the
@@ -219,7 +220,7 @@ def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def edge_points(mask, x0, y0):
     """``_centre.edge_points`` of a (cropped) bool ``mask`` whose top-left pixel is
     ``(x0, y0)``: (N, 2) midpoints ``(u, v)``, the changes along rows first (row by row), then
@@ -245,3 +246,178 @@ def edge_points(mask, x0, y0):
                 out[k, 0], out[k, 1] = u + x0, v + 0.5 + y0
                 k += 1
     return out
+
+
+@njit(cache=True, nogil=True)
+def rays_of(points_px, fx_px, fy_px, cx_px, cy_px):
+    """``_centre._rays``: unit rays (N, 3) through pixels (N, 2) of a rectified view."""
+    n = points_px.shape[0]
+    rays = np.empty((n, 3))
+    for i in range(n):
+        x = (points_px[i, 0] - cx_px) / fx_px
+        y = (points_px[i, 1] - cy_px) / fy_px
+        norm = math.sqrt(x * x + y * y + 1.0)
+        rays[i, 0], rays[i, 1], rays[i, 2] = x / norm, y / norm, 1.0 / norm
+    return rays
+
+
+@njit(cache=True, nogil=True)
+def _cone_inliers(rays, w, f_px, inlier_px):
+    """Which rays lie within ``inlier_px`` of the cone ``w`` (False where ``w`` is NaN), and
+    how many."""
+    res = cone_residual_px(rays, w, f_px)
+    keep = np.empty(res.shape[0], np.bool_)
+    count = 0
+    for i in range(res.shape[0]):
+        keep[i] = abs(res[i]) <= inlier_px
+        count += keep[i]
+    return keep, count
+
+
+@njit(cache=True, nogil=True)
+def fit_cone(rays, triples, score_step, f_px, inlier_px, min_points, clean_fraction):
+    """``_centre.fit_view``'s cone fit of one outline's rays (N, 3), N >= ``min_points``: the
+    least squares of all rays, or where it explains under ``clean_fraction`` of them the
+    :func:`ransac_cone` start over the ray ``triples`` (scored on every ``score_step``-th ray);
+    then least squares on the inliers, twice, or until they are the rays already fitted.
+    Returns ``(w (3,), inlier fraction, ok)``; ``ok`` is False where every triple was
+    degenerate."""
+    n = rays.shape[0]
+    fitted = np.ones(n, np.bool_)
+    have_fitted = True  # ``fitted`` holds the rays ``best`` was solved on
+    best = solve_cone(rays, fitted)
+    inliers, count = _cone_inliers(rays, best, f_px, inlier_px)
+    finite = math.isfinite(best[0]) and math.isfinite(best[1]) and math.isfinite(best[2])
+    if not (finite and count / n >= clean_fraction):
+        best = ransac_cone(rays, triples, rays[::score_step], f_px, inlier_px)
+        if not (math.isfinite(best[0]) and math.isfinite(best[1]) and math.isfinite(best[2])):
+            return best, 0.0, False
+        have_fitted = False
+        inliers, count = _cone_inliers(rays, best, f_px, inlier_px)
+    for _ in range(2):
+        if count < min_points or (have_fitted and (inliers == fitted).all()):
+            break
+        best, fitted, have_fitted = solve_cone(rays, inliers), inliers, True
+        inliers, count = _cone_inliers(rays, best, f_px, inlier_px)
+    return best, count / n, True
+
+
+@njit(cache=True, nogil=True)
+def _best_on_cone(axis, origin, sin_a, disparity_px, fb, other_rays, other_origin, f_px,
+                  inlier_px):
+    """Of the spheres on the anchor's cone at the trial ``disparity_px``, the index of the one
+    whose cone explains most ``other_rays`` (then the smallest squared residual, then the
+    first), with every trial's centre (D, 3) and radius (D,)."""
+    n = disparity_px.shape[0]
+    centres = np.empty((n, 3))
+    radii = np.empty(n)
+    for k in range(n):
+        d_m = fb / (disparity_px[k] * axis[2])  # depth Z = D axis_z
+        for j in range(3):
+            centres[k, j] = origin[j] + d_m * axis[j]
+        radii[k] = d_m * sin_a
+    counts, sq_sums = anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px)
+    best = 0
+    for k in range(1, n):
+        if counts[k] > counts[best] or (counts[k] == counts[best] and sq_sums[k] < sq_sums[best]):
+            best = k
+    return best, centres, radii, counts
+
+
+@njit(cache=True, nogil=True)
+def anchored_search(axis, origin, sin_a, disparity_px, fb, other_rays, other_origin, f_px,
+                    inlier_px, coarse_step_px):
+    """``_centre._anchored``'s search over the evenly spaced trial ``disparity_px`` (those
+    > 0): every ``coarse_step_px`` first, then every trial within a coarse step of the best.
+    Returns ``(centre (3,), radius, inlier count)``; NaN and 0 when no trial is > 0."""
+    trial = disparity_px[disparity_px > 0]
+    if trial.shape[0] == 0:
+        return np.full(3, np.nan), np.nan, 0
+    if trial.shape[0] > 1:
+        step = np.min(trial[1:] - trial[:-1])
+        stride = max(1, int(round(coarse_step_px / step)))
+        coarse = trial[::stride]
+        k = _best_on_cone(axis, origin, sin_a, coarse, fb, other_rays, other_origin, f_px,
+                          inlier_px)[0]
+        trial = trial[np.abs(trial - coarse[k]) <= stride * step + 1e-9]
+    k, centres, radii, counts = _best_on_cone(axis, origin, sin_a, trial, fb, other_rays,
+                                              other_origin, f_px, inlier_px)
+    return centres[k].copy(), radii[k], counts[k]
+
+
+@njit(cache=True, nogil=True)
+def _median_index(line):
+    """Median of the indices of the True entries of a 1-D bool array (at least one)."""
+    n = 0
+    for i in range(line.shape[0]):
+        n += line[i]
+    lo, hi, seen, a, b = (n - 1) // 2, n // 2, 0, 0, 0
+    for i in range(line.shape[0]):
+        if line[i]:
+            if seen == lo:
+                a = i
+            if seen == hi:
+                b = i
+                break
+            seen += 1
+    return 0.5 * float(a + b)
+
+
+@njit(cache=True, nogil=True)
+def four_points(sub):
+    """``_points._four_points`` of a bool mask (H, W) holding at least one True: the extreme
+    pixels ``[min u, max u, min v, max v]`` (4, 2), each tie's other coordinate the median."""
+    h, w = sub.shape
+    u_min, u_max, v_min, v_max = w, -1, h, -1
+    for v in range(h):
+        for u in range(w):
+            if sub[v, u]:
+                u_min, u_max = min(u_min, u), max(u_max, u)
+                v_min, v_max = min(v_min, v), max(v_max, v)
+    out = np.empty((4, 2))
+    out[0, 0], out[0, 1] = u_min, _median_index(sub[:, u_min])
+    out[1, 0], out[1, 1] = u_max, _median_index(sub[:, u_max])
+    out[2, 0], out[2, 1] = _median_index(sub[v_min]), v_min
+    out[3, 0], out[3, 1] = _median_index(sub[v_max]), v_max
+    return out
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi):
+    """OpenCV's ``TM_SQDIFF_NORMED`` of a uint8 ``template`` (h, w, C) over ``image``
+    (H, W, C) at the top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]`` (inclusive), counting
+    only the template pixels where the bool ``mask`` (h, w) is True:
+    ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)``, shape ``(y_hi - y_lo + 1, x_hi - x_lo + 1)``;
+    inf where either sum is 0. Direct sums, each row in float32 as OpenCV's: for a few dozen
+    positions this is several times faster than OpenCV's transform-based path."""
+    th, tw, c = template.shape
+    row = tw * c
+    t = np.empty((th, row), np.float32)
+    m = np.empty((th, row), np.float32)
+    t2 = 0.0
+    for y in range(th):
+        for x in range(tw):
+            on = np.float32(1.0) if mask[y, x] else np.float32(0.0)
+            for ch in range(c):
+                t[y, x * c + ch] = np.float32(template[y, x, ch]) * on
+                m[y, x * c + ch] = on
+                t2 += float(t[y, x * c + ch]) ** 2
+    costs = np.empty((y_hi - y_lo + 1, x_hi - x_lo + 1))
+    for py in range(y_lo, y_hi + 1):
+        for px in range(x_lo, x_hi + 1):
+            s = 0.0
+            i2 = 0.0
+            for y in range(th):
+                line = image[py + y, px:px + tw].reshape(row)
+                row_s = np.float32(0.0)
+                row_i2 = np.float32(0.0)
+                for k in range(row):
+                    value = np.float32(line[k]) * m[y, k]
+                    d = t[y, k] - value
+                    row_s += d * d
+                    row_i2 += value * value
+                s += row_s
+                i2 += row_i2
+            den = math.sqrt(t2 * i2)
+            costs[py - y_lo, px - x_lo] = s / den if den > 0 else np.inf
+    return costs

@@ -8,14 +8,18 @@ Composes :func:`feature_point_pairs`, :func:`triangulate`, :func:`rect_to_left` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
+from fruitloc._threads import map_split
 from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spread
 from fruitloc.stereo._centre import fit_centre
+from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
 from fruitloc.stereo._points import SILHOUETTE_METHODS, PointMethod, feature_point_pairs, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
@@ -187,3 +191,43 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
     return PairLocation(position, position_in_rect, float(diameter), points_left, points_right,
                         depths, float(sd), float(lp), float(cov), float(pa), float(match_cost), tri,
                         used)
+
+
+def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
+                   left_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray, rect, *,
+                   method: str | PointMethod = PointMethod.FOUR,
+                   left_image: np.ndarray | None = None,
+                   right_image: np.ndarray | None = None) -> list[PairLocation]:
+    """:func:`localize_pair` of every :class:`~fruitloc.stereo.StereoPair` of one image pair,
+    in their order, the apples shared between two threads (:func:`fruitloc._threads.map_split`;
+    the results are the same as one after the other). ``left_masks`` (N, H, W) and the boxes
+    (N, 4) are indexed by ``pair.left``, the right ones by ``pair.right``."""
+    return map_split(lambda pair: localize_pair(
+        left_masks[pair.left], right_masks[pair.right], rect, method=method,
+        left_box_xyxy=left_boxes_xyxy[pair.left], right_box_xyxy=right_boxes_xyxy[pair.right],
+        match_cost=pair.cost, left_image=left_image, right_image=right_image,
+        disparity_hint_px=pair.disparity_px), list(pairs))
+
+
+@functools.cache
+def warm_up() -> None:
+    """Load the compiled stages (:mod:`fruitloc.stereo._kernels`: the matching's template
+    costs, the extreme points, the sphere fits) now, so that a process's first pair does not
+    pay for it (about 0.3 s from numba's cache, a compile on a new machine): matches and
+    fits a grey disc of radius 60 px seen in both views of a made-up rectified rig, whole and
+    with a notch (the fits' RANSAC). Once per process: the loaded code is kept."""
+    rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06,
+                           left_from_rect=np.eye(3))
+    v, u = np.mgrid[:240, :320]
+    for notch in (False, True):
+        masks = [(u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < 60**2 for shift in (0.0, 40.0)]
+        if notch:
+            masks[0] &= ~((u > 190) & (np.abs(v - 120) < 30))
+        images = [np.where(m[..., None], 150, 40).astype(np.uint8).repeat(3, axis=2)
+                  for m in masks]
+        boxes = [np.array([[u[m].min(), v[m].min(), u[m].max() + 1, v[m].max() + 1]], float)
+                 for m in masks]
+        matches = match_apples(*images, *boxes, left_masks=masks[0][None],
+                               right_masks=masks[1][None], two_way=True)
+        localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
+                       method=PointMethod.SPHERE)

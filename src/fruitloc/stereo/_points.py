@@ -29,6 +29,7 @@ from enum import Enum
 import numpy as np
 
 from fruitloc.errors import InputError, expect
+from fruitloc.stereo import _kernels
 
 
 class PointMethod(str, Enum):
@@ -52,27 +53,9 @@ def _two_points(sub: np.ndarray) -> np.ndarray:
     return np.array([[first, top], [last, bottom]], np.float64)
 
 
-def _median_index(line: np.ndarray) -> float:
-    """Median of the indices of the True entries (sorted, so the middle one or two)."""
-    idx = np.flatnonzero(line)
-    return 0.5 * float(idx[(len(idx) - 1) // 2] + idx[len(idx) // 2])
-
-
-def _four_points(sub: np.ndarray) -> np.ndarray:
-    cols = np.flatnonzero(sub.any(axis=0))
-    rows = np.flatnonzero(sub.any(axis=1))
-    u_min, u_max, v_min, v_max = cols[0], cols[-1], rows[0], rows[-1]
-    return np.array([
-        [u_min, _median_index(sub[:, u_min])],
-        [u_max, _median_index(sub[:, u_max])],
-        [_median_index(sub[v_min]), v_min],
-        [_median_index(sub[v_max]), v_max],
-    ], np.float64)
-
-
 _METHODS: dict[PointMethod, Callable[[np.ndarray], np.ndarray]] = {
     PointMethod.TWO: _two_points,
-    PointMethod.FOUR: _four_points,
+    PointMethod.FOUR: _kernels.four_points,  # compiled: it runs for every silhouette fit too
 }
 #: The valid method names, in registry order (feature points first, then silhouette fits).
 POINT_METHODS: tuple[str, ...] = tuple(m.value for m in PointMethod)
