@@ -1,5 +1,6 @@
-"""The compiled loops of the sphere fits against the NumPy expressions they replace."""
+"""The compiled loops of the stereo stages against the NumPy and OpenCV code they replace."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -104,3 +105,59 @@ def test_edge_points_are_numpys_row_and_column_changes_in_order():
     np.testing.assert_array_equal(_kernels.edge_points(mask, 7.0, 5.0),
                                   np.concatenate([rows, cols]))
     assert _kernels.edge_points(np.zeros((3, 3), bool), 0.0, 0.0).shape == (0, 2)
+
+
+def test_sqdiff_normed_is_opencvs_masked_cost():
+    rng = np.random.default_rng(4)
+    image = rng.integers(0, 256, (30, 60, 3), dtype=np.uint8)
+    template = image[8:20, 20:34].copy()
+    mask = rng.random((12, 14)) < 0.7
+    costs = _kernels.sqdiff_normed(image, template, mask, 0, 60 - 14, 0, 30 - 12)
+    expected = cv2.matchTemplate(image, template, cv2.TM_SQDIFF_NORMED,
+                                 mask=mask.view(np.uint8))
+    np.testing.assert_allclose(costs, expected, atol=1e-5)
+    assert costs[8, 20] == pytest.approx(0.0, abs=1e-9)  # the template's own place
+    window = _kernels.sqdiff_normed(image, template, mask, 18, 22, 7, 9)  # a window of it
+    np.testing.assert_array_equal(window, costs[7:10, 18:23])
+    black = np.zeros_like(template)
+    assert np.isinf(_kernels.sqdiff_normed(image, black, mask, 0, 3, 0, 0)).all()
+
+
+def test_arange_is_numpys_value_for_value():
+    rng = np.random.default_rng(5)
+    for start, length, step in zip(rng.uniform(-50, 200, 50), rng.uniform(0, 12, 50),
+                                   rng.choice([0.25, 0.5, 0.1, 1 / 3], 50)):
+        np.testing.assert_array_equal(_kernels.arange(start, start + length + 1e-9, step),
+                                      np.arange(start, start + length + 1e-9, step))
+    assert _kernels.arange(3.0, 1.0, 0.5).shape == (0,)
+
+
+def test_view_cone_reads_the_cone_of_a_circle_of_rays_and_says_why_it_fails():
+    # rays on a cone of half-angle alpha around the ray through pixel (600, 420)
+    fx, cx, cy, alpha = 1000.0, 640.0, 480.0, 0.04
+    axis = np.array([(600 - cx) / fx, (420 - cy) / fx, 1.0])
+    axis /= np.linalg.norm(axis)
+    e1 = np.cross(axis, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    phi = np.linspace(0, 2 * np.pi, 200, endpoint=False)[:, None]
+    rays = np.cos(alpha) * axis + np.sin(alpha) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    triples = np.zeros((0, 3), np.int64)  # a clean outline needs no RANSAC
+    view = _kernels.view_cone(rays, triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)
+    np.testing.assert_allclose(view[:2], [600.0, 420.0], atol=1e-6)
+    np.testing.assert_allclose(view[3], np.sin(alpha), rtol=1e-9)
+    assert view[4] == 1.0 and view[5] == 0.0
+    np.testing.assert_allclose(view[2], fx * np.tan(alpha), rtol=1e-9)
+    few = _kernels.view_cone(rays[:5], triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)
+    assert few[5] == 1.0 and np.isnan(few[:4]).all()
+    behind = _kernels.view_cone(-rays, triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)
+    assert behind[5] == 3.0 and np.isnan(behind[:4]).all()
+
+
+def test_four_points_are_the_extremes_with_median_ties():
+    sub = np.zeros((6, 7), bool)
+    sub[1:5, 2:6] = True
+    sub[2, 1] = True           # a lone leftmost pixel
+    sub[1:4, 6] = True         # a rightmost run of three (median row 2), also in the top row
+    np.testing.assert_array_equal(_kernels.four_points(sub),
+                                  [[1, 2], [6, 2], [4, 1], [3.5, 4]])

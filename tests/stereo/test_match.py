@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -240,3 +241,24 @@ def test_two_way_does_not_pair_an_apple_missing_from_the_left_view(synth_pair):
     m = match_apples(p.left, p.right, p.left_boxes[[0, 2]], p.right_boxes, left_masks=p.left_masks[[0, 2]],
                      right_masks=p.right_masks[[0, 2]], two_way=True)
     assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1)]
+
+
+def test_coarse_to_fine_finds_the_full_search_minimum():
+    # a smooth texture (so that the halved image still tells places apart), a masked template
+    # cut from it: searched on the halved image first, then at full resolution around the best
+    # two places, the minimum is the full search's
+    from fruitloc.stereo._match import _best_position
+
+    rng = np.random.default_rng(6)
+    image = cv2.GaussianBlur(rng.integers(0, 256, (40, 240, 3), dtype=np.uint8), (0, 0), 2.0)
+    template = image[10:34, 131:159].copy()
+    v, u = np.mgrid[:24, :28]
+    mask = (((u - 13.5) / 14) ** 2 + ((v - 11.5) / 12) ** 2 < 1).view(np.uint8)
+    args = (image, template, 0, 240 - 28, 8, 12, mask)
+    full = _best_position(*args)
+    fine = _best_position(*args, half_image=shrink(image, 2))
+    assert full[:2] == fine[:2] == (131, 10)
+    assert fine[2] == pytest.approx(full[2], abs=1e-5)
+    # a template too small for the halved image is searched at full resolution only
+    small = (image, template[:12, :12], 0, 240 - 12, 8, 12, mask[:12, :12])
+    assert _best_position(*small, half_image=shrink(image, 2)) == _best_position(*small)

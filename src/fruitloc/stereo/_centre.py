@@ -201,33 +201,40 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     """
     expect(model in ("sphere", "circle"), "model 'sphere' or 'circle'", repr(model))
     points = edge_points(mask, box_xyxy) if points is None else points
-    nan2 = np.full(2, np.nan)
-    if len(points) < MIN_EDGE_POINTS:
-        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points),
-                       f"{len(points)} outline points, need {MIN_EDGE_POINTS}")
-    f_px = float(rect.fx_px)
     if model == "sphere":
         rays = _rays(points, rect) if rays is None else rays
-        best, inlier_fraction, ok = _kernels.fit_cone(
-            rays, _ransac_triples(len(points)), _spread_step(len(points)), f_px, INLIER_PX,
-            MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION)
-    else:
-        best, inlier_fraction, ok = _fit_circle(points)
+        return _view_fit(_kernels.view_cone(rays, _triples(len(points)), *_intrinsics(rect),
+                                            INLIER_PX, MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION,
+                                            RANSAC_SCORE_POINTS), len(points))
+    if len(points) < MIN_EDGE_POINTS:
+        return _view_fit(np.array([np.nan] * 4 + [0.0, 1.0]), len(points))
+    best, inlier_fraction, ok = _fit_circle(points)
     if not ok:
-        return ViewFit(nan2, np.nan, np.nan, 0.0, len(points), "degenerate outline")
-    if model == "sphere":
-        norm = np.linalg.norm(best)
-        axis, cos_a = best / norm, 1 / norm
-        if axis[2] <= 0 or cos_a >= 1:
-            return ViewFit(nan2, np.nan, np.nan, float(inlier_fraction), len(points),
-                           "outline does not fit a cone in front of the camera")
-        centre = np.array([rect.cx_px + f_px * axis[0] / axis[2],
-                           rect.cy_px + rect.fy_px * axis[1] / axis[2]])
-        sin_a = float(np.sqrt(1 - cos_a**2))
-        radius_px = f_px * np.tan(np.arcsin(sin_a))
-    else:
-        centre, radius_px, sin_a = best[:2], float(best[2]), np.nan
-    return ViewFit(centre, float(radius_px), sin_a, float(inlier_fraction), len(points))
+        return _view_fit(np.array([np.nan] * 4 + [0.0, 2.0]), len(points))
+    return ViewFit(best[:2], float(best[2]), np.nan, float(inlier_fraction), len(points))
+
+
+def _intrinsics(rect) -> tuple[float, float, float, float]:
+    """``(fx, fy, cx, cy)`` of a rectified view, in pixels, for the kernels."""
+    return float(rect.fx_px), float(rect.fy_px), float(rect.cx_px), float(rect.cy_px)
+
+
+_NO_TRIPLES = np.zeros((0, 3), np.int64)
+
+
+def _triples(n: int) -> np.ndarray:
+    """:func:`_ransac_triples` of an outline of ``n`` points (none below MIN_EDGE_POINTS)."""
+    return _ransac_triples(n) if n >= MIN_EDGE_POINTS else _NO_TRIPLES
+
+
+def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
+    """The :class:`ViewFit` of a row of :func:`fruitloc.stereo._kernels.view_cone`."""
+    failure = int(view[5])
+    if failure == 0:
+        return ViewFit(view[:2].copy(), float(view[2]), float(view[3]), float(view[4]), n_points)
+    reason = (f"{n_points} outline points, need {MIN_EDGE_POINTS}", "degenerate outline",
+              "outline does not fit a cone in front of the camera")[failure - 1]
+    return ViewFit(np.full(2, np.nan), np.nan, np.nan, float(view[4]), n_points, reason)
 
 
 def _spread_step(n: int) -> int:
@@ -310,28 +317,6 @@ def _outlines(points: tuple[np.ndarray, np.ndarray], rays: tuple[np.ndarray, np.
             for p, r, o in zip(points, rays, origins)]
 
 
-def _joint_sphere(left: ViewFit, right: ViewFit, outlines: list[tuple], rect,
-                  position_m: np.ndarray, disparity_hint_px: float = math.nan
-                  ) -> tuple[np.ndarray, float]:
-    """One sphere (centre, radius) for both views: :func:`_anchored` with each view as the
-    anchor, the start with more inliers in both views kept, then :func:`_joint_refine`. The
-    search spans :data:`ANCHOR_RANGE_PX` around the views' own fit and, when given, around
-    ``disparity_hint_px`` (the template match's) and everything between."""
-    (_, rays_l, origin_l), (_, rays_r, origin_r) = outlines
-    n_l, n_r = len(rays_l), len(rays_r)
-    own = rect.fx_px * rect.baseline_m / position_m[2]
-    ends = (own, disparity_hint_px) if math.isfinite(disparity_hint_px) else (own,)
-    trial = np.arange(min(ends) - ANCHOR_RANGE_PX, max(ends) + ANCHOR_RANGE_PX + 1e-9,
-                      ANCHOR_STEP_PX)
-    on_left, r_l, in_right = _anchored(left, origin_l, rays_r, origin_r, rect, trial)
-    on_right, r_r, in_left = _anchored(right, origin_r, rays_l, origin_l, rect, trial)
-    score_l = left.inlier_fraction * n_l + in_right
-    score_r = right.inlier_fraction * n_r + in_left
-    centre, radius = (on_left, r_l) if score_l >= score_r else (on_right, r_r)
-    return _joint_refine(centre, radius, ((rays_l, origin_l), (rays_r, origin_r)),
-                         float(rect.fx_px))
-
-
 def _coverage(points_px: np.ndarray, rays: np.ndarray, centre_m: np.ndarray, radius_m: float,
               origin_m: np.ndarray, rect) -> float:
     """Share of the sphere's outline in one view that the mask's edge shows: the fraction of
@@ -408,7 +393,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     rect : :class:`fruitloc.camera.Rectification`.
     model : ``"sphere"`` (exact cone fit) or ``"circle"`` (image circles).
     joint : ``sphere`` only: one sphere (centre and radius) fitted to both views' outlines
-        (:func:`_joint_sphere`), started from each view's cone in turn with the distance along
+        (:func:`fruitloc.stereo._kernels.sphere_pair`), started from each view's cone in turn with the distance along
         it chosen where the sphere's cone in the other view explains most of that view's
         outline; the start with the most inliers in both views is refined by least squares on
         them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
@@ -424,39 +409,43 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     (``circle``) averaged over the views. The plausibility checks use each view's own radius
     (a rescued sphere: its own).
     """
-    left_points = edge_points(left_mask, left_box_xyxy)
-    right_points = edge_points(right_mask, right_box_xyxy)
-    rays = (_rays(left_points, rect), _rays(right_points, rect)) if model == "sphere" else None
-    left_rays, right_rays = rays or (None, None)
-    left = fit_view(left_mask, rect, model=model, points=left_points, rays=left_rays)
-    right = fit_view(right_mask, rect, model=model, points=right_points, rays=right_rays)
+    points = (edge_points(left_mask, left_box_xyxy), edge_points(right_mask, right_box_xyxy))
+    joint = joint and model == "sphere"
     nan3 = np.full(3, np.nan)
+    if joint:  # every step but the checks below in one compiled call
+        views, position, joint_radius, radii, _ = _kernels.sphere_pair(
+            *points, *(_triples(len(p)) for p in points), *_intrinsics(rect),
+            float(rect.baseline_m), float(disparity_hint_px), INLIER_PX, MIN_EDGE_POINTS,
+            CLEAN_OUTLINE_FRACTION, RANSAC_SCORE_POINTS, ANCHOR_RANGE_PX, ANCHOR_STEP_PX,
+            COARSE_STEP_PX, JOINT_ITERATIONS)
+        left, right = (_view_fit(view, len(p)) for view, p in zip(views, points))
+    else:
+        left, right = (fit_view(mask, rect, model=model, points=p)
+                       for mask, p in zip((left_mask, right_mask), points))
     if not (left and right):
         why = "; ".join(f"{v}: {f.reason}" for v, f in (("left", left), ("right", right)) if not f)
         return CentreFit(nan3, np.nan, left, right, why)
     disparity = left.centre_px[0] - right.centre_px[0]
     if not disparity > 0:
         return CentreFit(nan3, np.nan, left, right, f"centre disparity {disparity:.2f} px <= 0")
-    z = rect.fx_px * rect.baseline_m / disparity
-    v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
-    position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
-                         (v - rect.cy_px) * z / rect.fy_px, z])
-    joint_radius = np.nan
-    if model == "sphere" and joint:
-        outlines = _outlines((left_points, right_points), rays, rect)
-        position, joint_radius = _joint_sphere(left, right, outlines, rect, position,
-                                               disparity_hint_px)
-    if model == "sphere":
-        right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
-        radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
-                          np.linalg.norm(right_centre) * right.sin_half_angle])
-    else:
-        radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
+    if not joint:  # the joint call did the same
+        z = rect.fx_px * rect.baseline_m / disparity
+        v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
+        position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
+                             (v - rect.cy_px) * z / rect.fy_px, z])
+        joint_radius = np.nan
+        if model == "sphere":
+            right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
+            radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
+                              np.linalg.norm(right_centre) * right.sin_half_angle])
+        else:
+            radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
     radius = float(radii.mean())
     # Two checks that a fit found the apple and not some other arc of a broken outline: both
     # views must see the same sphere (or one found by _rescue), and it must be apple-sized.
     if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
-        rescued = _rescue(left, right, outlines, rect) if model == "sphere" and joint else None
+        rescued = (_rescue(left, right, _outlines(points, tuple(_rays(p, rect) for p in points),
+                                                  rect), rect) if joint else None)
         if rescued is None:
             return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
                              f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)

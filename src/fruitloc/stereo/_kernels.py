@@ -421,3 +421,123 @@ def sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi):
             den = math.sqrt(t2 * i2)
             costs[py - y_lo, px - x_lo] = s / den if den > 0 else np.inf
     return costs
+
+
+@njit(cache=True, nogil=True)
+def view_cone(rays, triples, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points, clean_fraction,
+              score_points):
+    """``_centre.fit_view`` for ``model="sphere"``: the cone of one outline's rays
+    (:func:`fit_cone`, scored on every ``max(1, N // score_points)``-th ray) read as a view,
+    ``(u, v, radius_px, sin_half_angle, inlier_fraction, failure)`` (6,): the image of its axis,
+    its outline's radius, ``sin alpha``, and ``failure`` 0 (fitted), 1 (under ``min_points``
+    rays), 2 (every RANSAC triple degenerate) or 3 (no cone in front of the camera); NaN but
+    the fraction and failure where it failed."""
+    view = np.full(6, np.nan)
+    view[4], view[5] = 0.0, 1.0
+    n = rays.shape[0]
+    if n < min_points:
+        return view
+    w, fraction, fitted = fit_cone(rays, triples, max(1, n // score_points), fx_px, inlier_px,
+                                   min_points, clean_fraction)
+    view[5] = 2.0
+    if not fitted:
+        return view
+    norm = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    ax, ay, az = w[0] / norm, w[1] / norm, w[2] / norm
+    cos_a = 1 / norm
+    view[4], view[5] = fraction, 3.0
+    if az <= 0 or cos_a >= 1:
+        return view
+    sin_a = math.sqrt(1 - cos_a ** 2)
+    view[0], view[1] = cx_px + fx_px * ax / az, cy_px + fy_px * ay / az
+    view[2], view[3], view[5] = fx_px * math.tan(math.asin(sin_a)), sin_a, 0.0
+    return view
+
+
+@njit(cache=True, nogil=True)
+def arange(start, stop, step):
+    """``np.arange(start, stop, step)`` for floats, value for value as NumPy computes it (the
+    first value plus ``i`` times the difference of the first two)."""
+    n = max(0, int(math.ceil((stop - start) / step)))
+    delta = (start + step) - start
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = start + i * delta
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _spread_copy(rays, score_points):
+    return np.ascontiguousarray(rays[::max(1, rays.shape[0] // score_points)])
+
+
+@njit(cache=True, nogil=True)
+def _unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
+    """``_centre._axis``: the unit ray (3,) through the pixel ``(u, v)``."""
+    x, y = (u - cx_px) / fx_px, (v - cy_px) / fy_px
+    norm = math.sqrt(x * x + y * y + 1.0)
+    return np.array([x / norm, y / norm, 1.0 / norm])
+
+
+@njit(cache=True, nogil=True)
+def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, cy_px,
+                baseline_m, disparity_hint_px, inlier_px, min_points, clean_fraction,
+                score_points, anchor_range_px, anchor_step_px, coarse_step_px, iterations):
+    """``_centre.fit_centre`` for ``model="sphere", joint=True`` up to its plausibility checks,
+    in one call: each view's cone (:func:`fit_cone`, :func:`cone_view`), the centre
+    triangulated from the two, then the joint sphere: :func:`anchored_search` with each view
+    as the anchor over the trial disparities ``anchor_range_px`` around the views' own fit and
+    ``disparity_hint_px`` (when finite) and everything between, the start with more inliers in
+    both views kept, then :func:`joint_refine` on both views' outlines.
+
+    Returns ``(views (2, 6), position (3,), joint_radius, radii (2,), ok)``: each view's row is
+    ``(u, v, radius_px, sin_half_angle, inlier_fraction, failure)`` with ``failure`` 0 (fitted),
+    1 (too few points), 2 (degenerate outline) or 3 (no cone in front of the camera); ``ok``
+    False where a view failed or the disparity is <= 0 (position NaN), else ``radii`` are the
+    joint sphere's distance times each view's ``sin_half_angle``.
+    """
+    rays = (rays_of(points_l, fx_px, fy_px, cx_px, cy_px),
+            rays_of(points_r, fx_px, fy_px, cx_px, cy_px))
+    views = np.empty((2, 6))
+    views[0] = view_cone(rays[0], triples_l, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points,
+                         clean_fraction, score_points)
+    views[1] = view_cone(rays[1], triples_r, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points,
+                         clean_fraction, score_points)
+    nan3, nan2 = np.full(3, np.nan), np.full(2, np.nan)
+    disparity = views[0, 0] - views[1, 0]
+    if views[0, 5] != 0 or views[1, 5] != 0 or not disparity > 0:
+        return views, nan3, np.nan, nan2, False
+    z = fx_px * baseline_m / disparity
+    v = 0.5 * (views[0, 1] + views[1, 1])
+    position = np.array([(views[0, 0] - cx_px) * z / fx_px, (v - cy_px) * z / fy_px, z])
+    # the joint sphere: each view's cone as the anchor in turn, the better start refined
+    outline_l, outline_r = _spread_copy(rays[0], score_points), _spread_copy(rays[1], score_points)
+    origin_l, origin_r = np.zeros(3), np.array([baseline_m, 0.0, 0.0])
+    own = fx_px * baseline_m / position[2]
+    lo, hi = own, own
+    if math.isfinite(disparity_hint_px):
+        lo, hi = min(own, disparity_hint_px), max(own, disparity_hint_px)
+    trial = arange(lo - anchor_range_px, hi + anchor_range_px + 1e-9, anchor_step_px)
+    fb = fx_px * baseline_m
+    axis_l = _unit_axis(views[0, 0], views[0, 1], fx_px, fy_px, cx_px, cy_px)
+    axis_r = _unit_axis(views[1, 0], views[1, 1], fx_px, fy_px, cx_px, cy_px)
+    on_left, r_l, in_right = anchored_search(axis_l, origin_l, views[0, 3], trial, fb,
+                                             outline_r, origin_r, fx_px, inlier_px, coarse_step_px)
+    on_right, r_r, in_left = anchored_search(axis_r, origin_r, views[1, 3], trial, fb,
+                                             outline_l, origin_l, fx_px, inlier_px, coarse_step_px)
+    score_l = views[0, 4] * outline_l.shape[0] + in_right
+    score_r = views[1, 4] * outline_r.shape[0] + in_left
+    start = np.empty(4)
+    start[:3], start[3] = (on_left, r_l) if score_l >= score_r else (on_right, r_r)
+    n_l, n_r = outline_l.shape[0], outline_r.shape[0]
+    both = np.empty((n_l + n_r, 3))
+    origins = np.zeros((n_l + n_r, 3))
+    both[:n_l], both[n_l:] = outline_l, outline_r
+    origins[n_l:, 0] = baseline_m
+    sphere = joint_refine(start, both, origins, fx_px, inlier_px, iterations)
+    position = sphere[:3].copy()
+    right_centre = position - origin_r
+    radii = np.array([math.sqrt(position[0] ** 2 + position[1] ** 2 + position[2] ** 2) * views[0, 3],
+                      math.sqrt(right_centre[0] ** 2 + right_centre[1] ** 2
+                                + right_centre[2] ** 2) * views[1, 3]])
+    return views, position, sphere[3], radii, True
