@@ -7,8 +7,7 @@ Here each loop is one pass over the rays. They replaced NumPy code of the same f
 the same clipping and order of operations, and gave the same positions to 1e-10 mm.
 
 Compiled on first use and cached next to this file (or in numba's user cache when that is not
-writable), so only the first run on a machine pays the compile time (a few seconds). They
-release the interpreter lock (``nogil``), so the apples of a pair can be fitted on two threads.
+writable), so only the first run on a machine pays the compile time (a few seconds).
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _ray_angle(params, rays, origins, i, f_px, jacobian):
     """Ray ``i``'s ``f sin(alpha - theta)`` (see ``_centre._angular_residuals_px``) and, when
     ``jacobian``, its four derivatives (else zeros), as a tuple of five floats. (Indexing the
@@ -44,7 +43,7 @@ def _ray_angle(params, rays, origins, i, f_px, jacobian):
             scale * (k_centre * qz + (rays[i, 2] - cos_t * az) * k_ray), scale / tangent)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def angular_residuals_px(params, rays, origins, f_px, jacobian):
     """Residuals (N,) of rays (N, 3) from their cameras ``origins`` (N, 3) against the sphere
     ``params`` (x, y, z, r), and their derivatives (N, 4) (shape (0, 4) unless ``jacobian``)."""
@@ -58,7 +57,7 @@ def angular_residuals_px(params, rays, origins, f_px, jacobian):
     return res, jac
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _solve(a, b):
     """``a x = b`` for a small square ``a`` by Gaussian elimination with partial pivoting (as
     LAPACK's gesv, which np.linalg.solve calls); None where a pivot is exactly zero (singular)."""
@@ -89,7 +88,7 @@ def _solve(a, b):
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
     """``_centre._joint_refine``'s loop: up to two rounds of Gauss-Newton on (x, y, z, r) over
     the rays within ``inlier_px`` of the round's start, each of at most ``iterations`` steps,
@@ -135,7 +134,7 @@ def joint_refine(start, rays, origins, f_px, inlier_px, iterations):
     return params
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px):
     """For each trial sphere (centres (D, 3), radii (D,)), the number of ``other_rays`` (N, 3)
     within ``inlier_px`` of its cone seen from ``other_origin`` (3,), and the sum of their
@@ -160,7 +159,7 @@ def anchored_scores(centres, radii, other_rays, other_origin, f_px, inlier_px):
     return counts, sq_sums
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def cone_residual_px(rays, w, f_px):
     """``_centre._cone_residual_px`` of one cone ``w`` (3,): signed pixels (N,)."""
     norm = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -173,7 +172,7 @@ def cone_residual_px(rays, w, f_px):
     return res
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def solve_cone(rays, keep):
     """``_centre._solve_cone`` of the rays where ``keep``: least-squares ``w`` (3,) with
     ``rays @ w = 1`` by the normal equations; NaN where they are singular."""
@@ -189,7 +188,7 @@ def solve_cone(rays, keep):
     return np.full(3, np.nan) if w is None else w
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
     """``_centre._ransac_start`` for cones: of the cones through the ray ``triples`` (T, 3)
     (each solving ``rays[t] @ w = 1``; triples whose determinant is under 1e-15 skipped), the
@@ -220,7 +219,7 @@ def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def edge_points(mask, x0, y0):
     """``_centre.edge_points`` of a (cropped) bool ``mask`` whose top-left pixel is
     ``(x0, y0)``: (N, 2) midpoints ``(u, v)``, the changes along rows first (row by row), then
@@ -248,7 +247,7 @@ def edge_points(mask, x0, y0):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def rays_of(points_px, fx_px, fy_px, cx_px, cy_px):
     """``_centre._rays``: unit rays (N, 3) through pixels (N, 2) of a rectified view."""
     n = points_px.shape[0]
@@ -261,7 +260,7 @@ def rays_of(points_px, fx_px, fy_px, cx_px, cy_px):
     return rays
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _cone_inliers(rays, w, f_px, inlier_px):
     """Which rays lie within ``inlier_px`` of the cone ``w`` (False where ``w`` is NaN), and
     how many."""
@@ -274,7 +273,7 @@ def _cone_inliers(rays, w, f_px, inlier_px):
     return keep, count
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def fit_cone(rays, triples, score_step, f_px, inlier_px, min_points, clean_fraction):
     """``_centre.fit_view``'s cone fit of one outline's rays (N, 3), N >= ``min_points``: the
     least squares of all rays, or where it explains under ``clean_fraction`` of them the
@@ -302,7 +301,7 @@ def fit_cone(rays, triples, score_step, f_px, inlier_px, min_points, clean_fract
     return best, count / n, True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _best_on_cone(axis, origin, sin_a, disparity_px, fb, other_rays, other_origin, f_px,
                   inlier_px):
     """Of the spheres on the anchor's cone at the trial ``disparity_px``, the index of the one
@@ -324,7 +323,7 @@ def _best_on_cone(axis, origin, sin_a, disparity_px, fb, other_rays, other_origi
     return best, centres, radii, counts
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def anchored_search(axis, origin, sin_a, disparity_px, fb, other_rays, other_origin, f_px,
                     inlier_px, coarse_step_px):
     """``_centre._anchored``'s search over the evenly spaced trial ``disparity_px`` (those
@@ -345,7 +344,7 @@ def anchored_search(axis, origin, sin_a, disparity_px, fb, other_rays, other_ori
     return centres[k].copy(), radii[k], counts[k]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _median_index(line):
     """Median of the indices of the True entries of a 1-D bool array (at least one)."""
     n = 0
@@ -363,7 +362,7 @@ def _median_index(line):
     return 0.5 * float(a + b)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def four_points(sub):
     """``_points._four_points`` of a bool mask (H, W) holding at least one True: the extreme
     pixels ``[min u, max u, min v, max v]`` (4, 2), each tie's other coordinate the median."""
@@ -382,7 +381,7 @@ def four_points(sub):
     return out
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, fastmath=True)
 def sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi):
     """OpenCV's ``TM_SQDIFF_NORMED`` of a uint8 ``template`` (h, w, C) over ``image``
     (H, W, C) at the top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]`` (inclusive), counting
@@ -423,7 +422,7 @@ def sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi):
     return costs
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def view_cone(rays, triples, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points, clean_fraction,
               score_points):
     """``_centre.fit_view`` for ``model="sphere"``: the cone of one outline's rays
@@ -454,7 +453,7 @@ def view_cone(rays, triples, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points, 
     return view
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def arange(start, stop, step):
     """``np.arange(start, stop, step)`` for floats, value for value as NumPy computes it (the
     first value plus ``i`` times the difference of the first two)."""
@@ -466,12 +465,12 @@ def arange(start, stop, step):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _spread_copy(rays, score_points):
     return np.ascontiguousarray(rays[::max(1, rays.shape[0] // score_points)])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
     """``_centre._axis``: the unit ray (3,) through the pixel ``(u, v)``."""
     x, y = (u - cx_px) / fx_px, (v - cy_px) / fy_px
@@ -479,7 +478,7 @@ def _unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
     return np.array([x / norm, y / norm, 1.0 / norm])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, cy_px,
                 baseline_m, disparity_hint_px, inlier_px, min_points, clean_fraction,
                 score_points, anchor_range_px, anchor_step_px, coarse_step_px, iterations):
@@ -541,3 +540,49 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
                       math.sqrt(right_centre[0] ** 2 + right_centre[1] ** 2
                                 + right_centre[2] ** 2) * views[1, 3]])
     return views, position, sphere[3], radii, True
+
+
+@njit(cache=True)
+def best_in_band(image, template, mask, x_lo, x_hi, y_lo, y_hi):
+    """The minimum of :func:`sqdiff_normed` over the positions ``[x_lo, x_hi] x [y_lo, y_hi]``:
+    ``(x, y, cost)``, the first of equal minima in row order (as OpenCV's minMaxLoc); cost
+    inf where no position has one."""
+    costs = sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi)
+    k = np.argmin(costs)
+    by, bx = k // costs.shape[1], k % costs.shape[1]
+    return x_lo + bx, y_lo + by, costs[by, bx]
+
+
+@njit(cache=True)
+def coarse_to_fine(image, half_image, template, mask, half_template, half_mask, x_lo, x_hi,
+                   y_lo, y_hi):
+    """:func:`best_in_band` searched on ``half_image`` (``image`` halved) with the halved
+    template first: its best column and the best one at least 3 half pixels from it are the
+    candidates, each searched in ``image`` within 2 px either side (all rows). Returns
+    ``(x, y, cost)``; cost NaN where the halved band holds no position or no finite cost
+    (then search the whole band instead)."""
+    hx_lo, hx_hi, hy_lo, hy_hi = -(-x_lo // 2), x_hi // 2, -(-y_lo // 2), y_hi // 2
+    if hx_hi < hx_lo or hy_hi < hy_lo:
+        return x_lo, y_lo, np.nan
+    half_costs = sqdiff_normed(half_image, half_template, half_mask, hx_lo, hx_hi, hy_lo, hy_hi)
+    n = half_costs.shape[1]
+    column_best = np.empty(n)
+    for j in range(n):
+        column_best[j] = half_costs[:, j].min()
+    first = np.argmin(column_best)
+    if not math.isfinite(column_best[first]):
+        return x_lo, y_lo, np.nan
+    second = -1
+    for j in range(n):
+        if abs(j - first) >= 3 and (second < 0 or column_best[j] < column_best[second]):
+            second = j
+    best_x, best_y, best = x_lo, y_lo, np.inf
+    for k in (first, second):
+        if k < 0:
+            continue
+        centre = 2 * (hx_lo + k)
+        x, y, cost = best_in_band(image, template, mask, max(x_lo, centre - 2),
+                                  min(x_hi, centre + 2), y_lo, y_hi)
+        if cost < best:
+            best_x, best_y, best = x, y, cost
+    return best_x, best_y, best

@@ -15,7 +15,6 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from fruitloc._threads import map_split
 from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spread
 from fruitloc.stereo._centre import fit_centre
@@ -199,14 +198,14 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
                    left_image: np.ndarray | None = None,
                    right_image: np.ndarray | None = None) -> list[PairLocation]:
     """:func:`localize_pair` of every :class:`~fruitloc.stereo.StereoPair` of one image pair,
-    in their order, the apples shared between two threads (:func:`fruitloc._threads.map_split`;
-    the results are the same as one after the other). ``left_masks`` (N, H, W) and the boxes
-    (N, 4) are indexed by ``pair.left``, the right ones by ``pair.right``."""
-    return map_split(lambda pair: localize_pair(
-        left_masks[pair.left], right_masks[pair.right], rect, method=method,
-        left_box_xyxy=left_boxes_xyxy[pair.left], right_box_xyxy=right_boxes_xyxy[pair.right],
-        match_cost=pair.cost, left_image=left_image, right_image=right_image,
-        disparity_hint_px=pair.disparity_px), list(pairs))
+    in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by ``pair.left``,
+    the right ones by ``pair.right``. (Two threads were tried: slower, 5.8 -> 7.1 ms for 18
+    apples, since the Python between the compiled calls takes turns on the interpreter lock.)"""
+    return [localize_pair(left_masks[p.left], right_masks[p.right], rect, method=method,
+                          left_box_xyxy=left_boxes_xyxy[p.left],
+                          right_box_xyxy=right_boxes_xyxy[p.right], match_cost=p.cost,
+                          left_image=left_image, right_image=right_image,
+                          disparity_hint_px=p.disparity_px) for p in pairs]
 
 
 @functools.cache

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from fruitloc._threads import map_split
 from fruitloc.errors import expect
 from fruitloc.stereo import _kernels
 from fruitloc.metrics._detection import box_iou
@@ -62,6 +61,12 @@ DEFAULT_BAND_SLACK_PX = 2
 DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
+#: Templates of twice that are searched on the coarse pair halved once more first, then at the
+#: coarse level only within 2 px of the best two places found there (`_kernels.coarse_to_fine`,
+#: with direct sums in :func:`fruitloc.stereo._kernels.sqdiff_normed`): the same pairs as the
+#: whole coarse band on the 60 development and the 60 benchmark pairs (costs within 3e-7), at
+#: about a quarter of the time (OpenCV's masked matchTemplate takes about 0.2 ms a template
+#: whatever its size, for the transforms it sets up).
 _MIN_COARSE_TEMPLATE_PX = 8
 
 
@@ -193,16 +198,32 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
                    half_image: np.ndarray | None = None) -> tuple[int, int, float]:
     """Minimum TM_SQDIFF_NORMED over template top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]``
     (only the template pixels where ``mask`` is non-zero count, when a mask is given).
-    ``half_image``: ``image`` halved (:func:`shrink`); a template of at least
-    ``2 * _MIN_COARSE_TEMPLATE_PX`` px is then searched there first (:func:`_coarse_to_fine`)."""
+
+    ``half_image``: ``image`` halved (:func:`shrink`), for a search on the coarse pair. A masked
+    template of at least ``2 * _MIN_COARSE_TEMPLATE_PX`` px is then searched on it first
+    (:func:`fruitloc.stereo._kernels.coarse_to_fine`), a smaller one over the whole band with
+    direct sums (:func:`fruitloc.stereo._kernels.best_in_band`): for a few hundred positions
+    both are faster than OpenCV's masked path, which sets up transforms whatever the size."""
     th, tw = template.shape[:2]
-    if half_image is not None and mask is not None and min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
-        found = _coarse_to_fine(image, half_image, template, mask, x_lo, x_hi, y_lo, y_hi)
-        if found is not None:
-            return found
-    region = image[y_lo:y_hi + th, x_lo:x_hi + tw]
     if mask is not None and mask.all():
-        mask = None  # same cost, faster path
+        mask = None  # same cost, OpenCV's faster unmasked path
+    if mask is not None and half_image is not None:
+        image3, template3, mask_bool = _as_3d(image), _as_3d(template), mask.view(bool)
+        x, y, cost = math.inf, math.inf, math.nan
+        if min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
+            th2, tw2 = th // 2, tw // 2
+            half_template = cv2.resize(template[:2 * th2, :2 * tw2], (tw2, th2),
+                                       interpolation=cv2.INTER_AREA)
+            half_mask = cv2.resize(mask[:2 * th2, :2 * tw2] * 255, (tw2, th2),
+                                   interpolation=cv2.INTER_AREA) >= 128
+            x, y, cost = _kernels.coarse_to_fine(image3, _as_3d(half_image), template3,
+                                                 mask_bool, _as_3d(half_template), half_mask,
+                                                 x_lo, x_hi, y_lo, y_hi)
+        if math.isnan(cost):
+            x, y, cost = _kernels.best_in_band(image3, template3, mask_bool, x_lo, x_hi, y_lo,
+                                               y_hi)
+        return int(x), int(y), float(cost) if math.isfinite(cost) else math.nan
+    region = image[y_lo:y_hi + th, x_lo:x_hi + tw]
     costs = cv2.matchTemplate(region, template, cv2.TM_SQDIFF_NORMED, mask=mask)
     min_cost, _, (bx, by), _ = cv2.minMaxLoc(costs)
     return x_lo + bx, y_lo + by, float(min_cost) if math.isfinite(min_cost) else math.nan
@@ -210,40 +231,6 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
 
 def _as_3d(image: np.ndarray) -> np.ndarray:
     return image if image.ndim == 3 else image[:, :, None]
-
-
-def _coarse_to_fine(image: np.ndarray, half_image: np.ndarray, template: np.ndarray,
-                    mask: np.ndarray, x_lo: int, x_hi: int, y_lo: int, y_hi: int
-                    ) -> tuple[int, int, float] | None:
-    """:func:`_best_position` searched on the halved image first: the template halved, its
-    best position and the best one at least 3 half pixels from it are the candidates; each is
-    searched at full resolution within 2 px either side. None where the halved band holds
-    no position."""
-    th2, tw2 = template.shape[0] // 2, template.shape[1] // 2
-    half_template = cv2.resize(template[:2 * th2, :2 * tw2], (tw2, th2),
-                               interpolation=cv2.INTER_AREA)
-    half_mask = cv2.resize(mask[:2 * th2, :2 * tw2] * 255, (tw2, th2),
-                           interpolation=cv2.INTER_AREA) >= 128
-    hx_lo, hx_hi, hy_lo, hy_hi = -(-x_lo // 2), x_hi // 2, -(-y_lo // 2), y_hi // 2
-    if hx_hi < hx_lo or hy_hi < hy_lo:
-        return None
-    half_costs = _kernels.sqdiff_normed(_as_3d(half_image), _as_3d(half_template), half_mask,
-                                        hx_lo, hx_hi, hy_lo, hy_hi)
-    column_best = half_costs.min(axis=0)
-    first = int(np.argmin(column_best))
-    far = np.abs(np.arange(len(column_best)) - first) >= 3
-    candidates = [first] + ([int(np.flatnonzero(far)[np.argmin(column_best[far])])]
-                            if far.any() else [])
-    best = (x_lo, y_lo, math.inf)
-    image3, template3, mask_bool = _as_3d(image), _as_3d(template), mask.astype(bool)
-    for k in candidates:
-        cx = 2 * (hx_lo + k)
-        wx_lo, wx_hi = max(x_lo, cx - 2), min(x_hi, cx + 2)
-        costs = _kernels.sqdiff_normed(image3, template3, mask_bool, wx_lo, wx_hi, y_lo, y_hi)
-        by, bx = np.unravel_index(int(np.argmin(costs)), costs.shape)
-        if costs[by, bx] < best[2]:
-            best = (wx_lo + int(bx), y_lo + int(by), float(costs[by, bx]))
-    return best if math.isfinite(best[2]) else (best[0], best[1], math.nan)
 
 
 def shrink(image: np.ndarray, factor: int) -> np.ndarray:
@@ -509,13 +496,12 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
         if downscale > 1:
-            small = map_split(lambda image: shrink(image, downscale), (left, right), 2)
-            coarse = (*small, downscale, *map_split(lambda image: shrink(image, 2), small, 2))
-        found = map_split(lambda i: match_template_in_band(
-            left, right, lboxes[i], band_slack_px, max_disparity_px, coarse,
-            None if left_masks is None else left_masks[i]), range(n))
-        for i, (box, cost) in enumerate(found):
-            matched[i], costs[i] = box, cost
+            small = [shrink(image, downscale) for image in (left, right)]
+            coarse = (*small, downscale, *(shrink(image, 2) for image in small))
+        for i, box in enumerate(lboxes):
+            mask = None if left_masks is None else left_masks[i]
+            matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
+                                                          max_disparity_px, coarse, mask)
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)
