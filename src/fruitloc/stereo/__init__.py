@@ -2,8 +2,8 @@
 
 ``match_apples`` (template matching on the epipolar band, then IoU association) ->
 ``feature_point_pairs`` (``"two"`` or ``"four"`` points per mask) -> ``triangulate`` (rectified,
-``Z = f B / d``) -> ``rect_to_left``; ``localize_pair`` composes the last three for one apple, ``localize_pairs`` for every
-matched apple of a pair.
+``Z = f B / d``) -> ``rect_to_left``; ``localize_pair`` composes the last three for one apple,
+``localize_pairs`` for every matched apple of a pair.
 """
 
 from fruitloc.stereo._localize import PairLocation, localize_pair, localize_pairs, warm_up

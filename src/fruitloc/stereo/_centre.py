@@ -147,7 +147,7 @@ def _ransac_triples(n: int) -> np.ndarray:
 def _ransac_circle(points: np.ndarray) -> np.ndarray | None:
     """The circle ``(u, v, r)`` through one of :data:`RANSAC_TRIPLES` random point triples with
     the most inliers among at most :data:`RANSAC_SCORE_POINTS` evenly spread outline points;
-    None if every triple is degenerate (the cones' is :func:`fruitloc.stereo._kernels.ransac_cone`)."""
+    None if every triple is degenerate (for cones: :func:`fruitloc.stereo._kernels.ransac_cone`)."""
     p3 = points[_ransac_triples(len(points))]             # (T, 3, 2)
     a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
     ok = np.abs(np.linalg.det(a)) > 1e-9
@@ -393,10 +393,10 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     rect : :class:`fruitloc.camera.Rectification`.
     model : ``"sphere"`` (exact cone fit) or ``"circle"`` (image circles).
     joint : ``sphere`` only: one sphere (centre and radius) fitted to both views' outlines
-        (:func:`fruitloc.stereo._kernels.sphere_pair`), started from each view's cone in turn with the distance along
-        it chosen where the sphere's cone in the other view explains most of that view's
-        outline; the start with the most inliers in both views is refined by least squares on
-        them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
+        (:func:`fruitloc.stereo._kernels.sphere_pair`), started from each view's cone in turn
+        with the distance along it chosen where the sphere's cone in the other view explains
+        most of that view's outline; the start with the most inliers in both views is refined
+        by least squares on them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
         cannot pull the depth on its own: its points off the common sphere are outliers. False:
         each view's cone alone, the centre triangulated from the two axes (the earlier method).
         When the views' own radii disagree, ``joint`` also tries :func:`_rescue` before
@@ -456,3 +456,13 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
     return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
+
+
+def warm_up_rescue(left_mask: np.ndarray, right_mask: np.ndarray, rect) -> None:
+    """:func:`_rescue` of the two masks' own fits, for :func:`fruitloc.stereo.warm_up`: it
+    calls compiled code the common path does not."""
+    points = (edge_points(left_mask), edge_points(right_mask))
+    rays = tuple(_rays(p, rect) for p in points)
+    views = [fit_view(mask, rect, points=p, rays=r)
+             for mask, p, r in zip((left_mask, right_mask), points, rays)]
+    _rescue(*views, _outlines(points, rays, rect), rect)

@@ -536,9 +536,9 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
     sphere = joint_refine(start, both, origins, fx_px, inlier_px, iterations)
     position = sphere[:3].copy()
     right_centre = position - origin_r
-    radii = np.array([math.sqrt(position[0] ** 2 + position[1] ** 2 + position[2] ** 2) * views[0, 3],
+    radii = np.array([math.sqrt(position[0] ** 2 + position[1] ** 2 + position[2] ** 2),
                       math.sqrt(right_centre[0] ** 2 + right_centre[1] ** 2
-                                + right_centre[2] ** 2) * views[1, 3]])
+                                + right_centre[2] ** 2)]) * views[:, 3]
     return views, position, sphere[3], radii, True
 
 

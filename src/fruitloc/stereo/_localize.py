@@ -17,6 +17,7 @@ import numpy as np
 
 from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spread
+from fruitloc.stereo import _centre
 from fruitloc.stereo._centre import fit_centre
 from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
@@ -212,14 +213,16 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
 def warm_up() -> None:
     """Load the compiled stages (:mod:`fruitloc.stereo._kernels`: the matching's template
     costs, the extreme points, the sphere fits) now, so that a process's first pair does not
-    pay for it (about 0.3 s from numba's cache, a compile on a new machine): matches and
-    fits a grey disc of radius 60 px seen in both views of a made-up rectified rig, whole and
-    with a notch (the fits' RANSAC). Once per process: the loaded code is kept."""
+    pay for it (about 0.2 s from numba's cache, a compile on a new machine): matches and fits
+    grey discs of radius 60 and 20 px (a large and a small template) seen in both views of a
+    made-up rectified rig, the large one also with a notch (the fits' RANSAC), and runs the
+    fits' rescue of disagreeing views on it. Once per process: the loaded code is kept."""
     rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06,
                            left_from_rect=np.eye(3))
     v, u = np.mgrid[:240, :320]
-    for notch in (False, True):
-        masks = [(u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < 60**2 for shift in (0.0, 40.0)]
+    for radius_px, notch in ((60, False), (60, True), (20, False)):
+        masks = [(u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < radius_px**2
+                 for shift in (0.0, 40.0)]
         if notch:
             masks[0] &= ~((u > 190) & (np.abs(v - 120) < 30))
         images = [np.where(m[..., None], 150, 40).astype(np.uint8).repeat(3, axis=2)
@@ -230,3 +233,4 @@ def warm_up() -> None:
                                right_masks=masks[1][None], two_way=True)
         localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
                        method=PointMethod.SPHERE)
+    _centre.warm_up_rescue(*masks, rect)
