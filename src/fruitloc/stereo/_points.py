@@ -57,6 +57,8 @@ _METHODS: dict[PointMethod, Callable[[np.ndarray], np.ndarray]] = {
     PointMethod.TWO: _two_points,
     PointMethod.FOUR: _kernels.four_points,  # compiled: it runs for every silhouette fit too
 }
+_FEATURE_METHODS = (f"a feature-point method in {tuple(m.value for m in _METHODS)} "
+                    "(silhouette fits go through localize_pair)")
 #: The valid method names, in registry order (feature points first, then silhouette fits).
 POINT_METHODS: tuple[str, ...] = tuple(m.value for m in PointMethod)
 
@@ -71,12 +73,13 @@ def point_method(name: str | PointMethod) -> PointMethod:
 
 def _box_slices(box_xyxy: object, hw: tuple[int, int]) -> tuple[int, int, int, int]:
     box = np.asarray(box_xyxy, np.float64).reshape(-1)
-    expect(box.shape == (4,) and bool(np.isfinite(box).all()), "a box (x1, y1, x2, y2)",
-           box.tolist())
+    if not (box.shape == (4,) and bool(np.isfinite(box).all())):
+        expect(False, "a box (x1, y1, x2, y2)", box.tolist())
     h, w = hw
     x0, y0 = max(0, math.floor(box[0])), max(0, math.floor(box[1]))
     x1, y1 = min(w, math.ceil(box[2])), min(h, math.ceil(box[3]))
-    expect(x0 < x1 and y0 < y1, f"a box inside the {w}x{h} mask", box.tolist())
+    if not (x0 < x1 and y0 < y1):
+        expect(False, f"a box inside the {w}x{h} mask", box.tolist())
     return x0, x1, y0, y1
 
 
@@ -102,11 +105,10 @@ def feature_points(mask: np.ndarray, method: str | PointMethod = PointMethod.FOU
     [[2.0, 1.0], [4.0, 3.0]]
     """
     kind = point_method(method)
-    expect(kind in _METHODS, f"a feature-point method in {tuple(m.value for m in _METHODS)} "
-           "(silhouette fits go through localize_pair)", repr(kind.value))
+    expect(kind in _METHODS, _FEATURE_METHODS, repr(kind.value))
     mask = np.asarray(mask)
-    expect(mask.ndim == 2 and mask.dtype == bool, "a bool mask of shape (H, W)",
-           f"{mask.dtype} of shape {mask.shape}")
+    if not (mask.ndim == 2 and mask.dtype == bool):  # (the message only when it is needed)
+        expect(False, "a bool mask of shape (H, W)", f"{mask.dtype} of shape {mask.shape}")
     if box_xyxy is None:
         x0, y0, sub = 0, 0, mask
     else:
