@@ -161,3 +161,14 @@ def test_four_points_are_the_extremes_with_median_ties():
     sub[1:4, 6] = True         # a rightmost run of three (median row 2), also in the top row
     np.testing.assert_array_equal(_kernels.four_points(sub),
                                   [[1, 2], [6, 2], [4, 1], [3.5, 4]])
+
+
+def test_halve_template_is_opencvs_area_halving_and_the_masks_majority():
+    rng = np.random.default_rng(7)
+    template = rng.integers(0, 256, (13, 10, 3), dtype=np.uint8)  # odd height: last row dropped
+    mask = rng.random((13, 10)) < 0.5
+    half, half_mask = _kernels.halve_template(template, mask)
+    np.testing.assert_array_equal(half, cv2.resize(template[:12], (5, 6),
+                                                   interpolation=cv2.INTER_AREA))
+    np.testing.assert_array_equal(half_mask, cv2.resize(mask[:12].view(np.uint8) * 255, (5, 6),
+                                                        interpolation=cv2.INTER_AREA) >= 128)

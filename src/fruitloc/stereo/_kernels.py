@@ -554,16 +554,35 @@ def best_in_band(image, template, mask, x_lo, x_hi, y_lo, y_hi):
 
 
 @njit(cache=True)
-def coarse_to_fine(image, half_image, template, mask, half_template, half_mask, x_lo, x_hi,
-                   y_lo, y_hi):
-    """:func:`best_in_band` searched on ``half_image`` (``image`` halved) with the halved
-    template first: its best column and the best one at least 3 half pixels from it are the
-    candidates, each searched in ``image`` within 2 px either side (all rows). Returns
-    ``(x, y, cost)``; cost NaN where the halved band holds no position or no finite cost
-    (then search the whole band instead)."""
+def halve_template(template, mask):
+    """A uint8 template (h, w, C) and its bool mask halved to (h // 2, w // 2): each 2x2 block's
+    mean rounded as OpenCV's area resize rounds it, ``(sum + 2) >> 2``, and the mask's
+    majority (at least two of the four, which is OpenCV's area mean of 0/255 >= 128)."""
+    h, w, c = template.shape[0] // 2, template.shape[1] // 2, template.shape[2]
+    half = np.empty((h, w, c), np.uint8)
+    half_mask = np.empty((h, w), np.bool_)
+    for y in range(h):
+        for x in range(w):
+            for ch in range(c):
+                total = (np.int32(template[2 * y, 2 * x, ch]) + template[2 * y, 2 * x + 1, ch]
+                         + template[2 * y + 1, 2 * x, ch] + template[2 * y + 1, 2 * x + 1, ch])
+                half[y, x, ch] = (total + 2) >> 2
+            half_mask[y, x] = (np.int32(mask[2 * y, 2 * x]) + mask[2 * y, 2 * x + 1]
+                               + mask[2 * y + 1, 2 * x] + mask[2 * y + 1, 2 * x + 1]) >= 2
+    return half, half_mask
+
+
+@njit(cache=True)
+def coarse_to_fine(image, half_image, template, mask, x_lo, x_hi, y_lo, y_hi):
+    """:func:`best_in_band` searched on ``half_image`` (``image`` halved) with the template
+    halved (:func:`halve_template`) first: its best column and the best one at least 3 half
+    pixels from it are the candidates, each searched in ``image`` within 2 px either side
+    (all rows). Returns ``(x, y, cost)``; cost NaN where the halved band holds no position or
+    no finite cost (then search the whole band instead)."""
     hx_lo, hx_hi, hy_lo, hy_hi = -(-x_lo // 2), x_hi // 2, -(-y_lo // 2), y_hi // 2
     if hx_hi < hx_lo or hy_hi < hy_lo:
         return x_lo, y_lo, np.nan
+    half_template, half_mask = halve_template(template, mask)
     half_costs = sqdiff_normed(half_image, half_template, half_mask, hx_lo, hx_hi, hy_lo, hy_hi)
     n = half_costs.shape[1]
     column_best = np.empty(n)

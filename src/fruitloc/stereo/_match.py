@@ -211,14 +211,8 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
         image3, template3, mask_bool = _as_3d(image), _as_3d(template), mask.view(bool)
         x, y, cost = math.inf, math.inf, math.nan
         if min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
-            th2, tw2 = th // 2, tw // 2
-            half_template = cv2.resize(template[:2 * th2, :2 * tw2], (tw2, th2),
-                                       interpolation=cv2.INTER_AREA)
-            half_mask = cv2.resize(mask[:2 * th2, :2 * tw2] * 255, (tw2, th2),
-                                   interpolation=cv2.INTER_AREA) >= 128
             x, y, cost = _kernels.coarse_to_fine(image3, _as_3d(half_image), template3,
-                                                 mask_bool, _as_3d(half_template), half_mask,
-                                                 x_lo, x_hi, y_lo, y_hi)
+                                                 mask_bool, x_lo, x_hi, y_lo, y_hi)
         if math.isnan(cost):
             x, y, cost = _kernels.best_in_band(image3, template3, mask_bool, x_lo, x_hi, y_lo,
                                                y_hi)
