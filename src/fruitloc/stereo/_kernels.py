@@ -573,12 +573,13 @@ def halve_template(template, mask):
 
 
 @njit(cache=True)
-def coarse_to_fine(image, half_image, template, mask, x_lo, x_hi, y_lo, y_hi):
+def coarse_to_fine(image, half_image, template, mask, x_lo, x_hi, y_lo, y_hi, n_candidates,
+                   window_px):
     """:func:`best_in_band` searched on ``half_image`` (``image`` halved) with the template
-    halved (:func:`halve_template`) first: its best column and the best one at least 3 half
-    pixels from it are the candidates, each searched in ``image`` within 2 px either side
-    (all rows). Returns ``(x, y, cost)``; cost NaN where the halved band holds no position or
-    no finite cost (then search the whole band instead)."""
+    halved (:func:`halve_template`) first: the ``n_candidates`` best columns there, each at
+    least 3 half pixels from the ones before, are each searched in ``image`` within
+    ``window_px`` either side (all rows). Returns ``(x, y, cost)``; cost NaN where the halved
+    band holds no position or no finite cost (then search the whole band instead)."""
     hx_lo, hx_hi, hy_lo, hy_hi = -(-x_lo // 2), x_hi // 2, -(-y_lo // 2), y_hi // 2
     if hx_hi < hx_lo or hy_hi < hy_lo:
         return x_lo, y_lo, np.nan
@@ -588,20 +589,22 @@ def coarse_to_fine(image, half_image, template, mask, x_lo, x_hi, y_lo, y_hi):
     column_best = np.empty(n)
     for j in range(n):
         column_best[j] = half_costs[:, j].min()
-    first = np.argmin(column_best)
-    if not math.isfinite(column_best[first]):
-        return x_lo, y_lo, np.nan
-    second = -1
-    for j in range(n):
-        if abs(j - first) >= 3 and (second < 0 or column_best[j] < column_best[second]):
-            second = j
+    taken = np.zeros(n, np.bool_)  # candidates and their neighbours within 2 half pixels
     best_x, best_y, best = x_lo, y_lo, np.inf
-    for k in (first, second):
+    for _ in range(n_candidates):
+        k = -1
+        for j in range(n):
+            if not taken[j] and math.isfinite(column_best[j]) and (
+                    k < 0 or column_best[j] < column_best[k]):
+                k = j
         if k < 0:
-            continue
+            break
+        taken[max(0, k - 2):k + 3] = True
         centre = 2 * (hx_lo + k)
-        x, y, cost = best_in_band(image, template, mask, max(x_lo, centre - 2),
-                                  min(x_hi, centre + 2), y_lo, y_hi)
+        x, y, cost = best_in_band(image, template, mask, max(x_lo, centre - window_px),
+                                  min(x_hi, centre + window_px), y_lo, y_hi)
         if cost < best:
             best_x, best_y, best = x, y, cost
+    if not math.isfinite(best):
+        return x_lo, y_lo, np.nan
     return best_x, best_y, best

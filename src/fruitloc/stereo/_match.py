@@ -63,11 +63,18 @@ DEFAULT_DOWNSCALE = 4
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
 #: Templates of twice that are searched on the coarse pair halved once more first, then at the
 #: coarse level only within 2 px of the best two places found there (`_kernels.coarse_to_fine`,
-#: with direct sums in :func:`fruitloc.stereo._kernels.sqdiff_normed`): the same pairs as the
-#: whole coarse band on the 60 development and the 60 benchmark pairs (costs within 3e-7), at
-#: about a quarter of the time (OpenCV's masked matchTemplate takes about 0.2 ms a template
-#: whatever its size, for the transforms it sets up).
+#: with direct sums in :func:`fruitloc.stereo._kernels.sqdiff_normed`), at about a quarter of
+#: the time (OpenCV's masked matchTemplate takes about 0.2 ms a template whatever its size, for
+#: the transforms it sets up).
 _MIN_COARSE_TEMPLATE_PX = 8
+# The coarse-to-fine search's candidates and their half-width in coarse pixels. Its minimum is
+# the whole band's for every paired apple of the colour masks on the 60 benchmark and 60
+# development pairs; 3 of the benchmark's 409 templates found a higher one (none paired either
+# way). With other segmenters' ragged masks 13-21 of 570-651 templates did (hue; one pairing in
+# a scene changed), which moved hue's precision by -0.1 to +0.2 points on the benchmark. 3
+# candidates +-4 px missed 1 of 651 but made matching 20 apples 3.1 -> 3.85 ms.
+_C2F_CANDIDATES = 2
+_C2F_WINDOW_PX = 2
 
 
 @dataclass(frozen=True)
@@ -212,7 +219,8 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
         x, y, cost = math.inf, math.inf, math.nan
         if min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
             x, y, cost = _kernels.coarse_to_fine(image3, _as_3d(half_image), template3,
-                                                 mask_bool, x_lo, x_hi, y_lo, y_hi)
+                                                 mask_bool, x_lo, x_hi, y_lo, y_hi,
+                                                 _C2F_CANDIDATES, _C2F_WINDOW_PX)
         if math.isnan(cost):
             x, y, cost = _kernels.best_in_band(image3, template3, mask_bool, x_lo, x_hi, y_lo,
                                                y_hi)
