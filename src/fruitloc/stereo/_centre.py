@@ -206,11 +206,13 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
         return _view_fit(_kernels.view_cone(rays, _triples(len(points)), *_intrinsics(rect),
                                             INLIER_PX, MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION,
                                             RANSAC_SCORE_POINTS), len(points))
+    failed = np.array([np.nan] * 4 + [0.0, 1.0])  # a failed view_cone row: too few points
     if len(points) < MIN_EDGE_POINTS:
-        return _view_fit(np.array([np.nan] * 4 + [0.0, 1.0]), len(points))
+        return _view_fit(failed, len(points))
     best, inlier_fraction, ok = _fit_circle(points)
     if not ok:
-        return _view_fit(np.array([np.nan] * 4 + [0.0, 2.0]), len(points))
+        failed[5] = 2.0  # degenerate
+        return _view_fit(failed, len(points))
     return ViewFit(best[:2], float(best[2]), np.nan, float(inlier_fraction), len(points))
 
 
@@ -237,14 +239,9 @@ def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
     return ViewFit(np.full(2, np.nan), np.nan, np.nan, float(view[4]), n_points, reason)
 
 
-def _spread_step(n: int) -> int:
-    """Every how many of ``n`` outline points :func:`_spread` keeps one."""
-    return max(1, n // RANSAC_SCORE_POINTS)
-
-
 def _spread(points: np.ndarray) -> np.ndarray:
     """At most about :data:`RANSAC_SCORE_POINTS` evenly spread outline points."""
-    return points[:: _spread_step(len(points))]
+    return points[:: max(1, len(points) // RANSAC_SCORE_POINTS)]
 
 
 def _axis(fit: ViewFit, rect) -> np.ndarray:
@@ -396,8 +393,9 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
         (:func:`fruitloc.stereo._kernels.sphere_pair`), started from each view's cone in turn
         with the distance along it chosen where the sphere's cone in the other view explains
         most of that view's outline; the start with the most inliers in both views is refined
-        by least squares on them. A view whose outline is shrunk on one side (a dark rim, a leaf along the edge) then
-        cannot pull the depth on its own: its points off the common sphere are outliers. False:
+        by least squares on them. A view whose outline is shrunk on one side (a dark rim, a
+        leaf along the edge) then cannot pull the depth on its own: its points off the common
+        sphere are outliers. False:
         each view's cone alone, the centre triangulated from the two axes (the earlier method).
         When the views' own radii disagree, ``joint`` also tries :func:`_rescue` before
         refusing the pair.

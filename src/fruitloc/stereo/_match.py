@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 
 from fruitloc.errors import expect
-from fruitloc.stereo import _kernels
 from fruitloc.metrics._detection import box_iou
+from fruitloc.stereo import _kernels
 
 #: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
 #: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical; with a mask it can exceed 1). On
@@ -216,7 +216,7 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
         mask = None  # same cost, OpenCV's faster unmasked path
     if mask is not None and half_image is not None:
         image3, template3, mask_bool = _as_3d(image), _as_3d(template), mask.view(bool)
-        x, y, cost = math.inf, math.inf, math.nan
+        cost = math.nan
         if min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
             x, y, cost = _kernels.coarse_to_fine(image3, _as_3d(half_image), template3,
                                                  mask_bool, x_lo, x_hi, y_lo, y_hi,
@@ -254,7 +254,7 @@ def shrink(image: np.ndarray, factor: int) -> np.ndarray:
 def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
                            box_xyxy: np.ndarray, slack_px: int = DEFAULT_BAND_SLACK_PX,
                            max_disparity_px: float | None = None,
-                           coarse: tuple[np.ndarray, np.ndarray, int] | None = None,
+                           coarse: tuple | None = None,
                            template_mask: np.ndarray | None = None,
                            rightward: bool = False) -> tuple[np.ndarray, float]:
     """Best TM_SQDIFF_NORMED match of one left box crop inside its epipolar band.
@@ -266,9 +266,10 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     roles: ``left_image`` holds the template, ``right_image`` is searched.
 
     Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
-    factor)``, the pair shrunk by an integer ``factor``: templates of at least
-    ``8 * factor`` px are then searched on the small pair only, and both the position (to
-    ``factor`` px) and the cost are the small pair's. The position only has to find the right
+    factor)``, the pair shrunk by an integer ``factor``, optionally followed by both halved
+    once more ``(left_half, right_half)`` for large masked templates (:func:`_best_position`):
+    templates of at least ``8 * factor`` px are then searched on the small pair only, and both
+    the position (to ``factor`` px) and the cost are the small pair's. The position only has to find the right
     detection by IoU, and refining it at full resolution cost more than the search itself.
 
     Returns ``(matched_box_xyxy (4,), cost)``: the left box shifted by the best offset, and the
@@ -364,7 +365,7 @@ def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
 def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rboxes: np.ndarray,
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
                    band_slack_px: int, max_cost: float, min_iou: float,
-                   coarse: tuple[np.ndarray, np.ndarray, int] | None,
+                   coarse: tuple | None,
                    max_disparity_px: float | None = None
                    ) -> list[tuple[int, int, tuple, float, float]]:
     """Match leftover *right* apples back into the left image, for leftover left apples.
@@ -377,7 +378,7 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     to one.
     """
     if coarse is not None:
-        coarse = (coarse[1], coarse[0], *coarse[2:3], *coarse[3:][::-1])
+        coarse = (coarse[1], coarse[0], coarse[2], *coarse[3:][::-1])
     boxes_in_left, costs = [], []
     lefts = lboxes[left_idx]
     for j in right_idx:
