@@ -226,8 +226,11 @@ def test_eval_detect_ap_conf(tmp_path, disc_yolo, capsys):
     rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo", "--ap-conf",
                "0.001", "--report", str(tmp_path / "rep")])
     assert rc == 2 and "learned segmenter" in capsys.readouterr().err
-    # each learned backend's own name for its threshold; the calyx stage's too
-    assert _ap_conf_params("yolo:m.onnx", 0.001) == {"conf": 0.001, "calyx_conf": 0.001}
-    assert _ap_conf_params("boxes+color", 0.01) == {"detector_params": {"conf": 0.01}}
+    # each learned backend's own name for its threshold, the calyx stage's too, and the YOLO
+    # models' NMS IoU as Ultralytics validates
+    assert _ap_conf_params("yolo:m.onnx", 0.001) == {"conf": 0.001, "iou": 0.7,
+                                                     "calyx_conf": 0.001}
+    assert _ap_conf_params("boxes+color", 0.01) == {"detector_params": {"conf": 0.01,
+                                                                        "iou": 0.7}}
     assert _ap_conf_params("maskrcnn:w.pth", 0.01) == {"score_threshold": 0.01}
     assert _ap_conf_params("color", None) == {}

@@ -173,6 +173,14 @@ def _split_path(data: Path, split: Path) -> Path:
     return inside if inside.is_file() or not split.is_file() else split
 
 
+#: NMS IoU of the YOLO models in ``--ap-conf`` runs: Ultralytics' validation default (its
+#: ``cfg/default.yaml``, with conf 0.001), so that AP is measured as Ultralytics measures it.
+#: The operating point keeps its 0.5. (Runs before this constant kept 0.5 for AP too: on the
+#: rendered development views 0.5 / 0.6 / 0.7 gave apple box AP 0.735 / 0.739 / 0.742, mask
+#: AP50 0.911 / 0.909 / 0.910.)
+AP_NMS_IOU = 0.7
+
+
 def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
     """The segmenter parameters for ``--ap-conf`` (also the calyx stage's threshold)."""
     if ap_conf is None:
@@ -183,8 +191,9 @@ def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
         raise InputError(f"expected --ap-conf with a learned segmenter {learned}, got {name!r} "
                          "(the colour rules have no score threshold)")
     expect(0 <= ap_conf < 1, "--ap-conf in [0, 1)", ap_conf)
-    return {"yolo": {"conf": ap_conf, "calyx_conf": ap_conf},
-            "boxes+color": {"detector_params": {"conf": ap_conf}},
+    yolo = {"conf": ap_conf, "iou": AP_NMS_IOU}
+    return {"yolo": {**yolo, "calyx_conf": ap_conf},
+            "boxes+color": {"detector_params": yolo},
             "maskrcnn": {"score_threshold": ap_conf}}[name]
 
 
@@ -210,6 +219,7 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
     report["config"].update({"data": str(job.data), "format": job.format,
                              "split": str(split) if split else None, "ap_conf": job.ap_conf,
+                             "ap_nms_iou": AP_NMS_IOU if job.ap_conf is not None else None,
                              "wall_s": round(time.perf_counter() - t0, 2)})
     return finish_report(report, "image", "n_images", write_detection_report(report, job.report),
                          markdown_detection(report))

@@ -151,8 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--ap-conf", type=float, metavar="C",
                     help="learned segmenters (yolo, boxes+color, maskrcnn) keep detections "
                          "scoring above C instead of their operating threshold, for AP as the "
-                         "COCO tools and Ultralytics measure it (0.001); precision, recall and "
-                         "F1 then count those detections too")
+                         "COCO tools and Ultralytics measure it (0.001; YOLO models then use "
+                         "Ultralytics' validation NMS IoU, 0.7); precision, recall and F1 then "
+                         "count those detections too")
 
     data = sub.add_parser("data", help="annotation files: convert between formats, draw them")
     data_sub = data.add_subparsers(dest="data_kind", required=True)
