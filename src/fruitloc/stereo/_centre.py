@@ -241,14 +241,12 @@ def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
 
 def _spread(points: np.ndarray) -> np.ndarray:
     """At most about :data:`RANSAC_SCORE_POINTS` evenly spread outline points."""
-    return points[:: max(1, len(points) // RANSAC_SCORE_POINTS)]
+    return _kernels.spread(points, RANSAC_SCORE_POINTS)
 
 
 def _axis(fit: ViewFit, rect) -> np.ndarray:
     """Unit direction (3,) of a view fit's cone axis, in its camera's (rectified) frame."""
-    axis = np.array([(fit.centre_px[0] - rect.cx_px) / rect.fx_px,
-                     (fit.centre_px[1] - rect.cy_px) / rect.fy_px, 1.0])
-    return axis / np.linalg.norm(axis)
+    return _kernels.unit_axis(float(fit.centre_px[0]), float(fit.centre_px[1]), *_intrinsics(rect))
 
 
 def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarray,
@@ -310,8 +308,7 @@ def _outlines(points: tuple[np.ndarray, np.ndarray], rays: tuple[np.ndarray, np.
     """``(points, rays, camera origin)`` of each view's outline (spread by :func:`_spread`),
     left then right, for the joint fits."""
     origins = (np.zeros(3), np.array([rect.baseline_m, 0.0, 0.0]))
-    return [(_spread(p), np.ascontiguousarray(_spread(r)), o)  # one array type for the kernels
-            for p, r, o in zip(points, rays, origins)]
+    return [(_spread(p), _spread(r), o) for p, r, o in zip(points, rays, origins)]
 
 
 def _coverage(points_px: np.ndarray, rays: np.ndarray, centre_m: np.ndarray, radius_m: float,

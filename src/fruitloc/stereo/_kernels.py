@@ -470,13 +470,15 @@ def arange(start, stop, step):
 
 
 @njit(cache=True)
-def _spread_copy(rays, score_points):
-    return np.ascontiguousarray(rays[::max(1, rays.shape[0] // score_points)])
+def spread(rows, score_points):
+    """``_centre._spread``: every ``max(1, N // score_points)``-th row of ``rows`` (N, K), a
+    contiguous copy (one array type for the kernels that take it)."""
+    return np.ascontiguousarray(rows[::max(1, rows.shape[0] // score_points)])
 
 
 @njit(cache=True)
-def _unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
-    """``_centre._axis``: the unit ray (3,) through the pixel ``(u, v)``."""
+def unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
+    """The unit ray (3,) through the pixel ``(u, v)`` of a rectified view."""
     x, y = (u - cx_px) / fx_px, (v - cy_px) / fy_px
     norm = math.sqrt(x * x + y * y + 1.0)
     return np.array([x / norm, y / norm, 1.0 / norm])
@@ -514,7 +516,7 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
     v = 0.5 * (views[0, 1] + views[1, 1])
     position = np.array([(views[0, 0] - cx_px) * z / fx_px, (v - cy_px) * z / fy_px, z])
     # the joint sphere: each view's cone as the anchor in turn, the better start refined
-    outline_l, outline_r = _spread_copy(rays[0], score_points), _spread_copy(rays[1], score_points)
+    outline_l, outline_r = spread(rays[0], score_points), spread(rays[1], score_points)
     origin_l, origin_r = np.zeros(3), np.array([baseline_m, 0.0, 0.0])
     own = fx_px * baseline_m / position[2]
     lo, hi = own, own
@@ -522,8 +524,8 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
         lo, hi = min(own, disparity_hint_px), max(own, disparity_hint_px)
     trial = arange(lo - anchor_range_px, hi + anchor_range_px + 1e-9, anchor_step_px)
     fb = fx_px * baseline_m
-    axis_l = _unit_axis(views[0, 0], views[0, 1], fx_px, fy_px, cx_px, cy_px)
-    axis_r = _unit_axis(views[1, 0], views[1, 1], fx_px, fy_px, cx_px, cy_px)
+    axis_l = unit_axis(views[0, 0], views[0, 1], fx_px, fy_px, cx_px, cy_px)
+    axis_r = unit_axis(views[1, 0], views[1, 1], fx_px, fy_px, cx_px, cy_px)
     on_left, r_l, in_right = anchored_search(axis_l, origin_l, views[0, 3], trial, fb,
                                              outline_r, origin_r, fx_px, inlier_px, coarse_step_px)
     on_right, r_r, in_left = anchored_search(axis_r, origin_r, views[1, 3], trial, fb,

@@ -500,7 +500,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
         if downscale > 1:
             small = [shrink(image, downscale) for image in (left, right)]
-            coarse = (*small, downscale, *(shrink(image, 2) for image in small))
+            masked = left_masks is not None or right_masks is not None  # (halves: masked only)
+            coarse = (*small, downscale, *(shrink(image, 2) for image in small if masked))
         for i, box in enumerate(lboxes):
             mask = None if left_masks is None else left_masks[i]
             matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
