@@ -172,3 +172,26 @@ def test_halve_template_is_opencvs_area_halving_and_the_masks_majority():
                                                    interpolation=cv2.INTER_AREA))
     np.testing.assert_array_equal(half_mask, cv2.resize(mask[:12].view(np.uint8) * 255, (5, 6),
                                                         interpolation=cv2.INTER_AREA) >= 128)
+
+
+def test_ransac_triples_are_numpys_generator_draws():
+    # the kernel draws NumPy's Generator.integers(0, n, (64, 3)) from PCG64's stream itself
+    from fruitloc.stereo._centre import _DRAWS, RANSAC_TRIPLES
+    for n in [*range(12, 300), 1000, 4097, 65536, 10**6]:
+        idx = np.random.default_rng(0).integers(0, n, (RANSAC_TRIPLES, 3))
+        distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])
+        np.testing.assert_array_equal(_kernels.ransac_triples(n, _DRAWS, RANSAC_TRIPLES),
+                                      idx[distinct])
+    assert _kernels.ransac_triples(0, _DRAWS, RANSAC_TRIPLES).shape == (0, 3)
+
+
+def test_two_points_is_the_papers_traversal():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        sub = rng.random((rng.integers(1, 12), rng.integers(1, 12))) < 0.3
+        sub[rng.integers(sub.shape[0]), rng.integers(sub.shape[1])] = True
+        cols = np.flatnonzero(sub.any(axis=0))
+        first, last = cols[0], cols[-1]
+        expected = [[first, np.flatnonzero(sub[:, first])[0]],
+                    [last, np.flatnonzero(sub[:, last])[-1]]]
+        np.testing.assert_array_equal(_kernels.two_points(sub), expected)

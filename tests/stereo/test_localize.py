@@ -77,3 +77,78 @@ def test_negative_disparity_gives_a_falsy_result():
     assert not loc and "<= 0" in loc.reason
     assert np.isnan(loc.position_m).all() and np.isnan(loc.diameter_m) and np.isnan(loc.sd_m)
     assert np.isnan(loc.depths_m).all() and loc.points_left.shape == (4, 2)
+
+
+def _apples_in_a_row(n: int, rect, occluded: bool = False):
+    """``n`` apples side by side at 0.7-1.2 m seen by ``rect``: left and right masks (n, H, W),
+    boxes (n, 4) and their pairs (i with i); every third one with a leaf over its left side in
+    the left view when ``occluded``."""
+    from fruitloc.stereo import StereoPair
+    rng = np.random.default_rng(3)
+    left, right = [], []
+    for k in range(n):
+        z = rng.uniform(0.7, 1.2)
+        x = (k - (n - 1) / 2) * 0.05 * z / 0.9
+        masks = _sphere_pair((x, rng.uniform(-0.05, 0.05), z), 0.035, rect)
+        if occluded and k % 3 == 0:
+            u, v = np.argwhere(masks[0])[:, ::-1].mean(axis=0)
+            masks[0][int(v) - 30:int(v) + 30, :int(u) - 5] = False
+        left.append(masks[0])
+        right.append(masks[1])
+    boxes = []
+    for stack in (left, right):
+        b = []
+        for m in stack:
+            vv, uu = np.nonzero(m)
+            b.append([uu.min(), vv.min(), uu.max() + 1, vv.max() + 1])
+        boxes.append(np.array(b, float))
+    pairs = [StereoPair(k, k, tuple(boxes[1][k]), 0.01 * k, 0.9,
+                        float(boxes[0][k, 0] - boxes[1][k, 0])) for k in range(n)]
+    return np.array(left), np.array(right), boxes[0], boxes[1], pairs
+
+
+@pytest.mark.parametrize("method", ["two", "four", "sphere", "circle"])
+def test_localize_pairs_is_localize_pair_of_each_apple(method):
+    # 7 apples: the compiled work is split over two threads (THREADED_PAIRS), in pair order
+    from fruitloc.stereo import localize_pairs
+    from fruitloc.stereo._localize import THREADED_PAIRS
+
+    rect = StereoRig.rectified((W, H), FX, 320.0, 240.0, B).rectification
+    left, right, lboxes, rboxes, pairs = _apples_in_a_row(7, rect, occluded=True)
+    assert len(pairs) >= THREADED_PAIRS
+    batch = localize_pairs(pairs, left, right, lboxes, rboxes, rect, method=method)
+    assert len(batch) == len(pairs)
+    for p, loc in zip(pairs, batch):
+        one = localize_pair(left[p.left], right[p.right], rect, method=method,
+                            left_box_xyxy=lboxes[p.left], right_box_xyxy=rboxes[p.right],
+                            match_cost=p.cost, disparity_hint_px=p.disparity_px)
+        assert loc.method == one.method and loc.match_cost == p.cost
+        for field in ("position_m", "position_in_rect_m", "points_left", "points_right",
+                      "depths_m"):
+            np.testing.assert_array_equal(getattr(loc, field), getattr(one, field))
+        for field in ("diameter_m", "sd_m", "lp", "cov", "pa"):
+            assert getattr(loc, field) == getattr(one, field)
+        assert bool(loc) and loc.reason == one.reason
+
+
+def test_localize_pairs_refuses_bad_input_and_takes_no_pairs():
+    from fruitloc.errors import InputError
+    from fruitloc.stereo import localize_pairs
+
+    rect = StereoRig.rectified((W, H), FX, 320.0, 240.0, B).rectification
+    left, right, lboxes, rboxes, pairs = _apples_in_a_row(3, rect)
+    assert localize_pairs([], left, right, lboxes, rboxes, rect, method="sphere") == []
+    with pytest.raises(InputError, match="bool masks of shape"):
+        localize_pairs(pairs, left.astype(np.uint8), right, lboxes, rboxes, rect)
+    with pytest.raises(InputError, match="left indices within the 2 masks"):
+        localize_pairs(pairs, left[:2], right, lboxes, rboxes, rect)
+    outside = lboxes.copy()
+    outside[1] = [W + 5, 10, W + 30, 40]
+    with pytest.raises(InputError, match="box inside the 640x480 mask"):
+        localize_pairs(pairs, left, right, outside, rboxes, rect)
+    with pytest.raises(InputError, match=r"a box \(x1, y1, x2, y2\)"):
+        localize_pairs(pairs, left, right, lboxes, np.where(rboxes > 0, np.nan, 0), rect)
+    empty = right.copy()
+    empty[2] = False
+    with pytest.raises(InputError, match="apple pixels inside the box"):
+        localize_pairs(pairs, left, empty, lboxes, rboxes, rect, method="sphere")

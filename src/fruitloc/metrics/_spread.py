@@ -81,8 +81,15 @@ def depth_spread(depths_m: np.ndarray) -> DepthSpread:
     (1.1968, 0.0258, 0.9784)
     """
     d = _depths(depths_m)
-    mean = float(d.mean())
-    sd = float(np.std(d))
-    return DepthSpread(mean_m=mean, sd_m=sd, lp=float(1.0 - (d.max() - mean) / mean),
-                       cov=sd / mean, pa=float(1.0 - max(d.max() - mean, mean - d.min()) / mean),
-                       n=int(d.size))
+    mean, sd, lp, cov, pa = (float(v) for v in depth_spreads(d[None])[0])
+    return DepthSpread(mean_m=mean, sd_m=sd, lp=lp, cov=cov, pa=pa, n=int(d.size))
+
+
+def depth_spreads(depths_m: np.ndarray) -> np.ndarray:
+    """:func:`depth_spread` of each row of ``depths_m`` (P, n) at once (every depth finite and
+    > 0, not checked here): (P, 5), the columns ``mean_m, sd_m, lp, cov, pa``."""
+    d = np.asarray(depths_m, np.float64)
+    mean, sd = d.mean(axis=1), d.std(axis=1)
+    d_max, d_min = d.max(axis=1), d.min(axis=1)
+    return np.column_stack([mean, sd, 1.0 - (d_max - mean) / mean, sd / mean,
+                            1.0 - np.maximum(d_max - mean, mean - d_min) / mean])

@@ -33,7 +33,6 @@ mask meets the image border, since the outline is cut there.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -79,6 +78,17 @@ COVERAGE_SECTORS = 36
 MIN_RESCUE_COVERAGE = 0.15
 MIN_ANCHOR_INLIERS = 0.25
 _RANSAC_SEED = 0  # fixed: the fit of a given mask is reproducible
+
+
+def _random_draws(n_outputs: int) -> np.ndarray:
+    """The RANSAC triples' random stream: the uint32 draws of NumPy's PCG64 with
+    :data:`_RANSAC_SEED`, low half of each of its first ``n_outputs`` 64-bit outputs first (the
+    order NumPy's Generator reads them in), as int64."""
+    raw = np.random.default_rng(_RANSAC_SEED).bit_generator.random_raw(n_outputs)
+    return np.column_stack([raw & 0xFFFFFFFF, raw >> 32]).ravel().astype(np.int64)
+
+
+_DRAWS = _random_draws(2 * RANSAC_TRIPLES)  # 4 per triple: 3 and room for redraws
 
 
 @dataclass(frozen=True)
@@ -133,22 +143,11 @@ def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
     return c[:, 2:3] - d
 
 
-@functools.lru_cache(maxsize=1024)
-def _ransac_triples(n: int) -> np.ndarray:
-    """(T, 3) indices of random triples of distinct points among ``n``: the same ones for every
-    outline of ``n`` points (a fixed seed: the fit of a given mask is reproducible), so kept."""
-    idx = np.random.default_rng(_RANSAC_SEED).integers(0, n, (RANSAC_TRIPLES, 3))
-    distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])
-    idx = idx[distinct]
-    idx.flags.writeable = False
-    return idx
-
-
 def _ransac_circle(points: np.ndarray) -> np.ndarray | None:
     """The circle ``(u, v, r)`` through one of :data:`RANSAC_TRIPLES` random point triples with
     the most inliers among at most :data:`RANSAC_SCORE_POINTS` evenly spread outline points;
     None if every triple is degenerate (for cones: :func:`fruitloc.stereo._kernels.ransac_cone`)."""
-    p3 = points[_ransac_triples(len(points))]             # (T, 3, 2)
+    p3 = points[_triples(len(points))]                    # (T, 3, 2)
     a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
     ok = np.abs(np.linalg.det(a)) > 1e-9
     uvk = np.linalg.solve(a[ok], (p3[ok]**2).sum(axis=2)[..., None])[..., 0]
@@ -221,12 +220,11 @@ def _intrinsics(rect) -> tuple[float, float, float, float]:
     return float(rect.fx_px), float(rect.fy_px), float(rect.cx_px), float(rect.cy_px)
 
 
-_NO_TRIPLES = np.zeros((0, 3), np.int64)
-
-
 def _triples(n: int) -> np.ndarray:
-    """:func:`_ransac_triples` of an outline of ``n`` points (none below MIN_EDGE_POINTS)."""
-    return _ransac_triples(n) if n >= MIN_EDGE_POINTS else _NO_TRIPLES
+    """The RANSAC's (T, 3) triples of distinct indices among an outline's ``n`` points (none
+    below MIN_EDGE_POINTS): the same ones for every outline of ``n`` points, so that the fit of
+    a given mask is reproducible (:func:`fruitloc.stereo._kernels.ransac_triples`)."""
+    return _kernels.ransac_triples(n if n >= MIN_EDGE_POINTS else 0, _DRAWS, RANSAC_TRIPLES)
 
 
 def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
@@ -405,42 +403,82 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     (a rescued sphere: its own).
     """
     points = (edge_points(left_mask, left_box_xyxy), edge_points(right_mask, right_box_xyxy))
-    joint = joint and model == "sphere"
-    nan3 = np.full(3, np.nan)
-    if joint:  # every step but the checks below in one compiled call
-        views, position, joint_radius, radii, _ = _kernels.sphere_pair(
-            *points, *(_triples(len(p)) for p in points), *_intrinsics(rect),
-            float(rect.baseline_m), float(disparity_hint_px), INLIER_PX, MIN_EDGE_POINTS,
-            CLEAN_OUTLINE_FRACTION, RANSAC_SCORE_POINTS, ANCHOR_RANGE_PX, ANCHOR_STEP_PX,
-            COARSE_STEP_PX, JOINT_ITERATIONS)
-        left, right = (_view_fit(view, len(p)) for view, p in zip(views, points))
+    if joint and model == "sphere":  # every step but the checks in one compiled call
+        fit = _kernels.sphere_pair(*points, *_sphere_pair_args(rect, disparity_hint_px))
+        return joint_fit(*fit[:4], tuple(len(p) for p in points), lambda: points, rect)
+    left, right = (fit_view(mask, rect, model=model, points=p)
+                   for mask, p in zip((left_mask, right_mask), points))
+    failed = _unfitted(left, right)
+    if failed is not None:
+        return failed
+    disparity = left.centre_px[0] - right.centre_px[0]
+    z = rect.fx_px * rect.baseline_m / disparity
+    v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
+    position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
+                         (v - rect.cy_px) * z / rect.fy_px, z])
+    if model == "sphere":
+        right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
+        radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
+                          np.linalg.norm(right_centre) * right.sin_half_angle])
     else:
-        left, right = (fit_view(mask, rect, model=model, points=p)
-                       for mask, p in zip((left_mask, right_mask), points))
+        radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
+    return _plausible(left, right, position, np.nan, radii, None, rect)
+
+
+def _sphere_pair_args(rect, disparity_hint_px: float) -> tuple:
+    """The arguments of :func:`fruitloc.stereo._kernels.sphere_pair` after the two outlines."""
+    return (*fit_settings(rect)[:7], float(disparity_hint_px), *fit_settings(rect)[7:])
+
+
+def fit_settings(rect) -> tuple:
+    """The random stream, camera and settings the compiled sphere fits take, in their order
+    (:func:`fruitloc.stereo._kernels.locate_pairs`; :func:`~fruitloc.stereo._kernels.sphere_pair`
+    takes the disparity hint after the baseline)."""
+    return (_DRAWS, RANSAC_TRIPLES, *_intrinsics(rect), float(rect.baseline_m), INLIER_PX,
+            MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION, RANSAC_SCORE_POINTS, ANCHOR_RANGE_PX,
+            ANCHOR_STEP_PX, COARSE_STEP_PX, JOINT_ITERATIONS)
+
+
+def _unfitted(left: ViewFit, right: ViewFit) -> CentreFit | None:
+    """The failed :class:`CentreFit` of two view fits of which one failed or whose centres'
+    disparity is <= 0; None when both are good."""
+    nan3 = np.full(3, np.nan)
     if not (left and right):
         why = "; ".join(f"{v}: {f.reason}" for v, f in (("left", left), ("right", right)) if not f)
         return CentreFit(nan3, np.nan, left, right, why)
     disparity = left.centre_px[0] - right.centre_px[0]
     if not disparity > 0:
         return CentreFit(nan3, np.nan, left, right, f"centre disparity {disparity:.2f} px <= 0")
-    if not joint:  # the joint call did the same
-        z = rect.fx_px * rect.baseline_m / disparity
-        v = 0.5 * (left.centre_px[1] + right.centre_px[1])  # rows agree up to rectification error
-        position = np.array([(left.centre_px[0] - rect.cx_px) * z / rect.fx_px,
-                             (v - rect.cy_px) * z / rect.fy_px, z])
-        joint_radius = np.nan
-        if model == "sphere":
-            right_centre = position - np.array([rect.baseline_m, 0.0, 0.0])
-            radii = np.array([np.linalg.norm(position) * left.sin_half_angle,
-                              np.linalg.norm(right_centre) * right.sin_half_angle])
-        else:
-            radii = np.array([left.radius_px, right.radius_px]) * z / rect.fx_px
+    return None
+
+
+def joint_fit(views: np.ndarray, position: np.ndarray, joint_radius: float, radii: np.ndarray,
+              n_points: tuple[int, int], outline_points, rect) -> CentreFit:
+    """:func:`fit_centre`'s ``joint`` result from :func:`fruitloc.stereo._kernels.sphere_pair`'s
+    ``views, position, joint_radius, radii`` of outlines of ``n_points`` points:
+    ``outline_points()`` gives the two outlines (:func:`edge_points`) where the rescue needs
+    them."""
+    left, right = (_view_fit(view, n) for view, n in zip(views, n_points))
+    failed = _unfitted(left, right)
+    if failed is not None:
+        return failed
+    return _plausible(left, right, position, float(joint_radius), radii, outline_points, rect)
+
+
+def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius: float,
+               radii: np.ndarray, outline_points, rect) -> CentreFit:
+    """The fit, or why it is refused. Two checks that it found the apple and not some other arc
+    of a broken outline: both views must see the same sphere (each view's radius ``radii``; or
+    one found by :func:`_rescue`, tried when ``outline_points`` is given), and it must be
+    apple-sized."""
+    nan3 = np.full(3, np.nan)
     radius = float(radii.mean())
-    # Two checks that a fit found the apple and not some other arc of a broken outline: both
-    # views must see the same sphere (or one found by _rescue), and it must be apple-sized.
     if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
-        rescued = (_rescue(left, right, _outlines(points, tuple(_rays(p, rect) for p in points),
-                                                  rect), rect) if joint else None)
+        rescued = None
+        if outline_points is not None:
+            points = outline_points()
+            rescued = _rescue(left, right, _outlines(points, tuple(_rays(p, rect) for p in points),
+                                                     rect), rect)
         if rescued is None:
             return CentreFit(nan3, radius, left, right, f"the views' radii disagree: "
                              f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)

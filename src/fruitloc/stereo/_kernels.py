@@ -368,8 +368,9 @@ def _median_index(line):
 
 @njit(cache=True)
 def four_points(sub):
-    """``_points._four_points`` of a bool mask (H, W) holding at least one True: the extreme
-    pixels ``[min u, max u, min v, max v]`` (4, 2), each tie's other coordinate the median."""
+    """The ``"four"`` points (:mod:`fruitloc.stereo._points`) of a bool mask (H, W) holding at
+    least one True: the extreme pixels ``[min u, max u, min v, max v]`` (4, 2), each tie's
+    other coordinate the median."""
     h, w = sub.shape
     u_min, u_max, v_min, v_max = w, -1, h, -1
     for v in range(h):
@@ -485,11 +486,12 @@ def unit_axis(u, v, fx_px, fy_px, cx_px, cy_px):
 
 
 @njit(cache=True)
-def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, cy_px,
+def sphere_pair(points_l, points_r, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
                 baseline_m, disparity_hint_px, inlier_px, min_points, clean_fraction,
                 score_points, anchor_range_px, anchor_step_px, coarse_step_px, iterations):
     """``_centre.fit_centre`` for ``model="sphere", joint=True`` up to its plausibility checks,
-    in one call: each view's cone (:func:`fit_cone`, :func:`cone_view`), the centre
+    in one call: each view's cone (:func:`fit_cone`, :func:`view_cone`, on the
+    :func:`ransac_triples` of ``draws``), the centre
     triangulated from the two, then the joint sphere: :func:`anchored_search` with each view
     as the anchor over the trial disparities ``anchor_range_px`` around the views' own fit and
     ``disparity_hint_px`` (when finite) and everything between, the start with more inliers in
@@ -504,10 +506,11 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
     rays = (rays_of(points_l, fx_px, fy_px, cx_px, cy_px),
             rays_of(points_r, fx_px, fy_px, cx_px, cy_px))
     views = np.empty((2, 6))
-    views[0] = view_cone(rays[0], triples_l, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points,
-                         clean_fraction, score_points)
-    views[1] = view_cone(rays[1], triples_r, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points,
-                         clean_fraction, score_points)
+    for k in range(2):
+        n = rays[k].shape[0]
+        triples = ransac_triples(n if n >= min_points else 0, draws, n_triples)
+        views[k] = view_cone(rays[k], triples, fx_px, fy_px, cx_px, cy_px, inlier_px,
+                             min_points, clean_fraction, score_points)
     nan3, nan2 = np.full(3, np.nan), np.full(2, np.nan)
     disparity = views[0, 0] - views[1, 0]
     if views[0, 5] != 0 or views[1, 5] != 0 or not disparity > 0:
@@ -546,6 +549,133 @@ def sphere_pair(points_l, points_r, triples_l, triples_r, fx_px, fy_px, cx_px, c
                       math.sqrt(right_centre[0] ** 2 + right_centre[1] ** 2
                                 + right_centre[2] ** 2)]) * views[:, 3]
     return views, position, sphere[3], radii, True
+
+
+@njit(cache=True)
+def ransac_triples(n, draws, count):
+    """``count`` triples of random indices below ``n`` (``n`` 0: none), those of three different
+    indices kept, shape (T <= count, 3): each index drawn from the next of the uint32 ``draws``
+    (held as int64) by Lemire's method, as NumPy's ``Generator.integers(0, n, (count, 3))``
+    draws them from its bit generator's stream (tested equal), so that they need no
+    round trip to Python. ``draws`` must hold over ``3 * count`` values; should the rare
+    redraws of Lemire's method use up the rest, the last draw is kept."""
+    out = np.empty((count if n > 0 else 0, 3), np.int64)
+    if n <= 0:
+        return out
+    threshold = (4294967296 - n) % n
+    k, kept, last = 0, 0, draws.shape[0] - 1
+    for t in range(count):
+        for j in range(3):
+            m = draws[min(k, last)] * n
+            k += 1
+            if (m & 0xFFFFFFFF) < n:
+                while (m & 0xFFFFFFFF) < threshold and k <= last:
+                    m = draws[k] * n
+                    k += 1
+            out[kept, j] = m >> 32
+        if out[kept, 0] != out[kept, 1] and out[kept, 1] != out[kept, 2] and (
+                out[kept, 0] != out[kept, 2]):
+            kept += 1
+    return out[:kept]
+
+
+@njit(cache=True)
+def two_points(sub):
+    """The ``"two"`` points (:mod:`fruitloc.stereo._points`) of a bool mask (H, W) holding at
+    least one True: the top pixel of its leftmost column and the bottom pixel of its rightmost
+    column (2, 2)."""
+    h, w = sub.shape
+    first, last = w, -1
+    for u in range(w):
+        for v in range(h):
+            if sub[v, u]:
+                first, last = min(first, u), max(last, u)
+                break
+    out = np.empty((2, 2))
+    out[0, 0], out[1, 0] = first, last
+    for v in range(h):
+        if sub[v, first]:
+            out[0, 1] = v
+            break
+    for v in range(h - 1, -1, -1):
+        if sub[v, last]:
+            out[1, 1] = v
+            break
+    return out
+
+
+@njit(cache=True)
+def _any(sub):
+    for v in range(sub.shape[0]):
+        for u in range(sub.shape[1]):
+            if sub[v, u]:
+                return True
+    return False
+
+
+@njit(cache=True)
+def _crop(mask, box, grow):
+    """``mask`` inside the pixels covering ``box`` (x1, y1, x2, y2) grown by ``grow`` pixels,
+    clipped to the image, and its top-left corner ``(x0, y0)``."""
+    h, w = mask.shape
+    x0, y0 = max(0, math.floor(box[0]) - grow), max(0, math.floor(box[1]) - grow)
+    x1, y1 = min(w, math.ceil(box[2]) + grow), min(h, math.ceil(box[3]) + grow)
+    return mask[y0:y1, x0:x1], x0, y0
+
+
+@njit(cache=True, nogil=True)
+def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
+                 rows, n_points, sphere, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
+                 baseline_m, inlier_px, min_points, clean_fraction, score_points,
+                 anchor_range_px, anchor_step_px, coarse_step_px, iterations):
+    """``_localize.localize_pairs``'s compiled part for the pairs ``rows``: the pair ``p``
+    is left mask ``left_masks[left_idx[p]]`` in ``left_boxes[left_idx[p]]`` and right mask
+    ``right_masks[right_idx[p]]`` in ``right_boxes[right_idx[p]]`` (boxes inside the image,
+    checked by the caller). For each: the feature points of both views (``n_points`` 4:
+    :func:`four_points`, 2: :func:`two_points`), and where ``sphere``, the views' edge points
+    (:func:`edge_points`, inside the box grown by one pixel) and their :func:`sphere_pair`
+    with ``hints[p]`` as the disparity hint. Releases the interpreter lock, so that two
+    threads can each take half of a pair's apples.
+
+    Returns, one row per entry of ``rows``: ``points`` (R, 2, n_points, 2) ``(u, v)`` of the
+    left and right view; ``empty`` (R, 2) bool, a view with no mask pixel in its box (its points
+    NaN); ``n_edges`` (R, 2); and :func:`sphere_pair`'s ``views`` (R, 2, 6), ``position``
+    (R, 3), ``joint_radius`` (R,), ``radii`` (R, 2) and ``ok`` (R,) (NaN / False unless
+    ``sphere``).
+    """
+    n = rows.shape[0]
+    points = np.full((n, 2, n_points, 2), np.nan)
+    empty = np.zeros((n, 2), np.bool_)
+    n_edges = np.zeros((n, 2), np.int64)
+    views = np.full((n, 2, 6), np.nan)
+    position = np.full((n, 3), np.nan)
+    joint_radius = np.full(n, np.nan)
+    radii = np.full((n, 2), np.nan)
+    ok = np.zeros(n, np.bool_)
+    for r in range(n):
+        p = rows[r]
+        masks = (left_masks[left_idx[p]], right_masks[right_idx[p]])
+        boxes = (left_boxes[left_idx[p]], right_boxes[right_idx[p]])
+        for k in range(2):
+            sub, x0, y0 = _crop(masks[k], boxes[k], 0)
+            empty[r, k] = not _any(sub)
+            if not empty[r, k]:
+                found = four_points(sub) if n_points == 4 else two_points(sub)
+                for i in range(n_points):
+                    points[r, k, i, 0], points[r, k, i, 1] = found[i, 0] + x0, found[i, 1] + y0
+        if not sphere or empty[r, 0] or empty[r, 1]:
+            continue
+        sub, x0, y0 = _crop(masks[0], boxes[0], 1)
+        edges_l = edge_points(sub, float(x0), float(y0))
+        sub, x0, y0 = _crop(masks[1], boxes[1], 1)
+        edges_r = edge_points(sub, float(x0), float(y0))
+        n_edges[r, 0], n_edges[r, 1] = edges_l.shape[0], edges_r.shape[0]
+        fit = sphere_pair(edges_l, edges_r, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
+                          baseline_m, hints[p], inlier_px, min_points, clean_fraction,
+                          score_points, anchor_range_px, anchor_step_px, coarse_step_px,
+                          iterations)
+        views[r], position[r], joint_radius[r], radii[r], ok[r] = fit
+    return points, empty, n_edges, views, position, joint_radius, radii, ok
 
 
 @njit(cache=True)

@@ -1,7 +1,8 @@
-"""One matched apple from masks to a 3D position: feature points, triangulation, spread.
+"""Matched apples from masks to 3D positions: feature points, triangulation, spread, fits.
 
-Composes :func:`feature_point_pairs`, :func:`triangulate`, :func:`rect_to_left` and
-:func:`fruitloc.metrics.depth_spread` for one left/right mask pair, giving every value a
+For each left/right mask pair: the feature points (:mod:`fruitloc.stereo._points`), their
+:func:`triangulate`, :func:`rect_to_left` and :func:`fruitloc.metrics.depth_spread`, and the
+silhouette fits (:mod:`fruitloc.stereo._centre`), giving every value a
 :class:`fruitloc.types.Fruit` needs from the stereo stages.
 """
 
@@ -10,18 +11,20 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 
 from fruitloc.errors import expect
-from fruitloc.metrics._spread import depth_spread
-from fruitloc.stereo import _centre
-from fruitloc.stereo._centre import fit_centre
+from fruitloc.metrics._spread import depth_spreads
+from fruitloc.stereo import _centre, _kernels
+from fruitloc.stereo._centre import edge_points, fit_centre
 from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
-from fruitloc.stereo._points import SILHOUETTE_METHODS, PointMethod, feature_point_pairs, point_method
+from fruitloc.stereo._points import PointMethod, _box_slices, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 from fruitloc.types import Fruit
 
@@ -89,16 +92,6 @@ class PairLocation:
                      left_index=int(left_index), right_index=int(right_index))
 
 
-def _width_px(mask: np.ndarray, box_xyxy: np.ndarray | None) -> float:
-    """Columns spanned by the mask (inside the box when given)."""
-    if box_xyxy is not None:
-        box = np.asarray(box_xyxy, np.float64)
-        x0, y0 = max(0, math.floor(box[0])), max(0, math.floor(box[1]))
-        mask = mask[y0:math.ceil(box[3]), x0:math.ceil(box[2])]
-    cols = np.flatnonzero(np.asarray(mask).any(axis=0))
-    return float(cols[-1] - cols[0] + 1)
-
-
 def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
                   method: str | PointMethod = PointMethod.FOUR,
                   left_box_xyxy: np.ndarray | None = None,
@@ -136,61 +129,17 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
     -------
     :class:`PairLocation`; falsy, with NaN position and spread, when every disparity is <= 0.
     """
-    kind = point_method(method)
-    silhouette = kind in SILHOUETTE_METHODS
-    points_left, points_right = feature_point_pairs(
-        left_mask, right_mask, PointMethod.FOUR if silhouette else kind, left_box_xyxy,
-        right_box_xyxy)
-    tri = triangulate(points_left, points_right, rect)
-    position_in_rect = tri.position_in_rect
-    depths = tri.points_in_rect[:, 2]
-    nan = math.nan
-    if tri:
-        spread = depth_spread(tri.depths_m)
-        sd, lp, cov, pa = spread.sd_m, spread.lp, spread.cov, spread.pa
-        width_px = _width_px(left_mask, left_box_xyxy)
-        diameter = width_px * spread.mean_m / float(rect.fx_px)
-    else:
-        sd = lp = cov = pa = diameter = nan
-    used = kind.value
-    if silhouette:
-        texture = kind is PointMethod.SPHERE_TEXTURE
-        expect(not texture or (left_image is not None and right_image is not None),
-               "left_image and right_image for method 'sphere+texture'", "none")
-        model = PointMethod.SPHERE.value if texture else kind.value
-        fit = fit_centre(left_mask, right_mask, rect, model=model,
-                         left_box_xyxy=left_box_xyxy, right_box_xyxy=right_box_xyxy,
-                         disparity_hint_px=disparity_hint_px)
-        used = model
-        if fit and texture:
-            photo = refine_scale(left_image, right_image, left_mask, right_mask,
-                                 fit.position_in_rect_m, fit.radius_m, rect, left_box_xyxy)
-            if photo and abs(photo.shift_px) > TEXTURE_OVERRIDE_PX:
-                fit = dataclasses.replace(fit, position_in_rect_m=photo.scale
-                                          * fit.position_in_rect_m,
-                                          radius_m=photo.scale * fit.radius_m)
-                used = kind.value
-        if fit:
-            position_in_rect, diameter = fit.position_in_rect_m, 2 * fit.radius_m
-            # the fitted centre's images (the joint sphere's, not each view's own cone)
-            x, y, z = position_in_rect
-            u_left = rect.cx_px + rect.fx_px * x / z
-            v = rect.cy_px + rect.fy_px * y / z
-            points_left = np.array([[u_left, v]])
-            points_right = np.array([[u_left - rect.fx_px * rect.baseline_m / z, v]])
-            depths = position_in_rect[2:3].copy()
-        elif fit.implausible:
-            # Both outlines were fitted but are not one apple: most likely two different apples
-            # were paired, and the rim points would be wrong too. Report nothing.
-            tri = Triangulation(np.full((1, 3), np.nan), np.zeros(1, bool), np.full(1, np.nan),
-                                np.full(1, np.nan), f"silhouette fit refused: {fit.reason}")
-            position_in_rect = np.full(3, np.nan)
-        else:
-            used = f"{PointMethod.FOUR.value} (fallback)"
-    position = rect_to_left(position_in_rect, np.asarray(rect.left_from_rect))
-    return PairLocation(position, position_in_rect, float(diameter), points_left, points_right,
-                        depths, float(sd), float(lp), float(cov), float(pa), float(match_cost), tri,
-                        used)
+    masks = [np.asarray(m) for m in (left_mask, right_mask)]
+    for mask in masks:
+        if not (mask.ndim == 2 and mask.dtype == bool):  # (the message only when it is needed)
+            expect(False, "a bool mask of shape (H, W)", f"{mask.dtype} of shape {mask.shape}")
+    boxes = [np.array([0.0, 0.0, m.shape[1], m.shape[0]]) if b is None else b
+             for m, b in zip(masks, (left_box_xyxy, right_box_xyxy))]
+    one = np.zeros(1, np.int64)
+    return _localize(masks[0][None], masks[1][None], one, one, *(np.asarray(b, np.float64)[None]
+                                                                  for b in boxes),
+                     np.array([match_cost], np.float64), np.array([disparity_hint_px], np.float64),
+                     rect, point_method(method), left_image, right_image)[0]
 
 
 def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
@@ -200,13 +149,195 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
                    right_image: np.ndarray | None = None) -> list[PairLocation]:
     """:func:`localize_pair` of every :class:`~fruitloc.stereo.StereoPair` of one image pair,
     in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by ``pair.left``,
-    the right ones by ``pair.right``. (Two threads were tried: slower, 5.8 -> 7.1 ms for 18
-    apples, since the Python between the compiled calls takes turns on the interpreter lock.)"""
-    return [localize_pair(left_masks[p.left], right_masks[p.right], rect, method=method,
-                          left_box_xyxy=left_boxes_xyxy[p.left],
-                          right_box_xyxy=right_boxes_xyxy[p.right], match_cost=p.cost,
-                          left_image=left_image, right_image=right_image,
-                          disparity_hint_px=p.disparity_px) for p in pairs]
+    the right ones by ``pair.right``.
+
+    The per-apple work (points, edge points, sphere fits) is one compiled call
+    (:func:`fruitloc.stereo._kernels.locate_pairs`) that releases the interpreter lock; from
+    :data:`THREADED_PAIRS` apples up it runs as two calls on two threads, each on every other
+    apple (20 apples' ``sphere``: 5.3 -> TODO ms). (Two threads calling the kernels apple by
+    apple were slower, 5.8 -> 7.1 ms, as the Python between the calls took turns on the lock.)
+    """
+    kind = point_method(method)
+    if not len(pairs):
+        return []
+    masks = []
+    for name, stack in (("left_masks", left_masks), ("right_masks", right_masks)):
+        stack = np.asarray(stack)
+        if not (stack.ndim == 3 and stack.dtype == bool):
+            expect(False, f"{name} as bool masks of shape (N, H, W)",
+                   f"{stack.dtype} of shape {stack.shape}")
+        masks.append(stack)
+    index = [np.array([getattr(p, side) for p in pairs], np.int64) for side in ("left", "right")]
+    costs, hints = (np.array([getattr(p, k) for p in pairs], np.float64)
+                    for k in ("cost", "disparity_px"))
+    return _localize(*masks, *index, np.asarray(left_boxes_xyxy, np.float64),
+                     np.asarray(right_boxes_xyxy, np.float64), costs, hints, rect, kind,
+                     left_image, right_image)
+
+
+#: From this many apples up, :func:`localize_pairs` splits the compiled work over two threads.
+THREADED_PAIRS = 4
+_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs to, the pool)
+
+
+def _second_thread() -> ThreadPoolExecutor:
+    """A one-thread pool for the other half of the apples, made again in a forked child (whose
+    copy of the pool has no thread)."""
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid():
+        _POOL = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="fruitloc-localize"))
+    return _POOL[1]
+
+
+def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> None:
+    """Raise :func:`fruitloc.stereo.feature_points`'s error for the first of the boxes
+    ``boxes[used]`` that is not a box inside an image of ``hw`` (H, W)."""
+    box = boxes[used] if boxes.ndim == 2 and boxes.shape[1] == 4 else None
+    if box is not None:
+        h, w = hw
+        good = np.isfinite(box).all(axis=1)
+        good &= (np.maximum(0, np.floor(box[:, 0])) < np.minimum(w, np.ceil(box[:, 2])))
+        good &= (np.maximum(0, np.floor(box[:, 1])) < np.minimum(h, np.ceil(box[:, 3])))
+        if good.all():
+            return
+        box = box[np.argmin(good)]
+    _box_slices(boxes if box is None else box, hw)  # raises
+    raise AssertionError("unreachable")
+
+
+def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
+              n_points: int, sphere: bool, rect) -> tuple:
+    """:func:`fruitloc.stereo._kernels.locate_pairs` of every pair, on two threads from
+    :data:`THREADED_PAIRS` pairs up; its outputs in pair order."""
+    def run(rows: np.ndarray) -> tuple:
+        return _kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
+                                     right_boxes, hints, rows, n_points, sphere,
+                                     *_centre.fit_settings(rect))
+
+    n = len(left_idx)
+    if n < THREADED_PAIRS or (os.cpu_count() or 1) < 2:
+        return run(np.arange(n))
+    halves = _halves(left_boxes[left_idx], right_boxes[right_idx])
+    other = _second_thread().submit(run, halves[1])
+    mine, theirs = run(halves[0]), other.result()
+    rows = np.concatenate(halves)
+    merged = []
+    for a, b in zip(mine, theirs):
+        out = np.empty((n, *a.shape[1:]), a.dtype)
+        out[rows] = np.concatenate((a, b))
+        merged.append(out)
+    return tuple(merged)
+
+
+def _halves(left_boxes: np.ndarray, right_boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs split in two of about equal work, each in order: the outline's length (the
+    boxes' width plus height in both views) taken as the work, the longest first to the half
+    with less so far. (Every other pair: 1.8 and 0.9 ms for 18 apples; this: 1.4 and 1.3.)"""
+    work = (left_boxes[:, 2:] - left_boxes[:, :2] + right_boxes[:, 2:]
+            - right_boxes[:, :2]).sum(axis=1)
+    load, halves = [0.0, 0.0], ([], [])
+    for k in np.argsort(-work, kind="stable"):
+        half = int(load[1] < load[0])
+        halves[half].append(k)
+        load[half] += work[k]
+    return tuple(np.sort(np.array(h, np.int64)) for h in halves)
+
+
+def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, costs,
+              hints, rect, kind: PointMethod, left_image, right_image) -> list[PairLocation]:
+    """:func:`localize_pairs` on arrays: pair ``p`` is left mask ``left_idx[p]``, right mask
+    ``right_idx[p]``, its match cost ``costs[p]`` and disparity hint ``hints[p]``."""
+    texture = kind is PointMethod.SPHERE_TEXTURE
+    expect(not texture or (left_image is not None and right_image is not None),
+           "left_image and right_image for method 'sphere+texture'", "none")
+    for side, boxes, used, masks in (("left", left_boxes, left_idx, left_masks),
+                                     ("right", right_boxes, right_idx, right_masks)):
+        expect(0 <= used.min() and used.max() < min(len(masks), len(boxes)),
+               f"{side} indices within the {len(masks)} masks and {len(boxes)} boxes",
+               used.tolist())
+        _checked_boxes(boxes, used, masks.shape[1:])
+    # one memory layout, so that the kernel is compiled once (no copy where it is already so)
+    left_masks, right_masks, left_boxes, right_boxes = (
+        np.ascontiguousarray(a) for a in (left_masks, right_masks, left_boxes, right_boxes))
+    sphere = kind in (PointMethod.SPHERE, PointMethod.SPHERE_TEXTURE)
+    n_points = 2 if kind is PointMethod.TWO else 4
+    points, empty, n_edges, views, position, joint_radius, radii, _ = _compiled(
+        left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
+        n_points, sphere, rect)
+    expect(not empty.any(), "a mask with apple pixels inside the box", "an empty mask")
+    n = len(left_idx)
+    tri = triangulate(points[:, 0].reshape(-1, 2), points[:, 1].reshape(-1, 2), rect)
+    valid = tri.valid.reshape(n, n_points)
+    in_rect = tri.points_in_rect.reshape(n, n_points, 3)
+    count = valid.sum(axis=1)
+    mean_point = np.full((n, 3), np.nan)  # of the valid points (Triangulation.position_in_rect)
+    mean_point[count > 0] = (np.where(valid[..., None], in_rect, 0.0).sum(axis=1)[count > 0]
+                             / count[count > 0, None])
+    spread = np.full((n, 5), np.nan)  # mean_m, sd_m, lp, cov, pa
+    every = count == n_points
+    spread[every] = depth_spreads(in_rect[every, :, 2])
+    for p in np.flatnonzero(~every & (count > 0)):
+        spread[p] = depth_spreads(in_rect[p, valid[p], 2][None])[0]
+    width_px = points[:, 0, 1, 0] - points[:, 0, 0, 0] + 1  # columns the left mask spans
+    diameter = width_px * spread[:, 0] / float(rect.fx_px)
+    located = []
+    for p in range(n):
+        i, j = left_idx[p], right_idx[p]
+        part = tri.part(slice(n_points * p, n_points * (p + 1)))
+        fields = (mean_point[p], float(diameter[p]),
+                  points[p, 0], points[p, 1], in_rect[p, :, 2], part, kind.value)
+        if sphere:
+            def outlines(i=i, j=j) -> tuple[np.ndarray, np.ndarray]:
+                return (edge_points(left_masks[i], left_boxes[i]),
+                        edge_points(right_masks[j], right_boxes[j]))
+            fit = _centre.joint_fit(views[p], position[p], joint_radius[p], radii[p],
+                                    (int(n_edges[p, 0]), int(n_edges[p, 1])), outlines, rect)
+        elif kind is PointMethod.CIRCLE:
+            fit = fit_centre(left_masks[i], right_masks[j], rect, model="circle",
+                             left_box_xyxy=left_boxes[i], right_box_xyxy=right_boxes[j])
+        if sphere or kind is PointMethod.CIRCLE:
+            photo = ((left_image, right_image, left_masks[i], right_masks[j], left_boxes[i])
+                     if texture else None)
+            fields = _silhouette(fields, fit, kind, photo, rect)
+        located.append((fields, spread[p, 1:], costs[p]))
+    in_left = rect_to_left(np.array([f[0] for f, _, _ in located]).reshape(-1, 3),
+                           np.asarray(rect.left_from_rect))
+    return [PairLocation(position, in_rect_m, diameter_m, points_l, points_r, depths,
+                         *(float(v) for v in figures), float(cost), part, used)
+            for position, ((in_rect_m, diameter_m, points_l, points_r, depths, part, used),
+                           figures, cost) in zip(in_left, located)]
+
+
+def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect) -> tuple:
+    """The fields ``(position_in_rect, diameter, points_left, points_right, depths,
+    triangulation, method)`` of a :class:`PairLocation`, given those of its feature points,
+    with the silhouette ``fit`` (a :class:`~fruitloc.stereo._centre.CentreFit`) in their place
+    where it succeeded, ``"sphere+texture"``'s depth check applied when ``photo`` (left image,
+    right image, left mask, right mask, left box) is given (see :func:`localize_pair`)."""
+    used = PointMethod.SPHERE.value if photo is not None else kind.value
+    if fit and photo is not None:
+        left_image, right_image, left_mask, right_mask, left_box = photo
+        found = refine_scale(left_image, right_image, left_mask, right_mask,
+                             fit.position_in_rect_m, fit.radius_m, rect, left_box)
+        if found and abs(found.shift_px) > TEXTURE_OVERRIDE_PX:
+            fit = dataclasses.replace(fit, position_in_rect_m=found.scale * fit.position_in_rect_m,
+                                      radius_m=found.scale * fit.radius_m)
+            used = kind.value
+    if fit:
+        # the fitted centre's images (the joint sphere's, not each view's own cone)
+        x, y, z = fit.position_in_rect_m
+        u_left = rect.cx_px + rect.fx_px * x / z
+        v = rect.cy_px + rect.fy_px * y / z
+        return (fit.position_in_rect_m, 2 * fit.radius_m, np.array([[u_left, v]]),
+                np.array([[u_left - rect.fx_px * rect.baseline_m / z, v]]),
+                fit.position_in_rect_m[2:3].copy(), fields[5], used)
+    if fit.implausible:
+        # Both outlines were fitted but are not one apple: most likely two different apples
+        # were paired, and the rim points would be wrong too. Report nothing.
+        tri = Triangulation(np.full((1, 3), np.nan), np.zeros(1, bool), np.full(1, np.nan),
+                            np.full(1, np.nan), f"silhouette fit refused: {fit.reason}")
+        return (np.full(3, np.nan), *fields[1:5], tri, used)
+    return (*fields[:6], f"{PointMethod.FOUR.value} (fallback)")
 
 
 @functools.cache

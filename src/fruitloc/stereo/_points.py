@@ -45,17 +45,9 @@ class PointMethod(str, Enum):
 SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE, PointMethod.SPHERE_TEXTURE)
 
 
-def _two_points(sub: np.ndarray) -> np.ndarray:
-    cols = np.flatnonzero(sub.any(axis=0))
-    first, last = cols[0], cols[-1]
-    top = np.flatnonzero(sub[:, first])[0]       # column `first`, scanned top-down
-    bottom = np.flatnonzero(sub[:, last])[-1]    # column `last`, scanned bottom-up
-    return np.array([[first, top], [last, bottom]], np.float64)
-
-
 _METHODS: dict[PointMethod, Callable[[np.ndarray], np.ndarray]] = {
-    PointMethod.TWO: _two_points,
-    PointMethod.FOUR: _kernels.four_points,  # compiled: it runs for every silhouette fit too
+    PointMethod.TWO: _kernels.two_points,  # compiled, as localize_pairs runs them
+    PointMethod.FOUR: _kernels.four_points,
 }
 _FEATURE_METHODS = (f"a feature-point method in {tuple(m.value for m in _METHODS)} "
                     "(silhouette fits go through localize_pair)")

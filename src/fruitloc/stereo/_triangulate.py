@@ -48,6 +48,12 @@ class Triangulation:
     def __bool__(self) -> bool:
         return bool(self.valid.any())
 
+    def part(self, rows: slice) -> Triangulation:
+        """The triangulation of the points ``rows`` alone (with their own ``reason``)."""
+        valid, disparity_px = self.valid[rows], self.disparity_px[rows]
+        return Triangulation(self.points_in_rect[rows], valid, disparity_px,
+                             self.row_error_px[rows], _reason(valid, disparity_px))
+
     @property
     def failed(self) -> np.ndarray:
         """Indices of the points that could not be triangulated, shape (K,), int64."""
@@ -111,12 +117,16 @@ def triangulate(points_left: np.ndarray, points_right: np.ndarray, rect) -> Tria
     points[valid, 0] = (left[valid, 0] - cx) * z / fx
     points[valid, 1] = (left[valid, 1] - cy) * z / fy
     points[valid, 2] = z
-    reason = ""
-    if not valid.all():
-        bad = np.flatnonzero(~valid)
-        reason = (f"points {bad.tolist()} have disparity uL - uR <= 0 or not finite "
-                  f"({np.round(disparity_px[bad], 3).tolist()} px)")
-    return Triangulation(points, valid, disparity_px, row_error_px, reason)
+    return Triangulation(points, valid, disparity_px, row_error_px, _reason(valid, disparity_px))
+
+
+def _reason(valid: np.ndarray, disparity_px: np.ndarray) -> str:
+    """:attr:`Triangulation.reason` of points with these ``valid`` flags and disparities."""
+    if valid.all():
+        return ""
+    bad = np.flatnonzero(~valid)
+    return (f"points {bad.tolist()} have disparity uL - uR <= 0 or not finite "
+            f"({np.round(disparity_px[bad], 3).tolist()} px)")
 
 
 def rect_to_left(points_in_rect: np.ndarray, left_from_rect: np.ndarray) -> np.ndarray:
