@@ -258,8 +258,8 @@ def test_warm_up_loads_the_compiled_stages():
     from fruitloc.stereo import _kernels, warm_up
 
     warm_up()
-    for kernel in (_kernels.locate_pairs, _kernels.coarse_to_fine,
-                   _kernels.best_in_band,  # the common path
+    for kernel in (_kernels.locate_pairs, _kernels.match_in_bands,
+                   _kernels.search_band,  # the common path
                    _kernels.edge_points, _kernels.rays_of, _kernels.view_cone,
                    _kernels.anchored_search,
                    _kernels.joint_refine, _kernels.angular_residuals_px):  # the rescue

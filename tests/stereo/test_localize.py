@@ -109,13 +109,13 @@ def _apples_in_a_row(n: int, rect, occluded: bool = False):
 
 @pytest.mark.parametrize("method", ["two", "four", "sphere", "circle"])
 def test_localize_pairs_is_localize_pair_of_each_apple(method):
-    # 7 apples: the compiled work is split over two threads (THREADED_PAIRS), in pair order
+    # 7 apples: the compiled work is split over two threads (THREADED_ITEMS), in pair order
     from fruitloc.stereo import localize_pairs
-    from fruitloc.stereo._localize import THREADED_PAIRS
+    from fruitloc.stereo._threads import THREADED_ITEMS
 
     rect = StereoRig.rectified((W, H), FX, 320.0, 240.0, B).rectification
     left, right, lboxes, rboxes, pairs = _apples_in_a_row(7, rect, occluded=True)
-    assert len(pairs) >= THREADED_PAIRS
+    assert len(pairs) >= THREADED_ITEMS
     batch = localize_pairs(pairs, left, right, lboxes, rboxes, rect, method=method)
     assert len(batch) == len(pairs)
     for p, loc in zip(pairs, batch):

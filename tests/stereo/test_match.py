@@ -246,19 +246,37 @@ def test_two_way_does_not_pair_an_apple_missing_from_the_left_view(synth_pair):
 def test_coarse_to_fine_finds_the_full_search_minimum():
     # a smooth texture (so that the halved image still tells places apart), a masked template
     # cut from it: searched on the halved image first, then at full resolution around the best
-    # two places, the minimum is the full search's
-    from fruitloc.stereo._match import _best_position
+    # two places, the minimum is the full search's (OpenCV's masked matchTemplate)
+    from fruitloc.stereo import _kernels
+    from fruitloc.stereo._match import _C2F_CANDIDATES, _C2F_WINDOW_PX, _best_position
 
     rng = np.random.default_rng(6)
     image = cv2.GaussianBlur(rng.integers(0, 256, (40, 240, 3), dtype=np.uint8), (0, 0), 2.0)
     template = image[10:34, 131:159].copy()
     v, u = np.mgrid[:24, :28]
-    mask = (((u - 13.5) / 14) ** 2 + ((v - 11.5) / 12) ** 2 < 1).view(np.uint8)
-    args = (image, template, 0, 240 - 28, 8, 12, mask)
-    full = _best_position(*args)
-    fine = _best_position(*args, half_image=shrink(image, 2))
-    assert full[:2] == fine[:2] == (131, 10)
+    mask = ((u - 13.5) / 14) ** 2 + ((v - 11.5) / 12) ** 2 < 1
+    full = _best_position(image, template, 0, 240 - 28, 8, 12, mask.view(np.uint8))
+    fine = _kernels.coarse_to_fine(image, shrink(image, 2), template, mask, 0, 240 - 28, 8, 12,
+                                   _C2F_CANDIDATES, _C2F_WINDOW_PX)
+    assert full[:2] == tuple(fine[:2]) == (131, 10)
     assert fine[2] == pytest.approx(full[2], abs=1e-5)
-    # a template too small for the halved image is searched at full resolution only
-    small = (image, template[:12, :12], 0, 240 - 12, 8, 12, mask[:12, :12])
-    assert _best_position(*small, half_image=shrink(image, 2)) == _best_position(*small)
+
+
+def test_masked_templates_on_the_coarse_pair_all_at_once_are_each_alone(synth_pair):
+    # match_apples searches its masked templates in one compiled call, split over two threads;
+    # each template's result is match_template_in_band's of it alone
+    from fruitloc.stereo import match_template_in_band
+    from fruitloc.stereo._match import _match_templates
+
+    p = synth_pair([(60 + 95 * k, 60 + 110 * (k % 2), 40, 10 + 3 * k) for k in range(6)],
+                   image_wh=(640, 240))
+    coarse = (*(shrink(i, 4) for i in (p.left, p.right)), 4,
+              *(shrink(shrink(i, 4), 2) for i in (p.left, p.right)))
+    rows = np.arange(len(p.left_boxes))
+    found, costs = _match_templates(p.left, p.right, p.left_boxes, p.left_masks, rows, 2, None,
+                                    coarse)
+    for i in rows:
+        box, cost = match_template_in_band(p.left, p.right, p.left_boxes[i], 2, None, coarse,
+                                           p.left_masks[i])
+        np.testing.assert_array_equal(found[i], box)
+        assert costs[i] == cost

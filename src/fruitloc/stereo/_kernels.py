@@ -679,6 +679,82 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
 
 
 @njit(cache=True)
+def search_band(box, w, h, slack_px, max_disparity_px, rightward):
+    """``_match.search_band`` of the box ``(X1, Y1, X2, Y2)`` in a ``w`` x ``h`` image
+    (``max_disparity_px`` NaN: none): ``(x0, x1, y0, y1)``."""
+    if rightward:
+        x0 = max(0, math.floor(box[0]))
+        x1 = w if math.isnan(max_disparity_px) else min(w, math.ceil(box[2] + max_disparity_px))
+    else:
+        x0 = 0 if math.isnan(max_disparity_px) else max(0, math.floor(box[0] - max_disparity_px))
+        x1 = min(w, math.ceil(box[2]))
+    return x0, x1, max(0, math.floor(box[1]) - slack_px), min(h, math.ceil(box[3]) + slack_px)
+
+
+@njit(cache=True)
+def block_mask(mask, r0, r1, c0, c1, factor):
+    """The bool mask of the pixels ``[r0, r1) x [c0, c1)`` of an image shrunk by ``factor``:
+    each pixel True where at least half of the ``factor`` x ``factor`` block of ``mask`` it
+    stands for is (the block the shrunk image's pixel is the mean of; beyond the image, False)."""
+    h, w = mask.shape
+    out = np.empty((r1 - r0, c1 - c0), np.bool_)
+    for y in range(r0, r1):
+        for x in range(c0, c1):
+            count = 0
+            for yy in range(y * factor, min(h, (y + 1) * factor)):
+                for xx in range(x * factor, min(w, (x + 1) * factor)):
+                    count += mask[yy, xx]
+            out[y - r0, x - c0] = 2 * count >= factor * factor
+    return out
+
+
+@njit(cache=True, nogil=True)
+def match_in_bands(template_image, image, half_image, masks, boxes, rows, max_disparity_px,
+                   factor, slack_px, rightward, min_template_px, n_candidates, window_px):
+    """``_match.match_template_in_band``'s search on the pair shrunk by ``factor``, with the
+    masks, for the templates ``rows``: template ``i`` is ``boxes[i]`` (full-resolution pixels)
+    of ``template_image`` (the shrunk view it comes from) with the :func:`block_mask` of
+    ``masks[i]``, searched in its epipolar band (:func:`search_band`, ``max_disparity_px[i]``
+    NaN: none) of ``image`` (the other view shrunk) by :func:`coarse_to_fine` (on
+    ``half_image``, ``image`` halved) where both sides are ``2 * min_template_px`` or more, by
+    :func:`best_in_band` where not or where that finds nothing. Releases the interpreter lock.
+
+    Returns ``(shift (R, 2), cost (R,))``: the best top-left offset ``(dx, dy)`` in
+    full-resolution pixels and its cost; NaN where the band holds no position (the cost also
+    where none is finite)."""
+    n = rows.shape[0]
+    shift = np.full((n, 2), np.nan)
+    cost = np.full(n, np.nan)
+    h, w = image.shape[0], image.shape[1]
+    small_slack = -(-slack_px // factor)
+    sbox = np.empty(4)
+    for r in range(n):
+        i = rows[r]
+        for k in range(4):
+            sbox[k] = boxes[i, k] / factor
+        sc0, sr0 = math.floor(sbox[0]), math.floor(sbox[1])
+        sc1 = min(math.ceil(sbox[2]), template_image.shape[1])
+        sr1 = min(math.ceil(sbox[3]), template_image.shape[0])
+        template = template_image[sr0:sr1, sc0:sc1]
+        mask = block_mask(masks[i], sr0, sr1, sc0, sc1, factor)
+        x0, x1, y0, y1 = search_band(sbox, w, h, small_slack, max_disparity_px[i] / factor,
+                                     rightward)
+        th, tw = template.shape[0], template.shape[1]
+        if x1 - tw < x0 or y1 - th < y0:
+            continue
+        found = np.nan
+        if min(th, tw) >= 2 * min_template_px:
+            bx, by, found = coarse_to_fine(image, half_image, template, mask, x0, x1 - tw, y0,
+                                           y1 - th, n_candidates, window_px)
+        if math.isnan(found):
+            bx, by, found = best_in_band(image, template, mask, x0, x1 - tw, y0, y1 - th)
+        shift[r, 0], shift[r, 1] = (bx - sc0) * factor, (by - sr0) * factor
+        if math.isfinite(found):
+            cost[r] = found
+    return shift, cost
+
+
+@njit(cache=True)
 def best_in_band(image, template, mask, x_lo, x_hi, y_lo, y_hi):
     """The minimum of :func:`sqdiff_normed` over the positions ``[x_lo, x_hi] x [y_lo, y_hi]``:
     ``(x, y, cost)``, the first of equal minima in row order (as OpenCV's minMaxLoc); cost

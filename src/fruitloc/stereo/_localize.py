@@ -11,8 +11,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -24,6 +22,7 @@ from fruitloc.stereo import _centre, _kernels
 from fruitloc.stereo._centre import edge_points, fit_centre
 from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
+from fruitloc.stereo._threads import run_split
 from fruitloc.stereo._points import PointMethod, _box_slices, point_method
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 from fruitloc.types import Fruit
@@ -152,10 +151,8 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     the right ones by ``pair.right``.
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
-    (:func:`fruitloc.stereo._kernels.locate_pairs`) that releases the interpreter lock; from
-    :data:`THREADED_PAIRS` apples up it runs as two calls on two threads, each on every other
-    apple (20 apples' ``sphere``: 5.3 -> TODO ms). (Two threads calling the kernels apple by
-    apple were slower, 5.8 -> 7.1 ms, as the Python between the calls took turns on the lock.)
+    (:func:`fruitloc.stereo._kernels.locate_pairs`), on two threads where there are enough
+    apples (:mod:`fruitloc.stereo._threads`; 18 apples' ``sphere``: 5.3 -> 2.2 ms).
     """
     kind = point_method(method)
     if not len(pairs):
@@ -173,20 +170,6 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     return _localize(*masks, *index, np.asarray(left_boxes_xyxy, np.float64),
                      np.asarray(right_boxes_xyxy, np.float64), costs, hints, rect, kind,
                      left_image, right_image)
-
-
-#: From this many apples up, :func:`localize_pairs` splits the compiled work over two threads.
-THREADED_PAIRS = 4
-_POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs to, the pool)
-
-
-def _second_thread() -> ThreadPoolExecutor:
-    """A one-thread pool for the other half of the apples, made again in a forked child (whose
-    copy of the pool has no thread)."""
-    global _POOL
-    if _POOL is None or _POOL[0] != os.getpid():
-        _POOL = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="fruitloc-localize"))
-    return _POOL[1]
 
 
 def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> None:
@@ -207,40 +190,17 @@ def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> 
 
 def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
               n_points: int, sphere: bool, rect) -> tuple:
-    """:func:`fruitloc.stereo._kernels.locate_pairs` of every pair, on two threads from
-    :data:`THREADED_PAIRS` pairs up; its outputs in pair order."""
+    """:func:`fruitloc.stereo._kernels.locate_pairs` of every pair, in pair order, on two
+    threads from :data:`~fruitloc.stereo._threads.THREADED_ITEMS` pairs up: the outline's
+    length (the boxes' width plus height in both views) taken as each pair's work (every other
+    pair instead: 1.8 and 0.9 ms for 18 apples; this: 1.4 and 1.3)."""
     def run(rows: np.ndarray) -> tuple:
         return _kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
                                      right_boxes, hints, rows, n_points, sphere,
                                      *_centre.fit_settings(rect))
 
-    n = len(left_idx)
-    if n < THREADED_PAIRS or (os.cpu_count() or 1) < 2:
-        return run(np.arange(n))
-    halves = _halves(left_boxes[left_idx], right_boxes[right_idx])
-    other = _second_thread().submit(run, halves[1])
-    mine, theirs = run(halves[0]), other.result()
-    rows = np.concatenate(halves)
-    merged = []
-    for a, b in zip(mine, theirs):
-        out = np.empty((n, *a.shape[1:]), a.dtype)
-        out[rows] = np.concatenate((a, b))
-        merged.append(out)
-    return tuple(merged)
-
-
-def _halves(left_boxes: np.ndarray, right_boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs split in two of about equal work, each in order: the outline's length (the
-    boxes' width plus height in both views) taken as the work, the longest first to the half
-    with less so far. (Every other pair: 1.8 and 0.9 ms for 18 apples; this: 1.4 and 1.3.)"""
-    work = (left_boxes[:, 2:] - left_boxes[:, :2] + right_boxes[:, 2:]
-            - right_boxes[:, :2]).sum(axis=1)
-    load, halves = [0.0, 0.0], ([], [])
-    for k in np.argsort(-work, kind="stable"):
-        half = int(load[1] < load[0])
-        halves[half].append(k)
-        load[half] += work[k]
-    return tuple(np.sort(np.array(h, np.int64)) for h in halves)
+    lb, rb = left_boxes[left_idx], right_boxes[right_idx]
+    return run_split(run, (lb[:, 2:] - lb[:, :2] + rb[:, 2:] - rb[:, :2]).sum(axis=1))
 
 
 def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, costs,

@@ -27,6 +27,7 @@ import numpy as np
 from fruitloc.errors import expect
 from fruitloc.metrics._detection import box_iou
 from fruitloc.stereo import _kernels
+from fruitloc.stereo._threads import both, run_split
 
 #: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
 #: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical; with a mask it can exceed 1). On
@@ -65,12 +66,18 @@ DEFAULT_DOWNSCALE = 4
 #: coarse level only within 2 px of the best two places found there (`_kernels.coarse_to_fine`,
 #: with direct sums in :func:`fruitloc.stereo._kernels.sqdiff_normed`), at about a quarter of
 #: the time (OpenCV's masked matchTemplate takes about 0.2 ms a template whatever its size, for
-#: the transforms it sets up).
+#: the transforms it sets up). A masked template's mask at the coarse scale is the majority
+#: of the block each coarse pixel is the mean of (`_kernels.block_mask`). It used to be the
+#: mask's box crop resized to the template's size by OpenCV (INTER_AREA), blocks lined up
+#: with the box instead of the image; on the development set (colour masks, ``sphere``) the
+#: change kept recall 92.6 % and precision 98.9 % (p95 7.0 -> 7.1 mm; truth masks: recall
+#: 97.7 -> 98.1 %, ``four``'s precision 72.6 -> 71.9 %), and in the kernel it saves a resize
+#: per template.
 _MIN_COARSE_TEMPLATE_PX = 8
 # The coarse-to-fine search's candidates and their half-width in coarse pixels. Its minimum is
 # the whole band's for every paired apple of the colour masks on the 60 benchmark and 60
-# development pairs; 3 of the benchmark's 409 templates found a higher one (none paired either
-# way). With other segmenters' ragged masks 13-21 of 570-651 templates did (hue; one pairing in
+# development pairs (measured with the earlier, resized masks); 3 of the benchmark's 409
+# templates found a higher one (none paired either way). With other segmenters' ragged masks 13-21 of 570-651 templates did (hue; one pairing in
 # a scene changed), which moved hue's precision by -0.1 to +0.2 points on the benchmark. 3
 # candidates +-4 px missed 1 of 651 but made matching 20 apples 3.1 -> 3.85 ms.
 _C2F_CANDIDATES = 2
@@ -167,16 +174,11 @@ def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
     >>> search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2, 30, rightward=True)
     (100, 170, 48, 93)
     """
-    w, h = int(image_wh[0]), int(image_wh[1])
     expect(slack_px >= 0, "slack_px >= 0", slack_px)
-    c0, r0, c1, r1 = _int_box(np.asarray(box_xyxy, np.float64))
-    if rightward:
-        x0 = max(0, c0)
-        x1 = w if max_disparity_px is None else min(w, math.ceil(box_xyxy[2] + max_disparity_px))
-    else:
-        x0 = 0 if max_disparity_px is None else max(0, math.floor(box_xyxy[0] - max_disparity_px))
-        x1 = min(w, c1)
-    return x0, x1, max(0, r0 - int(slack_px)), min(h, r1 + int(slack_px))
+    x0, x1, y0, y1 = _kernels.search_band(
+        np.asarray(box_xyxy, np.float64), int(image_wh[0]), int(image_wh[1]), int(slack_px),
+        math.nan if max_disparity_px is None else float(max_disparity_px), bool(rightward))
+    return int(x0), int(x1), int(y0), int(y1)
 
 
 def _as_image(image: np.ndarray, name: str) -> np.ndarray:
@@ -201,34 +203,91 @@ def _as_boxes(boxes: object, name: str, wh: tuple[int, int]) -> np.ndarray:
 
 
 def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int, y_lo: int,
-                   y_hi: int, mask: np.ndarray | None = None,
-                   half_image: np.ndarray | None = None) -> tuple[int, int, float]:
+                   y_hi: int, mask: np.ndarray | None = None) -> tuple[int, int, float]:
     """Minimum TM_SQDIFF_NORMED over template top-left positions ``[x_lo, x_hi] x [y_lo, y_hi]``
-    (only the template pixels where ``mask`` is non-zero count, when a mask is given).
-
-    ``half_image``: ``image`` halved (:func:`shrink`), for a search on the coarse pair. A masked
-    template of at least ``2 * _MIN_COARSE_TEMPLATE_PX`` px is then searched on it first
-    (:func:`fruitloc.stereo._kernels.coarse_to_fine`), a smaller one over the whole band with
-    direct sums (:func:`fruitloc.stereo._kernels.best_in_band`): for a few hundred positions
-    both are faster than OpenCV's masked path, which sets up transforms whatever the size."""
+    (only the template pixels where ``mask`` is non-zero count, when a mask is given), by
+    OpenCV."""
     th, tw = template.shape[:2]
     if mask is not None and mask.all():
         mask = None  # same cost, OpenCV's faster unmasked path
-    if mask is not None and half_image is not None:
-        image3, template3, mask_bool = _as_3d(image), _as_3d(template), mask.view(bool)
-        cost = math.nan
-        if min(th, tw) >= 2 * _MIN_COARSE_TEMPLATE_PX:
-            x, y, cost = _kernels.coarse_to_fine(image3, _as_3d(half_image), template3,
-                                                 mask_bool, x_lo, x_hi, y_lo, y_hi,
-                                                 _C2F_CANDIDATES, _C2F_WINDOW_PX)
-        if math.isnan(cost):
-            x, y, cost = _kernels.best_in_band(image3, template3, mask_bool, x_lo, x_hi, y_lo,
-                                               y_hi)
-        return int(x), int(y), float(cost) if math.isfinite(cost) else math.nan
     region = image[y_lo:y_hi + th, x_lo:x_hi + tw]
     costs = cv2.matchTemplate(region, template, cv2.TM_SQDIFF_NORMED, mask=mask)
     min_cost, _, (bx, by), _ = cv2.minMaxLoc(costs)
     return x_lo + bx, y_lo + by, float(min_cost) if math.isfinite(min_cost) else math.nan
+
+
+def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np.ndarray,
+                   slack_px: int, max_disparity_px, rightward: bool
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`match_template_in_band`'s masked search on the shrunk pair ``coarse`` for the
+    templates ``rows`` (their boxes ``boxes[rows]`` and masks ``masks[rows]``, full
+    resolution), all at once (:func:`fruitloc.stereo._kernels.match_in_bands`), on two threads
+    where there are several (:mod:`fruitloc.stereo._threads`, the boxes' areas taken as the
+    work). ``max_disparity_px``: None, one for all, or one per entry of ``rows``.
+
+    A template's mask at the shrunk scale is the majority of the block each of its pixels
+    stands for (:func:`~fruitloc.stereo._kernels.block_mask`), and the search is
+    :func:`~fruitloc.stereo._kernels.coarse_to_fine`: the band searched on the pair halved once
+    more first, then at the coarse level only within ``_C2F_WINDOW_PX`` of the best
+    ``_C2F_CANDIDATES`` columns found there, with direct sums
+    (:func:`~fruitloc.stereo._kernels.sqdiff_normed`; OpenCV's masked matchTemplate takes about
+    0.2 ms a template whatever its size, for the transforms it sets up).
+
+    Returns ``(matched_boxes_xyxy (R, 4), costs (R,))``, NaN where nothing was found."""
+    template_image, image, f = _as_3d(coarse[0]), _as_3d(coarse[1]), coarse[2]
+    half = _as_3d(coarse[4] if len(coarse) > 4 else shrink(coarse[1], 2))
+    limit = np.full(len(boxes), np.nan)  # by template, as the kernel reads it
+    if max_disparity_px is not None:
+        limit[rows] = max_disparity_px
+    masks = np.ascontiguousarray(masks, bool)
+    boxes = np.ascontiguousarray(boxes, np.float64)
+
+    def run(part: np.ndarray) -> tuple:
+        return _kernels.match_in_bands(template_image, image, half, masks, boxes, rows[part],
+                                       limit, f, int(slack_px), bool(rightward),
+                                       _MIN_COARSE_TEMPLATE_PX, _C2F_CANDIDATES, _C2F_WINDOW_PX)
+
+    sizes = boxes[rows, 2:] - boxes[rows, :2]
+    shift, costs = run_split(run, sizes[:, 0] * sizes[:, 1])
+    return boxes[rows] + np.column_stack([shift, shift]), costs
+
+
+def _on_coarse(box: np.ndarray, coarse: tuple | None) -> bool:
+    """Whether :func:`match_template_in_band` searches the template ``box`` on the shrunk pair:
+    there is one and the template is ``_MIN_COARSE_TEMPLATE_PX`` coarse pixels or more."""
+    c0, r0, c1, r1 = _int_box(box)
+    return coarse is not None and min(r1 - r0, c1 - c0) >= _MIN_COARSE_TEMPLATE_PX * coarse[2]
+
+
+def _match_templates(template_view: np.ndarray, view: np.ndarray, boxes: np.ndarray,
+                     masks: np.ndarray | None, rows, slack_px: int, max_disparity_px,
+                     coarse: tuple | None, rightward: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`match_template_in_band` of the templates ``boxes[rows]`` (with ``masks[rows]``)
+    of ``template_view`` in ``view``, the masked ones on the shrunk pair all at once
+    (:func:`_masked_coarse`). ``max_disparity_px``: None or one per template (> 0). Returns
+    ``(matched_boxes_xyxy (R, 4), costs (R,))``."""
+    rows = np.asarray(rows, np.int64)
+    limits = [None] * len(rows) if max_disparity_px is None else list(max_disparity_px)
+    found, costs = np.full((len(rows), 4), np.nan), np.full(len(rows), np.nan)
+    h, w = view.shape[:2]
+    together = []
+    for k, i in enumerate(rows):
+        x0, x1, y0, y1 = search_band(boxes[i], (w, h), slack_px, limits[k], rightward)
+        c0, r0, c1, r1 = _int_box(boxes[i])
+        if x1 - (c1 - c0) < x0 or y1 - (r1 - r0) < y0:
+            continue  # no position in the band
+        if masks is not None and _on_coarse(boxes[i], coarse):
+            together.append(k)
+        else:
+            mask = None if masks is None else masks[i]
+            found[k], costs[k] = match_template_in_band(template_view, view, boxes[i], slack_px,
+                                                        limits[k], coarse, mask, rightward)
+    if together:
+        limit = None if max_disparity_px is None else np.asarray(limits, np.float64)[together]
+        found[together], costs[together] = _masked_coarse(coarse, masks, boxes, rows[together],
+                                                          slack_px, limit, rightward)
+    return found, costs
 
 
 def _as_3d(image: np.ndarray) -> np.ndarray:
@@ -267,7 +326,7 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
 
     Images are already validated and of one size. ``coarse`` is ``(left_small, right_small,
     factor)``, the pair shrunk by an integer ``factor``, optionally followed by both halved
-    once more ``(left_half, right_half)`` for large masked templates (:func:`_best_position`):
+    once more ``(left_half, right_half)`` for masked templates (:func:`_masked_coarse`):
     templates of at least ``8 * factor`` px are then searched on the small pair only, and both
     the position (to ``factor`` px) and the cost are the small pair's. The position only has to find the right
     detection by IoU, and refining it at full resolution cost more than the search itself.
@@ -287,26 +346,24 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     px_lo, px_hi, py_lo, py_hi = x0, x1 - tw, y0, y1 - th
     if px_hi < px_lo or py_hi < py_lo:
         return np.full(4, np.nan), math.nan
-    if coarse is not None and min(th, tw) >= _MIN_COARSE_TEMPLATE_PX * coarse[2]:
+    if _on_coarse(box, coarse) and mask is not None:
+        found, costs = _masked_coarse(coarse, template_mask[None], box[None],
+                                      np.zeros(1, np.int64), slack_px, max_disparity_px,
+                                      rightward)
+        return found[0], float(costs[0])
+    if _on_coarse(box, coarse):
         left_small, right_small, f = coarse[:3]
-        right_half = coarse[4] if len(coarse) > 4 else None
         sbox = box / f
         sc0, sr0, sc1, sr1 = _int_box(sbox)
         sc1, sr1 = min(sc1, left_small.shape[1]), min(sr1, left_small.shape[0])
         stemplate = left_small[sr0:sr1, sc0:sc1]
-        # majority of each block: unlike nearest neighbour, the same pixels whichever way the
-        # template is read (left to right, or mirrored)
-        smask = None if mask is None else (cv2.resize(mask * 255, stemplate.shape[1::-1],
-                                                      interpolation=cv2.INTER_AREA) >= 128
-                                           ).view(np.uint8)
         sx0, sx1, sy0, sy1 = search_band(sbox, right_small.shape[1::-1], math.ceil(slack_px / f),
                                          None if max_disparity_px is None else max_disparity_px / f,
                                          rightward)
         sth, stw = stemplate.shape[:2]
         if sx1 - stw < sx0 or sy1 - sth < sy0:
             return np.full(4, np.nan), math.nan
-        bx, by, cost = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth,
-                                      smask, right_half)
+        bx, by, cost = _best_position(right_small, stemplate, sx0, sx1 - stw, sy0, sy1 - sth)
         dx, dy = (bx - sc0) * f, (by - sr0) * f
     else:
         bx, by, cost = _best_position(right_image, template, px_lo, px_hi, py_lo, py_hi, mask)
@@ -379,26 +436,22 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     """
     if coarse is not None:
         coarse = (coarse[1], coarse[0], coarse[2], *coarse[3:][::-1])
-    boxes_in_left, costs = [], []
     lefts = lboxes[left_idx]
-    for j in right_idx:
+    reach = np.zeros(len(right_idx))
+    for k, j in enumerate(right_idx):
         rx1, ry1, rx2, ry2 = rboxes[j]
         # Only shifts that can reach a leftover left apple sharing its rows are worth searching:
         # the band ends where the shifted box would pass the furthest such apple.
         rows_shared = (np.minimum(lefts[:, 3], ry2) - np.maximum(lefts[:, 1], ry1)) > 0
-        reach_px = (lefts[rows_shared, 2] - rx1).max() if rows_shared.any() else 0.0
-        if max_disparity_px is not None:
-            reach_px = min(reach_px, max_disparity_px)
-        if reach_px <= 0:
-            boxes_in_left.append(np.full(4, np.nan))
-            costs.append(np.nan)
-            continue
-        mask = None if right_masks is None else right_masks[j]
-        found, cost = match_template_in_band(right, left, rboxes[j], band_slack_px,
-                                             float(reach_px), coarse, mask, rightward=True)
-        boxes_in_left.append(found)
-        costs.append(cost)
-    boxes_in_left, costs = np.array(boxes_in_left).reshape(-1, 4), np.array(costs)
+        reach[k] = (lefts[rows_shared, 2] - rx1).max() if rows_shared.any() else 0.0
+    if max_disparity_px is not None:
+        reach = np.minimum(reach, max_disparity_px)
+    boxes_in_left, costs = np.full((len(right_idx), 4), np.nan), np.full(len(right_idx), np.nan)
+    some = reach > 0
+    if some.any():
+        boxes_in_left[some], costs[some] = _match_templates(
+            right, left, rboxes, right_masks, np.asarray(right_idx)[some], band_slack_px,
+            reach[some], coarse, rightward=True)
     ok = np.isfinite(costs) & (costs <= max_cost)
     pairs, taken = [], set()
     if ok.any():
@@ -499,13 +552,13 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             left = cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             right = cv2.cvtColor(right, cv2.COLOR_BGR2GRAY)
         if downscale > 1:
-            small = [shrink(image, downscale) for image in (left, right)]
+            # both views at once: OpenCV's resize gains less from its own threads (0.62 -> 0.47 ms)
+            small = both(lambda: shrink(left, downscale), lambda: shrink(right, downscale))
             masked = left_masks is not None or right_masks is not None  # (halves: masked only)
             coarse = (*small, downscale, *(shrink(image, 2) for image in small if masked))
-        for i, box in enumerate(lboxes):
-            mask = None if left_masks is None else left_masks[i]
-            matched[i], costs[i] = match_template_in_band(left, right, box, band_slack_px,
-                                                          max_disparity_px, coarse, mask)
+        matched[:], costs[:] = _match_templates(
+            left, right, lboxes, left_masks, np.arange(n), band_slack_px,
+            None if max_disparity_px is None else np.full(n, float(max_disparity_px)), coarse)
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)
