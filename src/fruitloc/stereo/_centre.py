@@ -472,8 +472,8 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
     one found by :func:`_rescue`, tried when ``outline_points`` is given), and it must be
     apple-sized."""
     nan3 = np.full(3, np.nan)
-    radius = float(radii.mean())
-    if abs(radii[0] - radii[1]) > MAX_RADIUS_DISAGREEMENT * radius:
+    radius = float(radii[0] + radii[1]) / 2
+    if disagree(radii[0], radii[1]):
         rescued = None
         if outline_points is not None:
             points = outline_points()
@@ -484,11 +484,23 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
                              f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
         position, joint_radius = rescued
         radius = joint_radius
-    if not APPLE_RADIUS_RANGE_M[0] <= radius <= APPLE_RADIUS_RANGE_M[1]:
+    if not apple_sized(radius):
         return CentreFit(nan3, radius, left, right, f"radius {radius * 1e3:.1f} mm is not an "
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
-    return CentreFit(position, joint_radius if np.isfinite(joint_radius) else radius, left, right)
+    return CentreFit(position, joint_radius if math.isfinite(joint_radius) else radius, left, right)
+
+
+def disagree(left_radius_m, right_radius_m):
+    """Whether two views' radii (floats or arrays) are not one sphere's: apart by more than
+    :data:`MAX_RADIUS_DISAGREEMENT` of their mean."""
+    return (np.abs(left_radius_m - right_radius_m)
+            > MAX_RADIUS_DISAGREEMENT * (left_radius_m + right_radius_m) / 2)
+
+
+def apple_sized(radius_m):
+    """Whether a radius (float or array) is in :data:`APPLE_RADIUS_RANGE_M`."""
+    return (APPLE_RADIUS_RANGE_M[0] <= radius_m) & (radius_m <= APPLE_RADIUS_RANGE_M[1])
 
 
 def warm_up_rescue(left_mask: np.ndarray, right_mask: np.ndarray, rect) -> None:

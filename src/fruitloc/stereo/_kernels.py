@@ -202,6 +202,7 @@ def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
     best_count = -1
     a = np.empty((3, 3))
     ones = np.ones(3)
+    n_score = score_rays.shape[0]
     for t in range(triples.shape[0]):
         for row in range(3):
             for col in range(3):
@@ -214,10 +215,18 @@ def ransac_cone(rays, triples, score_rays, f_px, inlier_px):
         w = _solve(a, ones)
         if w is None:
             continue
-        res = cone_residual_px(score_rays, w, f_px)
-        count = 0
-        for i in range(res.shape[0]):
-            count += abs(res[i]) <= inlier_px
+        # cone_residual_px's formula, counted as it goes: a cone that can no longer beat the
+        # best (too few rays left) is dropped, which gives the same winner sooner
+        norm = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+        cos_a = 1.0 / norm
+        sin_a = math.sqrt(max(1.0 - cos_a * cos_a, 1e-12))
+        count, left = 0, n_score
+        for i in range(n_score):
+            if count + left <= best_count:
+                break
+            left -= 1
+            count += abs(((w[0] * score_rays[i, 0] + w[1] * score_rays[i, 1]
+                           + w[2] * score_rays[i, 2]) / norm - cos_a) / sin_a * f_px) <= inlier_px
         if count > best_count:
             best, best_count = w, count
     return best

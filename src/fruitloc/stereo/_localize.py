@@ -240,13 +240,22 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         spread[p] = depth_spreads(in_rect[p, valid[p], 2][None])[0]
     width_px = points[:, 0, 1, 0] - points[:, 0, 0, 0] + 1  # columns the left mask spans
     diameter = width_px * spread[:, 0] / float(rect.fx_px)
+    if sphere:  # the fits that pass fit_centre's checks as they are, read off the arrays
+        plain = ((views[:, :, 5] == 0).all(axis=1) & (views[:, 0, 0] - views[:, 1, 0] > 0)
+                 & ~_centre.disagree(radii[:, 0], radii[:, 1])
+                 & _centre.apple_sized((radii[:, 0] + radii[:, 1]) / 2) & (not texture))
+        centre_images = _centre_images(position, rect)
     located = []
     for p in range(n):
         i, j = left_idx[p], right_idx[p]
         part = tri.part(slice(n_points * p, n_points * (p + 1)))
         fields = (mean_point[p], float(diameter[p]),
                   points[p, 0], points[p, 1], in_rect[p, :, 2], part, kind.value)
-        if sphere:
+        if sphere and plain[p]:
+            u_left, u_right, v = centre_images[p]
+            fields = (position[p], 2 * float(joint_radius[p]), np.array([[u_left, v]]),
+                      np.array([[u_right, v]]), position[p, 2:3], part, kind.value)
+        elif sphere:
             def outlines(i=i, j=j) -> tuple[np.ndarray, np.ndarray]:
                 return (edge_points(left_masks[i], left_boxes[i]),
                         edge_points(right_masks[j], right_boxes[j]))
@@ -255,7 +264,7 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         elif kind is PointMethod.CIRCLE:
             fit = fit_centre(left_masks[i], right_masks[j], rect, model="circle",
                              left_box_xyxy=left_boxes[i], right_box_xyxy=right_boxes[j])
-        if sphere or kind is PointMethod.CIRCLE:
+        if (sphere and not plain[p]) or kind is PointMethod.CIRCLE:
             photo = ((left_image, right_image, left_masks[i], right_masks[j], left_boxes[i])
                      if texture else None)
             fields = _silhouette(fields, fit, kind, photo, rect)
@@ -266,6 +275,15 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
                          *(float(v) for v in figures), float(cost), part, used)
             for position, ((in_rect_m, diameter_m, points_l, points_r, depths, part, used),
                            figures, cost) in zip(in_left, located)]
+
+
+def _centre_images(positions_in_rect: np.ndarray, rect) -> np.ndarray:
+    """``(u_left, u_right, v)`` (P, 3) of centres (P, 3) in the rectified left frame: the points
+    a silhouette fit reports (the joint sphere's centre seen in both views)."""
+    x, y, z = positions_in_rect.T
+    u_left = rect.cx_px + rect.fx_px * x / z
+    return np.column_stack([u_left, u_left - rect.fx_px * rect.baseline_m / z,
+                            rect.cy_px + rect.fy_px * y / z])
 
 
 def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect) -> tuple:
@@ -284,13 +302,9 @@ def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect
                                       radius_m=found.scale * fit.radius_m)
             used = kind.value
     if fit:
-        # the fitted centre's images (the joint sphere's, not each view's own cone)
-        x, y, z = fit.position_in_rect_m
-        u_left = rect.cx_px + rect.fx_px * x / z
-        v = rect.cy_px + rect.fy_px * y / z
+        u_left, u_right, v = _centre_images(fit.position_in_rect_m[None], rect)[0]
         return (fit.position_in_rect_m, 2 * fit.radius_m, np.array([[u_left, v]]),
-                np.array([[u_left - rect.fx_px * rect.baseline_m / z, v]]),
-                fit.position_in_rect_m[2:3].copy(), fields[5], used)
+                np.array([[u_right, v]]), fit.position_in_rect_m[2:3].copy(), fields[5], used)
     if fit.implausible:
         # Both outlines were fitted but are not one apple: most likely two different apples
         # were paired, and the rim points would be wrong too. Report nothing.
