@@ -719,12 +719,14 @@ def block_mask(mask, r0, r1, c0, c1, factor):
 
 @njit(cache=True, nogil=True)
 def match_in_bands(template_image, image, half_image, masks, boxes, rows, max_disparity_px,
-                   factor, slack_px, rightward, min_template_px, n_candidates, window_px):
+                   full_w, full_h, factor, slack_px, rightward, min_template_px, n_candidates,
+                   window_px):
     """``_match.match_template_in_band``'s search on the pair shrunk by ``factor``, with the
     masks, for the templates ``rows``: template ``i`` is ``boxes[i]`` (full-resolution pixels)
     of ``template_image`` (the shrunk view it comes from) with the :func:`block_mask` of
     ``masks[i]``, searched in its epipolar band (:func:`search_band`, ``max_disparity_px[i]``
-    NaN: none) of ``image`` (the other view shrunk) by :func:`coarse_to_fine` (on
+    NaN: none) of ``image`` (the other view shrunk; ``full_w`` x ``full_h`` before) by
+    :func:`coarse_to_fine` (on
     ``half_image``, ``image`` halved) where both sides are ``2 * min_template_px`` or more, by
     :func:`best_in_band` where not or where that finds nothing. Releases the interpreter lock.
 
@@ -739,6 +741,11 @@ def match_in_bands(template_image, image, half_image, masks, boxes, rows, max_di
     sbox = np.empty(4)
     for r in range(n):
         i = rows[r]
+        x0, x1, y0, y1 = search_band(boxes[i], full_w, full_h, slack_px, max_disparity_px[i],
+                                     rightward)
+        if (x1 - x0 < math.ceil(boxes[i, 2]) - math.floor(boxes[i, 0])
+                or y1 - y0 < math.ceil(boxes[i, 3]) - math.floor(boxes[i, 1])):
+            continue  # no full-resolution position in the band
         for k in range(4):
             sbox[k] = boxes[i, k] / factor
         sc0, sr0 = math.floor(sbox[0]), math.floor(sbox[1])

@@ -217,13 +217,14 @@ def _best_position(image: np.ndarray, template: np.ndarray, x_lo: int, x_hi: int
 
 
 def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np.ndarray,
-                   slack_px: int, max_disparity_px, rightward: bool
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   slack_px: int, max_disparity_px, rightward: bool,
+                   image_wh: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """:func:`match_template_in_band`'s masked search on the shrunk pair ``coarse`` for the
     templates ``rows`` (their boxes ``boxes[rows]`` and masks ``masks[rows]``, full
     resolution), all at once (:func:`fruitloc.stereo._kernels.match_in_bands`), on two threads
     where there are several (:mod:`fruitloc.stereo._threads`, the boxes' areas taken as the
-    work). ``max_disparity_px``: None, one for all, or one per entry of ``rows``.
+    work). ``max_disparity_px``: None, one for all, or one per entry of ``rows``;
+    ``image_wh`` the full-resolution size of the searched view.
 
     A template's mask at the shrunk scale is the majority of the block each of its pixels
     stands for (:func:`~fruitloc.stereo._kernels.block_mask`), and the search is
@@ -244,7 +245,7 @@ def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np
 
     def run(part: np.ndarray) -> tuple:
         return _kernels.match_in_bands(template_image, image, half, masks, boxes, rows[part],
-                                       limit, f, int(slack_px), bool(rightward),
+                                       limit, *image_wh, f, int(slack_px), bool(rightward),
                                        _MIN_COARSE_TEMPLATE_PX, _C2F_CANDIDATES, _C2F_WINDOW_PX)
 
     sizes = boxes[rows, 2:] - boxes[rows, :2]
@@ -252,11 +253,14 @@ def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np
     return boxes[rows] + np.column_stack([shift, shift]), costs
 
 
-def _on_coarse(box: np.ndarray, coarse: tuple | None) -> bool:
-    """Whether :func:`match_template_in_band` searches the template ``box`` on the shrunk pair:
-    there is one and the template is ``_MIN_COARSE_TEMPLATE_PX`` coarse pixels or more."""
-    c0, r0, c1, r1 = _int_box(box)
-    return coarse is not None and min(r1 - r0, c1 - c0) >= _MIN_COARSE_TEMPLATE_PX * coarse[2]
+def _on_coarse(boxes_xyxy: np.ndarray, coarse: tuple | None) -> np.ndarray:
+    """Whether :func:`match_template_in_band` searches each template ``boxes_xyxy`` (N, 4) on
+    the shrunk pair: there is one and the template is ``_MIN_COARSE_TEMPLATE_PX`` coarse
+    pixels or more, (N,) bool."""
+    if coarse is None:
+        return np.zeros(len(boxes_xyxy), bool)
+    sides = np.ceil(boxes_xyxy[:, 2:]) - np.floor(boxes_xyxy[:, :2])
+    return sides.min(axis=1) >= _MIN_COARSE_TEMPLATE_PX * coarse[2]
 
 
 def _match_templates(template_view: np.ndarray, view: np.ndarray, boxes: np.ndarray,
@@ -268,25 +272,19 @@ def _match_templates(template_view: np.ndarray, view: np.ndarray, boxes: np.ndar
     (:func:`_masked_coarse`). ``max_disparity_px``: None or one per template (> 0). Returns
     ``(matched_boxes_xyxy (R, 4), costs (R,))``."""
     rows = np.asarray(rows, np.int64)
-    limits = [None] * len(rows) if max_disparity_px is None else list(max_disparity_px)
+    limits = None if max_disparity_px is None else np.asarray(max_disparity_px, np.float64)
     found, costs = np.full((len(rows), 4), np.nan), np.full(len(rows), np.nan)
-    h, w = view.shape[:2]
-    together = []
-    for k, i in enumerate(rows):
-        x0, x1, y0, y1 = search_band(boxes[i], (w, h), slack_px, limits[k], rightward)
-        c0, r0, c1, r1 = _int_box(boxes[i])
-        if x1 - (c1 - c0) < x0 or y1 - (r1 - r0) < y0:
-            continue  # no position in the band
-        if masks is not None and _on_coarse(boxes[i], coarse):
-            together.append(k)
-        else:
-            mask = None if masks is None else masks[i]
-            found[k], costs[k] = match_template_in_band(template_view, view, boxes[i], slack_px,
-                                                        limits[k], coarse, mask, rightward)
-    if together:
-        limit = None if max_disparity_px is None else np.asarray(limits, np.float64)[together]
-        found[together], costs[together] = _masked_coarse(coarse, masks, boxes, rows[together],
-                                                          slack_px, limit, rightward)
+    together = (_on_coarse(boxes[rows], coarse) if masks is not None
+                else np.zeros(len(rows), bool))
+    for k in np.flatnonzero(~together):
+        mask = None if masks is None else masks[rows[k]]
+        found[k], costs[k] = match_template_in_band(
+            template_view, view, boxes[rows[k]], slack_px,
+            None if limits is None else float(limits[k]), coarse, mask, rightward)
+    if together.any():
+        found[together], costs[together] = _masked_coarse(
+            coarse, masks, boxes, rows[together], slack_px,
+            None if limits is None else limits[together], rightward, view.shape[1::-1])
     return found, costs
 
 
@@ -346,12 +344,12 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     px_lo, px_hi, py_lo, py_hi = x0, x1 - tw, y0, y1 - th
     if px_hi < px_lo or py_hi < py_lo:
         return np.full(4, np.nan), math.nan
-    if _on_coarse(box, coarse) and mask is not None:
+    if _on_coarse(box[None], coarse)[0] and mask is not None:
         found, costs = _masked_coarse(coarse, template_mask[None], box[None],
                                       np.zeros(1, np.int64), slack_px, max_disparity_px,
-                                      rightward)
+                                      rightward, (w, h))
         return found[0], float(costs[0])
-    if _on_coarse(box, coarse):
+    if _on_coarse(box[None], coarse)[0]:
         left_small, right_small, f = coarse[:3]
         sbox = box / f
         sc0, sr0, sc1, sr1 = _int_box(sbox)
