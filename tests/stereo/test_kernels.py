@@ -195,3 +195,15 @@ def test_two_points_is_the_papers_traversal():
         expected = [[first, np.flatnonzero(sub[:, first])[0]],
                     [last, np.flatnonzero(sub[:, last])[-1]]]
         np.testing.assert_array_equal(_kernels.two_points(sub), expected)
+
+
+def test_block_mask_is_the_majority_of_each_block():
+    mask = np.zeros((8, 12), bool)
+    mask[0:4, 0:2] = True        # block (0, 0): 8 of 16, half: True
+    mask[0:3, 4:6] = True        # block (0, 1): 6 of 16: False
+    mask[4:8, 8:12] = True       # block (1, 2): all: True
+    mask[7, 0] = True            # block (1, 0): 1 of 16: False
+    np.testing.assert_array_equal(_kernels.block_mask(mask, 0, 2, 0, 3, 4),
+                                  [[True, False, False], [False, False, True]])
+    # a window of it, and blocks past the image's edge (their pixels count as False)
+    np.testing.assert_array_equal(_kernels.block_mask(mask, 1, 2, 2, 4, 4), [[True, False]])
