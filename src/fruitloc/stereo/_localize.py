@@ -175,17 +175,16 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
 def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> None:
     """Raise :func:`fruitloc.stereo.feature_points`'s error for the first of the boxes
     ``boxes[used]`` that is not a box inside an image of ``hw`` (H, W)."""
-    box = boxes[used] if boxes.ndim == 2 and boxes.shape[1] == 4 else None
-    if box is not None:
+    box = boxes[used] if boxes.ndim == 2 and boxes.shape[1] == 4 else boxes
+    if box.ndim == 2 and box.shape[1] == 4:
         h, w = hw
-        good = np.isfinite(box).all(axis=1)
+        good = np.isfinite(box).all(axis=1)  # _box_slices' conditions, for all boxes at once
         good &= (np.maximum(0, np.floor(box[:, 0])) < np.minimum(w, np.ceil(box[:, 2])))
         good &= (np.maximum(0, np.floor(box[:, 1])) < np.minimum(h, np.ceil(box[:, 3])))
         if good.all():
             return
         box = box[np.argmin(good)]
-    _box_slices(boxes if box is None else box, hw)  # raises
-    raise AssertionError("unreachable")
+    _box_slices(box, hw)  # raises
 
 
 def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
@@ -225,46 +224,30 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
         n_points, sphere, rect)
     expect(not empty.any(), "a mask with apple pixels inside the box", "an empty mask")
-    n = len(left_idx)
-    tri = triangulate(points[:, 0].reshape(-1, 2), points[:, 1].reshape(-1, 2), rect)
-    valid = tri.valid.reshape(n, n_points)
-    in_rect = tri.points_in_rect.reshape(n, n_points, 3)
-    count = valid.sum(axis=1)
-    mean_point = np.full((n, 3), np.nan)  # of the valid points (Triangulation.position_in_rect)
-    mean_point[count > 0] = (np.where(valid[..., None], in_rect, 0.0).sum(axis=1)[count > 0]
-                             / count[count > 0, None])
-    spread = np.full((n, 5), np.nan)  # mean_m, sd_m, lp, cov, pa
-    every = count == n_points
-    spread[every] = depth_spreads(in_rect[every, :, 2])
-    for p in np.flatnonzero(~every & (count > 0)):
-        spread[p] = depth_spreads(in_rect[p, valid[p], 2][None])[0]
-    width_px = points[:, 0, 1, 0] - points[:, 0, 0, 0] + 1  # columns the left mask spans
-    diameter = width_px * spread[:, 0] / float(rect.fx_px)
+    tri, depths, mean_point, spread, diameter = _rim_figures(points, rect)
     if sphere:  # the fits that pass fit_centre's checks as they are, read off the arrays
         plain = ((views[:, :, 5] == 0).all(axis=1) & (views[:, 0, 0] - views[:, 1, 0] > 0)
                  & ~_centre.disagree(radii[:, 0], radii[:, 1])
                  & _centre.apple_sized((radii[:, 0] + radii[:, 1]) / 2) & (not texture))
         centre_images = _centre_images(position, rect)
     located = []
-    for p in range(n):
-        i, j = left_idx[p], right_idx[p]
+    for p, (i, j) in enumerate(zip(left_idx, right_idx)):
         part = tri.part(slice(n_points * p, n_points * (p + 1)))
-        fields = (mean_point[p], float(diameter[p]),
-                  points[p, 0], points[p, 1], in_rect[p, :, 2], part, kind.value)
+        fields = (mean_point[p], float(diameter[p]), points[p, 0], points[p, 1], depths[p], part,
+                  kind.value)
         if sphere and plain[p]:
             u_left, u_right, v = centre_images[p]
             fields = (position[p], 2 * float(joint_radius[p]), np.array([[u_left, v]]),
                       np.array([[u_right, v]]), position[p, 2:3], part, kind.value)
-        elif sphere:
+        elif sphere or kind is PointMethod.CIRCLE:
             def outlines(i=i, j=j) -> tuple[np.ndarray, np.ndarray]:
                 return (edge_points(left_masks[i], left_boxes[i]),
                         edge_points(right_masks[j], right_boxes[j]))
-            fit = _centre.joint_fit(views[p], position[p], joint_radius[p], radii[p],
-                                    (int(n_edges[p, 0]), int(n_edges[p, 1])), outlines, rect)
-        elif kind is PointMethod.CIRCLE:
-            fit = fit_centre(left_masks[i], right_masks[j], rect, model="circle",
-                             left_box_xyxy=left_boxes[i], right_box_xyxy=right_boxes[j])
-        if (sphere and not plain[p]) or kind is PointMethod.CIRCLE:
+            fit = (_centre.joint_fit(views[p], position[p], joint_radius[p], radii[p],
+                                     (int(n_edges[p, 0]), int(n_edges[p, 1])), outlines, rect)
+                   if sphere else
+                   fit_centre(left_masks[i], right_masks[j], rect, model="circle",
+                              left_box_xyxy=left_boxes[i], right_box_xyxy=right_boxes[j]))
             photo = ((left_image, right_image, left_masks[i], right_masks[j], left_boxes[i])
                      if texture else None)
             fields = _silhouette(fields, fit, kind, photo, rect)
@@ -275,6 +258,29 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
                          *(float(v) for v in figures), float(cost), part, used)
             for position, ((in_rect_m, diameter_m, points_l, points_r, depths, part, used),
                            figures, cost) in zip(in_left, located)]
+
+
+def _rim_figures(points: np.ndarray, rect) -> tuple:
+    """What the feature points ``points`` (P, 2 views, K, 2) of P pairs give, all pairs at once:
+    their :class:`Triangulation` (P * K points), depths (P, K) (NaN where invalid), the mean
+    of each pair's valid points (P, 3), the spread of their depths (P, 5: ``mean_m, sd_m, lp,
+    cov, pa``) and the diameter (P,): the left mask's width in columns at the mean depth (NaN
+    where no point is valid)."""
+    n, k = points.shape[0], points.shape[2]
+    tri = triangulate(points[:, 0].reshape(-1, 2), points[:, 1].reshape(-1, 2), rect)
+    valid = tri.valid.reshape(n, k)
+    in_rect = tri.points_in_rect.reshape(n, k, 3)
+    count = valid.sum(axis=1)
+    mean_point = np.full((n, 3), np.nan)  # of the valid points (Triangulation.position_in_rect)
+    mean_point[count > 0] = (np.where(valid[..., None], in_rect, 0.0).sum(axis=1)[count > 0]
+                             / count[count > 0, None])
+    spread = np.full((n, 5), np.nan)
+    every = count == k
+    spread[every] = depth_spreads(in_rect[every, :, 2])
+    for p in np.flatnonzero(~every & (count > 0)):
+        spread[p] = depth_spreads(in_rect[p, valid[p], 2][None])[0]
+    width_px = points[:, 0, 1, 0] - points[:, 0, 0, 0] + 1  # the two/four points' u span
+    return tri, in_rect[..., 2], mean_point, spread, width_px * spread[:, 0] / float(rect.fx_px)
 
 
 def _centre_images(positions_in_rect: np.ndarray, rect) -> np.ndarray:
@@ -318,9 +324,9 @@ def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect
 def warm_up() -> None:
     """Load the compiled stages (:mod:`fruitloc.stereo._kernels`: the matching's template
     costs, the extreme points, the sphere fits) now, so that a process's first pair does not
-    pay for it (about 0.2 s from numba's cache, a compile on a new machine): matches and fits
-    grey discs of radius 60 and 20 px (a large and a small template) seen in both views of a
-    made-up rectified rig, the large one also with a notch (the fits' RANSAC), and runs the
+    pay for it (about 0.2 s from numba's cache, a compile on a new machine): matches (with
+    masks and without) and fits grey discs of radius 60 and 20 px (a large and a small
+    template) seen in both views of a made-up rectified rig, the large one also with a notch (the fits' RANSAC), and runs the
     fits' rescue of disagreeing views on the small one (code the common path does not call).
     Once per process: the loaded code is kept."""
     rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06,
@@ -337,6 +343,7 @@ def warm_up() -> None:
                  for m in masks]
         matches = match_apples(*images, *boxes, left_masks=masks[0][None],
                                right_masks=masks[1][None], two_way=True)
+        match_apples(*images, *boxes)  # the paper's whole-box templates
         localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
                        method=PointMethod.SPHERE)
     _centre.warm_up_rescue(*masks, rect)
