@@ -427,7 +427,8 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
 
 def _sphere_pair_args(rect, disparity_hint_px: float) -> tuple:
     """The arguments of :func:`fruitloc.stereo._kernels.sphere_pair` after the two outlines."""
-    return (*fit_settings(rect)[:7], float(disparity_hint_px), *fit_settings(rect)[7:])
+    settings = fit_settings(rect)
+    return (*settings[:7], float(disparity_hint_px), *settings[7:])
 
 
 def fit_settings(rect) -> tuple:

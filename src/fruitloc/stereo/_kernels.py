@@ -3,16 +3,20 @@
 The sphere fits (:mod:`fruitloc.stereo._centre`) run a few hundred rays per view through a
 handful of formulas, some twenty times per pair. As NumPy expressions each step was a dozen
 array operations on a few hundred numbers, so the time went to calling them rather than to the
-arithmetic (the issue's 20-apple budget). Here each loop is one pass over the rays, and
-:func:`sphere_pair` does a pair's whole fit in one call. They replaced NumPy code of the same
-formulas, with the same clipping and order of operations, and gave the same positions to 2e-13 m.
-The matching's masked template cost (:func:`sqdiff_normed`, :func:`coarse_to_fine`) and the
-extreme points (:func:`four_points`) are here for the same reason: OpenCV's masked
-``matchTemplate`` costs about 0.2 ms a call whatever the template's size.
+arithmetic (the issue's 20-apple budget). Here each loop is one pass over the rays,
+:func:`sphere_pair` does a pair's whole fit in one call, and :func:`locate_pairs` all apples of
+an image pair (their points, edge points and fits) in one call. They replaced NumPy code of the
+same formulas, with the same clipping and order of operations, and gave the same positions to
+2e-13 m. The matching's masked template search (:func:`match_in_bands`, with the cost of
+:func:`sqdiff_normed`) is here for the same reason: OpenCV's masked ``matchTemplate`` costs
+about 0.2 ms a call whatever the template's size. The two batch kernels release the
+interpreter lock, so that two threads can share a pair's apples (:mod:`fruitloc.stereo._threads`).
 
 Compiled on first use and cached next to this file (or in numba's user cache when that is not
-writable), so only the first run on a machine pays the compile time (a few seconds);
-:func:`fruitloc.stereo.warm_up` loads them when a process starts."""
+writable), so only the first run on a machine pays the compile time (about 20 s);
+:func:`fruitloc.stereo.warm_up` loads them when a process starts. Several processes compiling
+into one cache at the same moment can leave it inconsistent (seen once here: a kernel then
+fails with "'descr' is NULL"); deleting ``__pycache__/_kernels.*`` mends it."""
 
 from __future__ import annotations
 

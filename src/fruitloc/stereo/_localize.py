@@ -326,9 +326,9 @@ def warm_up() -> None:
     costs, the extreme points, the sphere fits) now, so that a process's first pair does not
     pay for it (about 0.2 s from numba's cache, a compile on a new machine): matches (with
     masks and without) and fits grey discs of radius 60 and 20 px (a large and a small
-    template) seen in both views of a made-up rectified rig, the large one also with a notch (the fits' RANSAC), and runs the
-    fits' rescue of disagreeing views on the small one (code the common path does not call).
-    Once per process: the loaded code is kept."""
+    template) seen in both views of a made-up rectified rig, the large one also with a notch
+    (the fits' RANSAC), and runs the fits' rescue of disagreeing views on the small one (code
+    the common path does not call). Once per process: the loaded code is kept."""
     rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06,
                            left_from_rect=np.eye(3))
     v, u = np.mgrid[:240, :320]

@@ -77,9 +77,10 @@ _MIN_COARSE_TEMPLATE_PX = 8
 # The coarse-to-fine search's candidates and their half-width in coarse pixels. Its minimum is
 # the whole band's for every paired apple of the colour masks on the 60 benchmark and 60
 # development pairs (measured with the earlier, resized masks); 3 of the benchmark's 409
-# templates found a higher one (none paired either way). With other segmenters' ragged masks 13-21 of 570-651 templates did (hue; one pairing in
-# a scene changed), which moved hue's precision by -0.1 to +0.2 points on the benchmark. 3
-# candidates +-4 px missed 1 of 651 but made matching 20 apples 3.1 -> 3.85 ms.
+# templates found a higher one (none paired either way). With other segmenters' ragged masks
+# 13-21 of 570-651 templates did (hue; one pairing in a scene changed), which moved hue's
+# precision by -0.1 to +0.2 points on the benchmark. 3 candidates +-4 px missed 1 of 651 but
+# made matching 20 apples 3.1 -> 3.85 ms.
 _C2F_CANDIDATES = 2
 _C2F_WINDOW_PX = 2
 
@@ -326,8 +327,9 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     factor)``, the pair shrunk by an integer ``factor``, optionally followed by both halved
     once more ``(left_half, right_half)`` for masked templates (:func:`_masked_coarse`):
     templates of at least ``8 * factor`` px are then searched on the small pair only, and both
-    the position (to ``factor`` px) and the cost are the small pair's. The position only has to find the right
-    detection by IoU, and refining it at full resolution cost more than the search itself.
+    the position (to ``factor`` px) and the cost are the small pair's. The position only has to
+    find the right detection by IoU, and refining it at full resolution cost more than the
+    search itself.
 
     Returns ``(matched_box_xyxy (4,), cost)``: the left box shifted by the best offset, and the
     minimum cost (NaN when OpenCV gives a non-finite one, e.g. an all-black template).
@@ -344,12 +346,13 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
     px_lo, px_hi, py_lo, py_hi = x0, x1 - tw, y0, y1 - th
     if px_hi < px_lo or py_hi < py_lo:
         return np.full(4, np.nan), math.nan
-    if _on_coarse(box[None], coarse)[0] and mask is not None:
+    on_coarse = bool(_on_coarse(box[None], coarse)[0])
+    if on_coarse and mask is not None:
         found, costs = _masked_coarse(coarse, template_mask[None], box[None],
                                       np.zeros(1, np.int64), slack_px, max_disparity_px,
                                       rightward, (w, h))
         return found[0], float(costs[0])
-    if _on_coarse(box[None], coarse)[0]:
+    if on_coarse:
         left_small, right_small, f = coarse[:3]
         sbox = box / f
         sc0, sr0, sc1, sr1 = _int_box(sbox)
