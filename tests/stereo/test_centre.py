@@ -264,3 +264,16 @@ def test_warm_up_loads_the_compiled_stages():
                    _kernels.anchored_search,
                    _kernels.joint_refine, _kernels.angular_residuals_px):  # the rescue
         assert kernel.signatures  # loaded (or compiled) for at least one argument type
+
+
+def test_passes_checks_is_the_joint_fits_acceptance():
+    # rows of sphere_pair's outputs: fitted views (u, v, radius px, sin, fraction, failure)
+    from fruitloc.stereo._centre import passes_checks
+
+    good = [[700.0, 400, 50, 0.05, 0.9, 0], [650.0, 400, 50, 0.05, 0.9, 0]]
+    views = np.array([good, good, good, good, good], float)
+    views[1, 1, 5] = 2                    # the right view's fit failed
+    views[2, 1, 0] = 710.0                # centre disparity <= 0
+    radii = np.array([[0.04, 0.04], [0.04, 0.04], [0.04, 0.04], [0.03, 0.045], [0.08, 0.08]])
+    # (row 3: the radii disagree by over a quarter of their mean; row 4: not an apple's size)
+    assert passes_checks(views, radii).tolist() == [True, False, False, False, False]

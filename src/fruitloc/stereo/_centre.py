@@ -474,7 +474,7 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
     apple-sized."""
     nan3 = np.full(3, np.nan)
     radius = float(radii[0] + radii[1]) / 2
-    if disagree(radii[0], radii[1]):
+    if _disagree(radii[0], radii[1]):
         rescued = None
         if outline_points is not None:
             points = outline_points()
@@ -485,21 +485,30 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
                              f"{radii[0] * 1e3:.1f} and {radii[1] * 1e3:.1f} mm", True)
         position, joint_radius = rescued
         radius = joint_radius
-    if not apple_sized(radius):
+    if not _apple_sized(radius):
         return CentreFit(nan3, radius, left, right, f"radius {radius * 1e3:.1f} mm is not an "
                          f"apple's ({APPLE_RADIUS_RANGE_M[0] * 1e3:.0f}-"
                          f"{APPLE_RADIUS_RANGE_M[1] * 1e3:.0f} mm)", True)
     return CentreFit(position, joint_radius if math.isfinite(joint_radius) else radius, left, right)
 
 
-def disagree(left_radius_m, right_radius_m):
+def passes_checks(views: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """For rows of :func:`fruitloc.stereo._kernels.sphere_pair`'s ``views`` (P, 2, 6) and
+    ``radii`` (P, 2), whether :func:`joint_fit` accepts the fit as it is, (P,) bool: both views
+    fitted, the centres' disparity > 0 (:func:`_unfitted`), the views' radii in agreement and
+    apple-sized (:func:`_plausible`, no rescue needed)."""
+    return ((views[:, :, 5] == 0).all(axis=1) & (views[:, 0, 0] - views[:, 1, 0] > 0)
+            & ~_disagree(radii[:, 0], radii[:, 1]) & _apple_sized((radii[:, 0] + radii[:, 1]) / 2))
+
+
+def _disagree(left_radius_m, right_radius_m):
     """Whether two views' radii (floats or arrays) are not one sphere's: apart by more than
     :data:`MAX_RADIUS_DISAGREEMENT` of their mean."""
     return (np.abs(left_radius_m - right_radius_m)
             > MAX_RADIUS_DISAGREEMENT * (left_radius_m + right_radius_m) / 2)
 
 
-def apple_sized(radius_m):
+def _apple_sized(radius_m):
     """Whether a radius (float or array) is in :data:`APPLE_RADIUS_RANGE_M`."""
     return (APPLE_RADIUS_RANGE_M[0] <= radius_m) & (radius_m <= APPLE_RADIUS_RANGE_M[1])
 

@@ -226,9 +226,7 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
     expect(not empty.any(), "a mask with apple pixels inside the box", "an empty mask")
     tri, depths, mean_point, spread, diameter = _rim_figures(points, rect)
     if sphere:  # the fits that pass fit_centre's checks as they are, read off the arrays
-        plain = ((views[:, :, 5] == 0).all(axis=1) & (views[:, 0, 0] - views[:, 1, 0] > 0)
-                 & ~_centre.disagree(radii[:, 0], radii[:, 1])
-                 & _centre.apple_sized((radii[:, 0] + radii[:, 1]) / 2) & (not texture))
+        plain = _centre.passes_checks(views, radii) & (not texture)
         centre_images = _centre_images(position, rect)
     located = []
     for p, (i, j) in enumerate(zip(left_idx, right_idx)):
