@@ -192,7 +192,7 @@ def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
     """:func:`fruitloc.stereo._kernels.locate_pairs` of every pair, in pair order, on two
     threads from :data:`~fruitloc.stereo._threads.THREADED_ITEMS` pairs up: the outline's
     length (the boxes' width plus height in both views) taken as each pair's work (every other
-    pair instead: 1.8 and 0.9 ms for 18 apples; this: 1.4 and 1.3)."""
+    pair instead gave halves of 1.8 and 0.9 ms for 18 apples; this 1.4 and 1.3)."""
     def run(rows: np.ndarray) -> tuple:
         return _kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
                                      right_boxes, hints, rows, n_points, sphere,
