@@ -277,3 +277,27 @@ def test_passes_checks_is_the_joint_fits_acceptance():
     radii = np.array([[0.04, 0.04], [0.04, 0.04], [0.04, 0.04], [0.03, 0.045], [0.08, 0.08]])
     # (row 3: the radii disagree by over a quarter of their mean; row 4: not an apple's size)
     assert passes_checks(views, radii).tolist() == [True, False, False, False, False]
+
+
+def test_compile_lock_makes_processes_take_turns():
+    # a second holder (here a thread with its own file handle, as another process would have)
+    # waits until the first lets go
+    import threading
+    import time
+
+    from fruitloc.stereo._localize import compile_lock
+
+    order = []
+
+    def second():
+        with compile_lock():
+            order.append("second in")
+
+    with compile_lock():
+        order.append("first in")
+        other = threading.Thread(target=second)
+        other.start()
+        time.sleep(0.3)
+        order.append("first out")
+    other.join(5)
+    assert order == ["first in", "first out", "second in"]

@@ -8,10 +8,14 @@ silhouette fits (:mod:`fruitloc.stereo._centre`), giving every value a
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import hashlib
 import math
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -326,22 +330,56 @@ def warm_up() -> None:
     masks and without) and fits grey discs of radius 60 and 20 px (a large and a small
     template) seen in both views of a made-up rectified rig, the large one also with a notch
     (the fits' RANSAC), and runs the fits' rescue of disagreeing views on the small one (code
-    the common path does not call). Once per process: the loaded code is kept."""
-    rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0, baseline_m=0.06,
-                           left_from_rect=np.eye(3))
-    v, u = np.mgrid[:240, :320]
-    for radius_px, notch in ((60, False), (60, True), (20, False)):
-        masks = [(u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < radius_px**2
-                 for shift in (0.0, 40.0)]
-        if notch:
-            masks[0] &= ~((u > 190) & (np.abs(v - 120) < 30))
-        images = [np.where(m[..., None], 150, 40).astype(np.uint8).repeat(3, axis=2)
-                  for m in masks]
-        boxes = [np.array([[u[m].min(), v[m].min(), u[m].max() + 1, v[m].max() + 1]], float)
-                 for m in masks]
-        matches = match_apples(*images, *boxes, left_masks=masks[0][None],
-                               right_masks=masks[1][None], two_way=True)
-        match_apples(*images, *boxes)  # the paper's whole-box templates
-        localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
-                       method=PointMethod.SPHERE)
-    _centre.warm_up_rescue(*masks, rect)
+    the common path does not call). Once per process: the loaded code is kept.
+
+    Processes warming up at the same moment take turns (:func:`compile_lock`): numba's cache
+    can be left inconsistent by two processes compiling the same kernels into it at once
+    (numba issues 4807 and 10128; seen here once as "'descr' is NULL"), so on a new machine the
+    first one compiles and the others then load its result."""
+    with compile_lock():
+        rect = SimpleNamespace(fx_px=1000.0, fy_px=1000.0, cx_px=160.0, cy_px=120.0,
+                               baseline_m=0.06, left_from_rect=np.eye(3))
+        v, u = np.mgrid[:240, :320]
+        for radius_px, notch in ((60, False), (60, True), (20, False)):
+            masks = [(u - (160.0 - shift)) ** 2 + (v - 120.0) ** 2 < radius_px**2
+                     for shift in (0.0, 40.0)]
+            if notch:
+                masks[0] &= ~((u > 190) & (np.abs(v - 120) < 30))
+            images = [np.where(m[..., None], 150, 40).astype(np.uint8).repeat(3, axis=2)
+                      for m in masks]
+            boxes = [np.array([[u[m].min(), v[m].min(), u[m].max() + 1, v[m].max() + 1]], float)
+                     for m in masks]
+            matches = match_apples(*images, *boxes, left_masks=masks[0][None],
+                                   right_masks=masks[1][None], two_way=True)
+            match_apples(*images, *boxes)  # the paper's whole-box templates
+            localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
+                           method=PointMethod.SPHERE)
+        _centre.warm_up_rescue(*masks, rect)
+
+
+@contextlib.contextmanager
+def compile_lock():
+    """An exclusive lock, across the processes of this machine, on this installation's compiled
+    kernels: a lock file in the temporary folder, named after the kernels' source path
+    (``fcntl.flock``). No lock where there is no ``fcntl`` (Windows) or the file cannot be
+    opened (another user's)."""
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    source = str(Path(_kernels.__file__).resolve())
+    path = Path(tempfile.gettempdir()) / (
+        f"fruitloc-kernels-{hashlib.sha1(source.encode()).hexdigest()[:12]}.lock")
+    try:
+        handle = open(path, "a") if fcntl is not None else None
+    except OSError:
+        handle = None
+    if handle is None:
+        yield
+        return
+    with handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
