@@ -14,9 +14,9 @@ interpreter lock, so that two threads can share a pair's apples (:mod:`fruitloc.
 
 Compiled on first use and cached next to this file (or in numba's user cache when that is not
 writable), so only the first run on a machine pays the compile time (about 20 s);
-:func:`fruitloc.stereo.warm_up` loads them when a process starts. Several processes compiling
-into one cache at the same moment can leave it inconsistent (seen once here: a kernel then
-fails with "'descr' is NULL"); deleting ``__pycache__/_kernels.*`` mends it."""
+:func:`fruitloc.stereo.warm_up` loads them when a process starts, one process at a time
+(several compiling into one cache at the same moment can leave it inconsistent: seen once here,
+a kernel then failed with "'descr' is NULL"; deleting ``__pycache__/_kernels.*`` mends it)."""
 
 from __future__ import annotations
 
