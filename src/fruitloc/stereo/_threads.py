@@ -20,6 +20,13 @@ THREADED_ITEMS = 4
 _POOL: tuple[int, ThreadPoolExecutor] | None = None  # (the process it belongs to, the pool)
 
 
+def _two_cores() -> bool:
+    """Whether this process may run on two cores or more (its CPU affinity where the system
+    has one, as in a container limited to some cores)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (cores or 1) >= 2
+
+
 def _second_thread() -> ThreadPoolExecutor:
     """A one-thread pool for the other half, made again in a forked child (whose copy of the
     pool has no thread)."""
@@ -32,7 +39,7 @@ def _second_thread() -> ThreadPoolExecutor:
 def both(first: Callable[[], object], second: Callable[[], object]) -> tuple[object, object]:
     """``(first(), second())``, ``second`` on the second thread where there are two cores (for
     work that releases the interpreter lock, as OpenCV's does)."""
-    if (os.cpu_count() or 1) < 2:
+    if not _two_cores():
         return first(), second()
     other = _second_thread().submit(second)
     return first(), other.result()
@@ -55,7 +62,7 @@ def run_split(run: Callable[[np.ndarray], tuple], work: np.ndarray) -> tuple:
     cores) the items are split by :func:`halves` of their estimated ``work`` and the halves run
     on two threads; the outputs come back in item order."""
     n = len(work)
-    if n < THREADED_ITEMS or (os.cpu_count() or 1) < 2:
+    if n < THREADED_ITEMS or not _two_cores():
         return run(np.arange(n))
     first, second = halves(work)
     other = _second_thread().submit(run, second)
