@@ -260,7 +260,7 @@ def test_warm_up_loads_the_compiled_stages():
     warm_up()
     for kernel in (_kernels.locate_pairs, _kernels.match_in_bands,
                    _kernels.search_band,  # the common path
-                   _kernels.edge_points, _kernels.rays_of, _kernels.view_cone,
+                   _kernels.edge_points_in_box, _kernels.rays_of, _kernels.view_cone,
                    _kernels.anchored_search,
                    _kernels.joint_refine, _kernels.angular_residuals_px):  # the rescue
         assert kernel.signatures  # loaded (or compiled) for at least one argument type

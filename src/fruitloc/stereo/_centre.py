@@ -121,13 +121,10 @@ def edge_points(mask: np.ndarray, box_xyxy: np.ndarray | None = None) -> np.ndar
     >>> sorted(edge_points(m).tolist())
     [[1.5, 2.0], [2.0, 1.5], [2.0, 2.5], [2.5, 2.0]]
     """
-    h, w = mask.shape
-    x0 = y0 = 0
-    if box_xyxy is not None:
-        x0 = max(0, math.floor(box_xyxy[0]) - 1)
-        y0 = max(0, math.floor(box_xyxy[1]) - 1)
-        mask = mask[y0:min(h, math.ceil(box_xyxy[3]) + 1), x0:min(w, math.ceil(box_xyxy[2]) + 1)]
-    return _kernels.edge_points(np.ascontiguousarray(mask != 0), float(x0), float(y0))
+    mask = np.ascontiguousarray(mask if mask.dtype == bool else mask != 0)
+    box = (np.array([0.0, 0.0, mask.shape[1], mask.shape[0]]) if box_xyxy is None
+           else np.asarray(box_xyxy, np.float64))
+    return _kernels.edge_points_in_box(mask, box)
 
 
 def _rays(points_px: np.ndarray, rect) -> np.ndarray:

@@ -636,6 +636,14 @@ def _crop(mask, box, grow):
     return mask[y0:y1, x0:x1], x0, y0
 
 
+@njit(cache=True)
+def edge_points_in_box(mask, box):
+    """:func:`edge_points` of the bool ``mask`` (H, W) inside ``box`` (x1, y1, x2, y2) grown by one
+    pixel and clipped to the image (``_centre.edge_points``)."""
+    sub, x0, y0 = _crop(mask, box, 1)
+    return edge_points(sub, float(x0), float(y0))
+
+
 @njit(cache=True, nogil=True)
 def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
                  rows, n_points, sphere, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
@@ -678,10 +686,8 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
                     points[r, k, i, 0], points[r, k, i, 1] = found[i, 0] + x0, found[i, 1] + y0
         if not sphere or empty[r, 0] or empty[r, 1]:
             continue
-        sub, x0, y0 = _crop(masks[0], boxes[0], 1)
-        edges_l = edge_points(sub, float(x0), float(y0))
-        sub, x0, y0 = _crop(masks[1], boxes[1], 1)
-        edges_r = edge_points(sub, float(x0), float(y0))
+        edges_l = edge_points_in_box(masks[0], boxes[0])
+        edges_r = edge_points_in_box(masks[1], boxes[1])
         n_edges[r, 0], n_edges[r, 1] = edges_l.shape[0], edges_r.shape[0]
         fit = sphere_pair(edges_l, edges_r, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
                           baseline_m, hints[p], inlier_px, min_points, clean_fraction,
