@@ -156,7 +156,7 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
     (:func:`fruitloc.stereo._kernels.locate_pairs`), on two threads where there are enough
-    apples (:mod:`fruitloc.stereo._threads`; 18 apples' ``sphere``: 5.3 -> 2.2 ms).
+    apples (:mod:`fruitloc.stereo._threads`; 18 apples' ``sphere``: 5.3 -> 2.0 ms).
     """
     kind = point_method(method)
     if not len(pairs):
