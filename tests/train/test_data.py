@@ -155,8 +155,9 @@ def test_polygon_helpers():
     mask = np.zeros((50, 60), bool)
     cv2.circle(mask.view(np.uint8), (30, 25), 12, 1, -1)
     poly = simplified_polygon(mask)
-    assert poly is not None and 8 <= len(poly) < 60
-    assert abs(cv2.contourArea(poly.astype(np.float32)) - mask.sum()) < 0.15 * mask.sum()
+    # fewer vertices than the outline's 68 corners, the same area (the outline is on the edges)
+    assert poly is not None and 8 <= len(poly) < 68
+    assert abs(cv2.contourArea(poly.astype(np.float32)) - mask.sum()) < 0.02 * mask.sum()
     line = polygon_line(1, np.array([[0.0, 0.0], [60.0, 0.0], [30.0, 50.0]]), (60, 50))
     assert line == "1 0.000000 0.000000 1.000000 0.000000 0.500000 1.000000"
     assert simplified_polygon(np.zeros((5, 5), bool)) is None

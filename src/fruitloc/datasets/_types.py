@@ -226,16 +226,38 @@ def collect_names(images, class_names=None) -> tuple[str, ...]:
 
 
 def mask_polygon(mask: np.ndarray) -> np.ndarray | None:
-    """The outer contour of a mask's largest blob as a ``(K, 2)`` polygon of pixel-edge
-    coordinates (for writers whose format has no masks); None for a mask with no blob."""
+    """The outline of a mask's largest blob (holes filled) as a ``(K, 2)`` polygon of
+    pixel-edge coordinates, the COCO convention: pixel ``(u, v)`` is the square
+    ``[u, u + 1] x [v, v + 1]``, so rasterising the polygon as pycocotools does gives the blob
+    back exactly. None for a mask with no blob.
+
+    ``cv2.findContours`` alone gives the boundary pixels' *centres*, half a pixel inside the
+    outline: a 13-pixel disc comes back as 8 pixels (IoU 0.4). Traced on the mask scaled up 2x
+    instead, each boundary sample lies a quarter pixel inside a pixel corner, and rounding it
+    gives that corner.
+
+    >>> mask_polygon(np.ones((2, 3), bool)).tolist()
+    [[0.0, 0.0], [0.0, 2.0], [3.0, 2.0], [3.0, 0.0]]
+    """
     import cv2
 
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+    contours, _ = cv2.findContours(np.asarray(mask).astype(np.uint8), cv2.RETR_EXTERNAL,
                                    cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return None
-    c = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.float64)
-    return c if len(c) >= 3 else None
+    blob = max(contours, key=cv2.contourArea)
+    x0, y0, w, h = cv2.boundingRect(blob)
+    filled = np.zeros((h, w), np.uint8)
+    cv2.drawContours(filled, [blob], 0, 1, cv2.FILLED, offset=(-x0, -y0))
+    doubled = np.kron(filled, np.ones((2, 2), np.uint8))
+    outline, _ = cv2.findContours(doubled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    corners = np.rint((outline[0].reshape(-1, 2) + 0.5) / 2.0) + (x0, y0)
+    corners = corners[np.any(corners != np.roll(corners, 1, axis=0), axis=1)]
+    # keep the turns: a corner on the straight line between its neighbours adds nothing
+    (ax, ay) = (corners - np.roll(corners, 1, axis=0)).T
+    (bx, by) = (np.roll(corners, -1, axis=0) - corners).T
+    turn = ax * by - ay * bx != 0
+    return corners[turn] if turn.sum() >= 3 else corners
 
 
 def shape_polygon(ann: Annotation) -> np.ndarray | None:

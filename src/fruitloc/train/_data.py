@@ -35,7 +35,7 @@ Sources:
   are unlabelled), so ``real_root`` must be None.
 
 Real tiles are read with :func:`fruitloc.datasets.read_yolo`. Polygons: the largest outer
-contour of each mask (:func:`fruitloc.datasets.mask_polygon`, ``cv2.findContours``),
+outline of each mask on its pixel edges (:func:`fruitloc.datasets.mask_polygon`),
 simplified by ``cv2.approxPolyDP`` with ``POLYGON_EPSILON_PX``. A visible part split in two by an occluder
 keeps only its larger piece (a limit of the one-polygon-per-line format as used here).
 """
@@ -59,8 +59,10 @@ from fruitloc.errors import InputError, expect
 
 CLASS_NAMES = ("apple", "calyx")
 APPLE_CLASS, CALYX_CLASS = 0, 1
-# Light polygon simplification: vertices may move this far (pixels) off the contour.
-POLYGON_EPSILON_PX = 1.0
+# Light polygon simplification: vertices may move this far (pixels) off the outline. Half a
+# pixel keeps a disc of 10 px or more exact when rasterised as pycocotools does; 1 px cost
+# small calyxes up to a fifth of their area (IoU 0.8 for a 20 px ellipse).
+POLYGON_EPSILON_PX = 0.5
 # Instances smaller than this many pixels are not labelled (a few-pixel sliver of an apple or
 # a calyx seen edge-on is no training signal; the real boxes' 1st percentile is ~20 px across).
 MIN_APPLE_PIXELS = 30
@@ -72,8 +74,9 @@ SYNTH_JPEG_QUALITY = 92
 LIGHTINGS = ("day", "overcast", "night")
 BUILD_FILE = "build.json"
 # Raised whenever the labels written for the same config change, so an older build is rebuilt
-# (2: real polygons stretched onto their labelled boxes).
-LABELS_VERSION = 2
+# (2: real polygons stretched onto their labelled boxes; 3: polygons on the pixel edges, not
+# through the edge pixels' centres, and simplified by half a pixel, not one).
+LABELS_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -146,8 +149,8 @@ def simplified_polygon(mask: np.ndarray,
 def polygon_onto_box(polygon: np.ndarray, box_xyxy) -> np.ndarray:
     """``polygon`` (K, 2) scaled and moved per axis so that its extent is ``box_xyxy`` exactly.
 
-    Ultralytics derives each training box from its polygon's extent, and a contour through the
-    mask's edge pixel centres spans a pixel less than the labelled box it was made from."""
+    Ultralytics derives each training box from its polygon's extent, and a pseudo-mask need
+    not reach every side of the labelled box it was made from."""
     lo, hi = polygon.min(axis=0), polygon.max(axis=0)
     box = np.asarray(box_xyxy, np.float64)
     scale = (box[2:] - box[:2]) / np.maximum(hi - lo, 1e-9)
@@ -156,8 +159,8 @@ def polygon_onto_box(polygon: np.ndarray, box_xyxy) -> np.ndarray:
 
 def polygon_line(cls: int, polygon: np.ndarray, size_wh: tuple[int, int]) -> str:
     """One YOLO-seg label line ``cls x1 y1 ...``, vertices ``(u, v)`` divided by the image size
-    ``(W, H)`` and clipped to [0, 1] (Ultralytics multiplies back and fills the polygon with
-    ``cv2.fillPoly``, which covers the contour's own pixels)."""
+    ``(W, H)`` and clipped to [0, 1]: pixel-edge coordinates, as in COCO (Ultralytics'
+    COCO converter divides COCO's polygons by the image size and nothing else)."""
     w, h = size_wh
     xy = polygon / np.array([w, h], np.float64)
     xy = np.clip(xy, 0.0, 1.0)

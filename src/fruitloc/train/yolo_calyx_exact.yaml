@@ -1,0 +1,43 @@
+# fruitloc YOLO-seg recipe, the calyx stage on exact labels: `fruitloc train --backend yolo --data THIS_FILE --out DIR`.
+# Relative paths resolve against the current directory (run from the repository root).
+# Goes on from the shipped calyx model (yolo_calyx_crops.yaml, trained into out/calyx_crops)
+# on crops of the same 600 rendered scenes, relabelled (LABELS_VERSION 3): the polygons now lie
+# on the pixel edges and are simplified by half a pixel, where the shipped model's lay through
+# the edge pixels' centres, simplified by one (a 20 px calyx lost a fifth of its area, or its
+# label). As yolo_calyx_small.yaml, it also crops apples of 30-149 visible pixels and labels
+# calyxes from 8 crop pixels, which the test views' labels (12 view pixels and up) hold.
+# Local weights only: nothing is downloaded.
+# Ultralytics is AGPL-3.0; the starting weights were trained on applebbch81, which must be
+# credited "AppleBBCH81, LatHort / CC BY 4.0".
+
+model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralytics), 2 classes
+
+data:
+  real_root: null                # real tiles have no calyx labels
+  synthetic_count: 600           # rendered 640 px scenes, one crop per apple -> train
+  synthetic_val_count: 40        # more scenes' crops -> val (monitoring only)
+  synthetic_seed: 0              # the apple model's synthetic test set is seed 1000
+  tile_px: 640
+  crop_px: 128
+  crop_min_apple_px: 30          # the whole-view labels' floor for apples
+  crop_min_calyx_px: 8           # in crop pixels (the shipped model: 30)
+
+train:
+  epochs: 8
+  imgsz: 128
+  imgsz_cpu: 128
+  batch: 32
+  seed: 0
+  deterministic: true
+  workers: 2
+  patience: 100
+  init_weights: out/calyx_crops/run/weights/last.pt   # the shipped calyx model
+  extra:
+    mosaic: 0.0                  # a mosaic of four crops would shrink the calyx again
+    scale: 0.2                   # the crop already fixes the apple's size
+    close_mosaic: 0
+    warmup_epochs: 1             # the weights are trained already: a short warm-up
+
+export:
+  opset: 17
+  weights: last                  # the final epoch (no choice made on the monitoring crops)
