@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fruitloc.datasets import mask_polygon
+from fruitloc.datasets import mask_polygon, rle_decode
 from fruitloc.train import simplified_polygon
 
 mask_api = pytest.importorskip("pycocotools.mask")
@@ -15,7 +15,7 @@ mask_api = pytest.importorskip("pycocotools.mask")
 def rasterised(polygon: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     """``polygon`` filled as COCOeval fills a truth polygon (pycocotools ``frPyObjects``)."""
     rle = mask_api.frPyObjects([polygon.reshape(-1).astype(float).tolist()], *hw)
-    return mask_api.decode(mask_api.merge(rle)).astype(bool)
+    return rle_decode(mask_api.merge(rle))
 
 
 def largest_blob_filled(mask: np.ndarray) -> np.ndarray:

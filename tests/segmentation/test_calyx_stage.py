@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from fruitloc.errors import InputError
-from fruitloc.segmentation._calyx import (CalyxCropSegmenter, _mask_in_image, crop_affine,
-                                          cut_crop)
+from fruitloc.segmentation._calyx import (MIN_ON_APPLE, CalyxCropSegmenter, _mask_in_image,
+                                          crop_affine, cut_crop)
 from fruitloc.types import Instances
 
 H, W = 120, 160
@@ -87,6 +87,17 @@ def test_calyx_off_its_apple_is_dropped():
     seg = CalyxCropSegmenter(_Apples([apple]), _CalyxAt((120, 120), radius=10), crop_px=128)
     out = seg(np.zeros((H, W, 3), np.uint8))
     assert out.labels.tolist() == [0]
+
+
+def test_calyx_straddling_its_apple_edge_is_kept():
+    # a disc centred just outside the apple's edge: under half of it, more than a quarter, on
+    # the apple (true calyxes straddle the apple model's mask edge)
+    apple = _disc((H, W), (60, 60), 25)
+    seg = CalyxCropSegmenter(_Apples([apple]), _CalyxAt((114, 64), radius=10), crop_px=128)
+    out = seg(np.zeros((H, W, 3), np.uint8))
+    assert out.labels.tolist() == [0, 1]
+    on_apple = (out.masks[1] & apple).sum() / out.masks[1].sum()
+    assert MIN_ON_APPLE <= on_apple < 0.5
 
 
 def test_no_apples_gives_no_calyx():

@@ -163,17 +163,19 @@ def test_mask_cut_to_box_by_pixel_centres(tmp_path, image):
 
 
 @pytest.mark.parametrize("interpolation", list(MaskInterpolation))
-def test_masks_in_image_matches_two_resizes(interpolation):
+@pytest.mark.parametrize("probability", [0.5, 0.2, 0.8])
+def test_masks_in_image_matches_two_resizes(interpolation, probability):
     """One bilinear sample equals upsample-to-input, unpad, resize to the image (away from
-    ties), here on a smooth random prototype map."""
+    ties), here on a smooth random prototype map; the threshold is a probability."""
     rng = np.random.default_rng(0)
     protos = cv2.resize(rng.normal(0, 3, (1, 8, 8)).astype(np.float32)[0], (16, 16))[None]
     lb = letterbox_geometry((30, 50), (64, 64))
     mask = masks_in_image(np.ones((1, 1)), protos, np.array([[0.0, 0, 50, 30]]), lb,
-                          interpolation)[0]
-    prob, threshold, tie = protos[0], 0.0, 0.1  # logits span about +-6 here
+                          interpolation, probability)[0]
+    # logits span about +-6 here
+    prob, threshold, tie = protos[0], np.log(probability / (1 - probability)), 0.1
     if interpolation is MaskInterpolation.PROBABILITY:
-        prob, threshold, tie = 1 / (1 + np.exp(-protos[0])), 0.5, 0.02
+        prob, threshold, tie = 1 / (1 + np.exp(-protos[0])), probability, 0.02
     up = cv2.resize(prob, (64, 64), interpolation=cv2.INTER_LINEAR)
     crop = up[lb.pad_top:lb.pad_top + lb.resized_hw[0], lb.pad_left:lb.pad_left + 64]
     ref = cv2.resize(crop, (50, 30), interpolation=cv2.INTER_LINEAR)
@@ -361,6 +363,9 @@ def test_factory_validates_parameters(tmp_path, image):
         YoloOnnxSegmenter(path, conf=2)
     with pytest.raises(InputError, match="mask_interpolation"):
         YoloOnnxSegmenter(path, mask_interpolation="nearest")
+    for bad in (0.0, 1.0):
+        with pytest.raises(InputError, match="mask_threshold"):
+            YoloOnnxSegmenter(path, mask_threshold=bad)
     with pytest.raises(ModelError, match="providers"):
         YoloOnnxSegmenter(path, providers=("NoSuchExecutionProvider",))
 

@@ -123,15 +123,21 @@ DEFAULT_CALYX_CROP_PX = 128
 # out/synth_test is seed 1000): 0.25 / 0.1 / 0.03 gave calyx mask AP50 0.585 / 0.590 / 0.594
 # (0.1 kept: the gain below it is within noise and costs more false calyxes).
 DEFAULT_CALYX_CONF = 0.1
+# Its mask probability threshold, chosen on out/synth_dev as well (``--ap-conf``, on-apple
+# fraction 0.25): 0.5 / 0.6 / 0.7 gave calyx mask AP50 0.656 / 0.675 / 0.678 and AP 0.418 /
+# 0.423 / 0.421 (0.6: the best AP, its AP50 within a calyx of the best).
+DEFAULT_CALYX_MASK_THRESHOLD = 0.6
 _UNSET: Any = object()
 
 
 def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_CROP_PX,
-          calyx_conf: float = DEFAULT_CALYX_CONF, **params: Any) -> Segmenter:
+          calyx_conf: float = DEFAULT_CALYX_CONF,
+          calyx_mask_threshold: float = DEFAULT_CALYX_MASK_THRESHOLD, **params: Any) -> Segmenter:
     """YOLO-seg (:mod:`._yolo_onnx`), the shipped model unless ``model_path`` is given.
 
     ``calyx_model_path``: a calyx model run on each apple's crop (:mod:`._calyx`) of
-    ``calyx_crop_px`` pixels, keeping calyxes scoring above ``calyx_conf``; by default the
+    ``calyx_crop_px`` pixels, keeping calyxes scoring above ``calyx_conf``, their masks where
+    the calyx model's mask probability is above ``calyx_mask_threshold``; by default the
     shipped one with the shipped apple model and none with a user's model; None turns it off.
     """
     from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
@@ -152,7 +158,8 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
     from fruitloc.segmentation._calyx import CalyxCropSegmenter
 
     calyx = make_yolo_segmenter(model_path=calyx_model_path, imgsz=calyx_crop_px,
-                                conf=calyx_conf, threads=params.get("threads"))
+                                conf=calyx_conf, mask_threshold=calyx_mask_threshold,
+                                threads=params.get("threads"))
     return CalyxCropSegmenter(apples, calyx, crop_px=calyx_crop_px)
 
 

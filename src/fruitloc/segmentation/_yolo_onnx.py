@@ -46,7 +46,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.special import expit
+from scipy.special import expit, logit
 
 from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.segmentation._color import check_image_bgr
@@ -325,7 +325,8 @@ def _bilinear_taps(pos: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, 
 
 def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.ndarray,
                    lb: Letterbox,
-                   interpolation: MaskInterpolation = MaskInterpolation.LOGIT) -> np.ndarray:
+                   interpolation: MaskInterpolation = MaskInterpolation.LOGIT,
+                   threshold: float = MASK_THRESHOLD) -> np.ndarray:
     """Full-resolution masks of detections from their coefficients and the prototypes.
 
     Parameters
@@ -334,14 +335,16 @@ def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.nd
     protos : ndarray (nm, mh, mw), float, prototypes over the whole letterboxed input
     boxes_in_image : ndarray (N, 4), ``(x1, y1, x2, y2)`` image pixels (clipped)
     lb : Letterbox, geometry of the input
-    interpolation : MaskInterpolation, sample the logits (then > 0) or the probabilities
-        (then > 0.5)
+    interpolation : MaskInterpolation, sample the logits or the probabilities
+    threshold : float in (0, 1), the probability above which a pixel is in the mask (the logit
+        is compared with its logit)
 
     Returns
     -------
     ndarray (N, H, W), bool: pixel ``(v, u)`` is set when its centre lies in the box
     (``x1 <= u + 0.5 < x2``, likewise v) and the mask logit ``coeffs @ protos`` (or its
-    sigmoid), sampled bilinearly at the centre's place in the prototype grid, is > 0 (> 0.5).
+    sigmoid), sampled bilinearly at the centre's place in the prototype grid, is above
+    ``logit(threshold)`` (above ``threshold``).
     """
     h, w = lb.image_hw
     nm, mh, mw = protos.shape
@@ -349,9 +352,10 @@ def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.nd
     if not len(coeffs):
         return masks
     prob = np.asarray(coeffs, np.float32) @ protos.reshape(nm, -1).astype(np.float32)
-    threshold = 0.0
     if interpolation is MaskInterpolation.PROBABILITY:
-        prob, threshold = expit(prob), MASK_THRESHOLD
+        prob = expit(prob)
+    else:
+        threshold = float(logit(threshold))
     prob = prob.reshape(-1, mh, mw)
     sx, sy = lb.scale_xy
     # prototype pixels per input pixel (mh = input_h / 4 in every Ultralytics export)
@@ -381,8 +385,8 @@ def _detect_layout(shape0: tuple, num_classes: int, nm: int) -> OutputLayout:
 
 def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbox,
                            spec: ModelSpec, *, conf: float, iou: float, max_det: int,
-                           interpolation: MaskInterpolation = MaskInterpolation.LOGIT
-                           ) -> Instances:
+                           interpolation: MaskInterpolation = MaskInterpolation.LOGIT,
+                           mask_threshold: float = MASK_THRESHOLD) -> Instances:
     """Turn the two outputs of a YOLO-seg export into :class:`Instances` in image pixels.
 
     ``protos`` is ``output1`` (1, nm, mh, mw). Raises :class:`ModelError` when the shapes do not
@@ -407,7 +411,7 @@ def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbo
     boxes = lb.image_from_input(det.boxes_in_input)
     keep = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
     det, boxes = det.select(np.flatnonzero(keep)), boxes[keep]
-    masks = masks_in_image(det.coeffs, protos[0], boxes, lb, interpolation)
+    masks = masks_in_image(det.coeffs, protos[0], boxes, lb, interpolation, mask_threshold)
     keep = masks.any(axis=(1, 2))
     return Instances(boxes[keep], masks[keep], det.scores[keep], det.labels[keep],
                      spec.class_names)
@@ -529,6 +533,8 @@ class YoloOnnxSegmenter:
     providers : onnxruntime execution providers, in order of preference
     threads : onnxruntime intra-op threads (None: onnxruntime's default, all cores)
     mask_interpolation : MaskInterpolation or its value (``"logit"``, ``"probability"``)
+    mask_threshold : float in (0, 1), the mask probability above which a pixel is in the mask
+        (Ultralytics: 0.5)
     input_scale : for a model with a dynamic input: run each image letterboxed to this fraction
         of its long side (rounded up to 32 px) instead of a fixed ``imgsz``, so a model trained
         at some scale sees apples at that scale whatever the image size (the shipped model:
@@ -552,6 +558,7 @@ class YoloOnnxSegmenter:
                  providers: tuple[str, ...] | list[str] = ("CPUExecutionProvider",),
                  threads: int | None = None,
                  mask_interpolation: MaskInterpolation | str = MaskInterpolation.LOGIT,
+                 mask_threshold: float = MASK_THRESHOLD,
                  input_scale: float | None = None) -> None:
         valid = [m.value for m in MaskInterpolation]
         expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
@@ -560,6 +567,8 @@ class YoloOnnxSegmenter:
         expect(isinstance(mask_interpolation, MaskInterpolation) or mask_interpolation in valid,
                f"mask_interpolation among {valid}", repr(mask_interpolation))
         self.mask_interpolation = MaskInterpolation(mask_interpolation)
+        expect(0.0 < mask_threshold < 1.0, "mask_threshold in (0, 1)", mask_threshold)
+        self.mask_threshold = float(mask_threshold)
         expect(0.0 <= conf <= 1.0, "conf in [0, 1]", conf)
         expect(0.0 <= iou <= 1.0, "iou in [0, 1]", iou)
         expect(int(max_det) >= 1, "max_det >= 1", max_det)
@@ -630,7 +639,8 @@ class YoloOnnxSegmenter:
         output0 = np.asarray(outputs[1 - self._proto_index])
         return [instances_from_outputs(output0[k:k + 1], protos[k:k + 1], lb, self.spec,
                                        conf=self.conf, iou=self.iou, max_det=self.max_det,
-                                       interpolation=self.mask_interpolation)
+                                       interpolation=self.mask_interpolation,
+                                       mask_threshold=self.mask_threshold)
                 for k, (_, lb) in enumerate(boxes)]
 
 
@@ -716,7 +726,7 @@ def make_yolo_segmenter(**params: Any) -> YoloOnnxSegmenter | UltralyticsSegment
         if importlib.util.find_spec("ultralytics") is None:
             raise ModelError(f"{str(path)!r} is a PyTorch checkpoint and ultralytics is not "
                              f"installed: {EXPORT_HINT}")
-        for key in ("providers", "threads", "mask_interpolation"):
+        for key in ("providers", "threads", "mask_interpolation", "mask_threshold"):
             params.pop(key, None)
         return UltralyticsSegmenter(path, **params)
     return YoloOnnxSegmenter(path, **params)
