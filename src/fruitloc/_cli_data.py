@@ -186,7 +186,7 @@ def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
     if ap_conf is None:
         return {}
     name = segmenter.partition(":")[0]
-    learned = ("yolo", "boxes+color", "maskrcnn")
+    learned = ("yolo", "boxes+color", "yolo+color", "maskrcnn")
     if name not in learned:
         raise InputError(f"expected --ap-conf with a learned segmenter {learned}, got {name!r} "
                          "(the colour rules have no score threshold)")
@@ -194,6 +194,7 @@ def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
     yolo = {"conf": ap_conf, "iou": AP_NMS_IOU}
     return {"yolo": {**yolo, "calyx_conf": ap_conf},
             "boxes+color": {"detector_params": yolo},
+            "yolo+color": {"detector_params": yolo},
             "maskrcnn": {"score_threshold": ap_conf}}[name]
 
 

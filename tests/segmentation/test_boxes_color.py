@@ -191,6 +191,9 @@ def test_registry_builds_boxes_color_with_a_callable_detector():
     found = seg(scene())
     assert np.count_nonzero(found.masks[1] ^ disc_mask(*DISCS[1])) == 0
     assert make_segmenter("boxes+color", detector=disc_detector()).rule.value == "chromatic"
+    # yolo+color: the same with fruitloc's colour rule, unless a rule is given
+    assert make_segmenter("yolo+color", detector=disc_detector()).rule.value == "color"
+    assert make_segmenter("yolo+color", detector=disc_detector(), rule="hue").rule.value == "hue"
 
 
 def test_registry_builds_the_detector_by_name():

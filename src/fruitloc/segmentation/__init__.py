@@ -178,6 +178,15 @@ def _boxes_color(**params: Any) -> Segmenter:
     return make_boxes_color_segmenter(**params)
 
 
+def _yolo_color(**params: Any) -> Segmenter:
+    """``boxes+color`` with fruitloc's ``color`` rule in each box instead of the paper's
+    chromatic one: the detector's boxes, masks with pixel-exact edges for the stereo fits
+    (README, *Localization accuracy*)."""
+    from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
+
+    return make_boxes_color_segmenter(**{"rule": "color", **params})
+
+
 def _maskrcnn(**params: Any) -> Segmenter:
     """torchvision Mask R-CNN from a local state_dict (:mod:`._maskrcnn`)."""
     from fruitloc.segmentation._maskrcnn import make_maskrcnn_segmenter
@@ -193,6 +202,7 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "chromatic": _factory(chromatic_mask),
     "yolo": _yolo,
     "boxes+color": _boxes_color,
+    "yolo+color": _yolo_color,
     "maskrcnn": _maskrcnn,
 }
 """Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""
