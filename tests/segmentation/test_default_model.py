@@ -102,3 +102,22 @@ def test_stereo_pipeline_runs_the_apple_model_without_the_calyx_stage():
     assert isinstance(make_segmenter("boxes+color").detector, YoloOnnxSegmenter)
     if DEFAULT_CALYX_MODEL.is_file():
         assert isinstance(make_segmenter("yolo"), CalyxCropSegmenter)
+
+
+def test_yolo_color_edges_fit_a_rendered_scene_better_than_the_model_masks():
+    from fruitloc.segmentation import apple_segmenter
+    from fruitloc.synth import render_stereo, sample_stereo_scene
+
+    scene = sample_stereo_scene(3, image_wh=(640, 640), n_apples=5, occluders=False,
+                                lighting="overcast", distance_range_m=(0.6, 1.0))
+    render = render_stereo(scene, 3)
+    truth = [render.left_visible == i + 1 for i in range(len(scene.apples))]
+    truth = [t for t in truth if t.any()]
+
+    def mean_best_iou(name):
+        masks = apple_segmenter(name)(render.left).of_label("apple").masks
+        return np.mean([max(((m & t).sum() / (m | t).sum() for m in masks), default=0.0)
+                        for t in truth])
+
+    # yolo+color keeps yolo's boxes and takes the colour rule's exact edges inside them
+    assert mean_best_iou("yolo+color") > mean_best_iou("yolo")
