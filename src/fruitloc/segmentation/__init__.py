@@ -120,8 +120,10 @@ DEFAULT_YOLO_INPUT_SCALE = 0.65
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
 DEFAULT_CALYX_CROP_PX = 128
 # Its score threshold, chosen on rendered views (out/synth_dev, seed 2000; the reported
-# out/synth_test is seed 1000): 0.25 / 0.1 / 0.03 gave calyx mask AP50 0.585 / 0.590 / 0.594
-# (0.1 kept: the gain below it is within noise and costs more false calyxes).
+# out/synth_test is seed 1000; version-2 labels, the stage-2 apple model): 0.25 / 0.1 / 0.03
+# gave calyx mask AP50 0.585 / 0.590 / 0.594; on the exact labels with the settings below
+# 0.631 / 0.654 / 0.662 (0.1 kept: the gain below it is within noise and costs more false
+# calyxes).
 DEFAULT_CALYX_CONF = 0.1
 # Its mask probability threshold, chosen on out/synth_dev as well (``--ap-conf``, on-apple
 # fraction 0.25): 0.5 / 0.6 / 0.7 gave calyx mask AP50 0.656 / 0.675 / 0.678 and AP 0.418 /

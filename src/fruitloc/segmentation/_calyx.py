@@ -38,8 +38,9 @@ out/synth_dev (``--ap-conf``, calyx mask threshold 0.6) 0.5 / 0.25 gave calyx ma
 CALYX_NMS_IOU = 0.5
 """Of calyxes whose boxes overlap by more than this IoU the higher-scoring one is kept: one
 calyx found in the crops of two overlapping apple boxes (the apple model's NMS IoU). On
-out/synth_dev: calyx mask AP50 unchanged at the operating thresholds (0.590); with every apple
-scoring above 0.001 (``eval detect --ap-conf``) 0.452 without it, 0.607 with it."""
+out/synth_dev (its version-2 labels): calyx mask AP50 unchanged at the operating thresholds
+(0.590); with every apple scoring above 0.001 (``eval detect --ap-conf``) 0.452 without it,
+0.607 with it."""
 
 
 def crop_affine(box_xyxy, crop_px: int, scale: float = CROP_SCALE,
