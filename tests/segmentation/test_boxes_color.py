@@ -12,6 +12,7 @@ from fruitloc.segmentation._boxes_color import (
     box_pixel_range,
     inscribed_ellipse,
     largest_component,
+    nested,
 )
 from fruitloc.types import Instances
 
@@ -155,8 +156,10 @@ def test_boxes_without_a_pixel_centre_are_dropped():
 
 
 def test_no_detections_gives_empty_instances():
-    found = BoxesColorSegmenter(BoxDetector(np.empty((0, 4))))(scene())
-    assert len(found) == 0 and found.image_hw == SHAPE_HW
+    for nested_fraction in (None, 0.8):
+        found = BoxesColorSegmenter(BoxDetector(np.empty((0, 4))),
+                                    nested_fraction=nested_fraction)(scene())
+        assert len(found) == 0 and found.image_hw == SHAPE_HW
 
 
 def test_helpers():
@@ -220,3 +223,29 @@ def test_spec_model_goes_to_the_yolo_detector(tmp_path):
     # "boxes+color:PATH" is detector="yolo" with that model: a missing file is a ModelError
     with pytest.raises(ModelError):
         make_segmenter("boxes+color:" + str(tmp_path / "absent.onnx"))
+
+
+def test_nested_masks_are_dropped_largest_first():
+    masks = np.zeros((4, 20, 20), bool)
+    masks[0, 2:12, 2:12] = True      # 100 px
+    masks[1, 4:10, 4:10] = True      # inside 0: dropped
+    masks[2, 8:14, 8:14] = True      # 16 of 36 px inside 0: kept at 0.8
+    masks[3, 15:18, 15:18] = True    # apart
+    assert nested(masks, np.ones(4, bool), 0.8).tolist() == [False, True, False, False]
+    assert nested(masks, np.ones(4, bool), 0.4).tolist() == [False, True, True, False]
+    # a mask that is not a candidate (no pixel in its box) cannot hide another
+    assert not nested(masks, np.array([False, True, True, True]), 0.8).any()
+    assert nested(np.zeros((0, 20, 20), bool), np.zeros(0, bool), 0.8).shape == (0,)
+
+
+def test_yolo_color_drops_a_second_box_on_the_same_apple():
+    detector = disc_detector()
+    found = detector(scene())
+    # the first disc again, as a box a little inside it: same colour component, or a part
+    inner = found.boxes_xyxy[:1] + np.array([[2.0, 2.0, -2.0, -2.0]])
+    twice = Instances(np.concatenate([found.boxes_xyxy, inner]),
+                      np.concatenate([found.masks, found.masks[:1]]),
+                      np.r_[found.scores, 0.5], np.r_[found.labels, 0], found.label_names)
+    paper = make_segmenter("boxes+color", detector=lambda image: twice, rule="color")
+    ours = make_segmenter("yolo+color", detector=lambda image: twice)
+    assert len(paper(scene())) == len(twice) and len(ours(scene())) == len(found)

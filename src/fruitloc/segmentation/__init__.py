@@ -180,13 +180,20 @@ def _boxes_color(**params: Any) -> Segmenter:
     return make_boxes_color_segmenter(**params)
 
 
+#: ``yolo+color``'s ``nested_fraction``, chosen on the stereo development set (bench/out/
+#: stereo_dev, ``sphere``): None / 0.9 / 0.8 / 0.65 / 0.5 gave recall 96.1 / 96.1 / 96.1 / 94.2 /
+#: 92.2 % and precision 90.5 / 91.6 / 92.4 / 92.6 / 93.0 %.
+YOLO_COLOR_NESTED_FRACTION = 0.8
+
+
 def _yolo_color(**params: Any) -> Segmenter:
     """``boxes+color`` with fruitloc's ``color`` rule in each box instead of the paper's
-    chromatic one: the detector's boxes, masks with pixel-exact edges for the stereo fits
-    (README, *Localization accuracy*)."""
+    chromatic one, and masks nested in a larger one dropped: the detector's boxes, masks with
+    pixel-exact edges for the stereo fits (README, *Localization accuracy*)."""
     from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
 
-    return make_boxes_color_segmenter(**{"rule": "color", **params})
+    return make_boxes_color_segmenter(**{"rule": "color",
+                                         "nested_fraction": YOLO_COLOR_NESTED_FRACTION, **params})
 
 
 def _maskrcnn(**params: Any) -> Segmenter:

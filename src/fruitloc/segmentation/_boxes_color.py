@@ -106,6 +106,21 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return labels == biggest
 
 
+def nested(masks: np.ndarray, candidates: np.ndarray, fraction: float) -> np.ndarray:
+    """(N,) bool: which of the ``candidates`` masks (N, H, W) have at least ``fraction`` of
+    their pixels inside a larger candidate that is not itself nested (largest first)."""
+    flat = masks.reshape(len(masks), int(np.prod(masks.shape[1:])))
+    area = flat.sum(axis=1)
+    out = np.zeros(len(masks), bool)
+    kept: list[int] = []
+    for i in sorted(np.flatnonzero(candidates), key=lambda k: -area[k]):
+        if any((flat[i] & flat[j]).sum() >= fraction * area[i] for j in kept):
+            out[i] = True
+        else:
+            kept.append(i)
+    return out
+
+
 class BoxesColorSegmenter:
     """A box detector followed by paper 001's in-box colour segmentation.
 
@@ -118,6 +133,9 @@ class BoxesColorSegmenter:
     rule_params : dict, keyword arguments of the rule (e.g. ``{"min_ratio": 1.2}``)
     min_fraction : float in [0, 1), the kept component must cover more than this fraction of
         the box's pixels, else the box gets the ellipse; 0 (default): only an empty result does
+    nested_fraction : float in (0, 1] or None, drop an instance when at least this fraction of
+        its mask lies inside the mask of a larger one kept (two boxes on one apple give the
+        same component, or a part of it); None (default, as the paper): keep every box
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with one instance per detector box that covers at least one pixel
@@ -135,12 +153,15 @@ class BoxesColorSegmenter:
 
     def __init__(self, detector: Callable[[np.ndarray], Instances], *,
                  rule: BoxRule | str = DEFAULT_RULE, rule_params: dict[str, Any] | None = None,
-                 min_fraction: float = 0.0) -> None:
+                 min_fraction: float = 0.0, nested_fraction: float | None = None) -> None:
         expect(callable(detector), "a detector callable (image_bgr) -> Instances",
                type(detector).__name__)
         valid = [r.value for r in BoxRule]
         expect(isinstance(rule, BoxRule) or rule in valid, f"rule among {valid}", repr(rule))
         expect(0.0 <= float(min_fraction) < 1.0, "min_fraction in [0, 1)", min_fraction)
+        expect(nested_fraction is None or 0.0 < float(nested_fraction) <= 1.0,
+               "nested_fraction in (0, 1] or None", nested_fraction)
+        self.nested_fraction = None if nested_fraction is None else float(nested_fraction)
         self.detector = detector
         self.rule = BoxRule(rule)
         self.rule_params = dict(rule_params or {})
@@ -155,7 +176,8 @@ class BoxesColorSegmenter:
 
     def __repr__(self) -> str:
         return (f"BoxesColorSegmenter({self.detector!r}, rule={self.rule.value!r}, "
-                f"rule_params={self.rule_params}, min_fraction={self.min_fraction})")
+                f"rule_params={self.rule_params}, min_fraction={self.min_fraction}, "
+                f"nested_fraction={self.nested_fraction})")
 
     def box_mask(self, crop_bgr: np.ndarray) -> np.ndarray | None:
         """The mask inside one box's crop (h, w, 3), or None when the ellipse must stand in."""
@@ -187,6 +209,8 @@ class BoxesColorSegmenter:
             if mask is None:
                 mask, fallbacks[i] = inscribed_ellipse(r1 - r0, c1 - c0), True
             masks[i, r0:r1, c0:c1] = mask
+        if self.nested_fraction is not None:
+            keep &= ~nested(masks, keep, self.nested_fraction)
         self.last_fallbacks = fallbacks[keep]
         return Instances(boxes[keep], masks[keep], found.scores[keep], found.labels[keep],
                          found.label_names)
@@ -238,4 +262,4 @@ def make_boxes_color_segmenter(**params: Any) -> BoxesColorSegmenter:
 
 __all__ = ["BoxRule", "BoxesColorSegmenter", "DEFAULT_DETECTOR", "DEFAULT_RULE",
            "box_pixel_range", "inscribed_ellipse", "largest_component",
-           "make_boxes_color_segmenter"]
+           "make_boxes_color_segmenter", "nested"]
