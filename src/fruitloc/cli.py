@@ -149,9 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     ed.add_argument("--split", type=Path, help="image-list file (e.g. val.txt), relative to --data "
                     "or to the current folder")
     ed.add_argument("--ap-conf", type=float, metavar="C",
-                    help="learned segmenters (yolo, boxes+color, yolo+color, maskrcnn) keep detections "
-                         "scoring above C instead of their operating threshold, for AP as the "
-                         "COCO tools and Ultralytics measure it (0.001; YOLO models then use "
+                    help="learned segmenters (yolo, boxes+color, yolo+color, maskrcnn) keep "
+                         "detections scoring above C instead of their operating threshold, for "
+                         "AP as the COCO tools and Ultralytics measure it (0.001; YOLO models use "
                          "Ultralytics' validation NMS IoU, 0.7); precision, recall and F1 then "
                          "count those detections too")
 

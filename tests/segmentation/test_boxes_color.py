@@ -231,11 +231,13 @@ def test_nested_masks_are_dropped_largest_first():
     masks[1, 4:10, 4:10] = True      # inside 0: dropped
     masks[2, 8:14, 8:14] = True      # 16 of 36 px inside 0: kept at 0.8
     masks[3, 15:18, 15:18] = True    # apart
-    assert nested(masks, np.ones(4, bool), 0.8).tolist() == [False, True, False, False]
-    assert nested(masks, np.ones(4, bool), 0.4).tolist() == [False, True, True, False]
+    boxes = np.array([[2, 2, 12, 12], [4, 4, 10, 10], [8, 8, 14, 14], [15, 15, 18, 18.]])
+    assert nested(masks, boxes, np.ones(4, bool), 0.8).tolist() == [False, True, False, False]
+    assert nested(masks, boxes, np.ones(4, bool), 0.4).tolist() == [False, True, True, False]
     # a mask that is not a candidate (no pixel in its box) cannot hide another
-    assert not nested(masks, np.array([False, True, True, True]), 0.8).any()
-    assert nested(np.zeros((0, 20, 20), bool), np.zeros(0, bool), 0.8).shape == (0,)
+    assert not nested(masks, boxes, np.array([False, True, True, True]), 0.8).any()
+    assert nested(np.zeros((0, 20, 20), bool), np.zeros((0, 4)), np.zeros(0, bool),
+                  0.8).shape == (0,)
 
 
 def test_yolo_color_drops_a_second_box_on_the_same_apple():

@@ -106,16 +106,25 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return labels == biggest
 
 
-def nested(masks: np.ndarray, candidates: np.ndarray, fraction: float) -> np.ndarray:
-    """(N,) bool: which of the ``candidates`` masks (N, H, W) have at least ``fraction`` of
-    their pixels inside a larger candidate that is not itself nested (largest first)."""
-    flat = masks.reshape(len(masks), int(np.prod(masks.shape[1:])))
-    area = flat.sum(axis=1)
+def nested(masks: np.ndarray, boxes_xyxy: np.ndarray, candidates: np.ndarray,
+           fraction: float) -> np.ndarray:
+    """(N,) bool: which of the ``candidates`` masks (N, H, W), each inside its box's pixels
+    (:func:`box_pixel_range`), have at least ``fraction`` of their pixels inside a larger
+    candidate that is not itself nested (largest first)."""
+    hw = masks.shape[1:]
+    windows = [box_pixel_range(box, hw) for box in boxes_xyxy]
+    area = masks.sum(axis=(1, 2))
     out = np.zeros(len(masks), bool)
     kept: list[int] = []
     for i in sorted(np.flatnonzero(candidates), key=lambda k: -area[k]):
-        if any((flat[i] & flat[j]).sum() >= fraction * area[i] for j in kept):
-            out[i] = True
+        (a0, a1, b0, b1) = windows[i]
+        for j in kept:
+            r0, r1 = max(a0, windows[j][0]), min(a1, windows[j][1])
+            c0, c1 = max(b0, windows[j][2]), min(b1, windows[j][3])
+            if (r0 < r1 and c0 < c1 and np.count_nonzero(
+                    masks[i, r0:r1, c0:c1] & masks[j, r0:r1, c0:c1]) >= fraction * area[i]):
+                out[i] = True
+                break
         else:
             kept.append(i)
     return out
@@ -210,7 +219,7 @@ class BoxesColorSegmenter:
                 mask, fallbacks[i] = inscribed_ellipse(r1 - r0, c1 - c0), True
             masks[i, r0:r1, c0:c1] = mask
         if self.nested_fraction is not None:
-            keep &= ~nested(masks, keep, self.nested_fraction)
+            keep &= ~nested(masks, boxes, keep, self.nested_fraction)
         self.last_fallbacks = fallbacks[keep]
         return Instances(boxes[keep], masks[keep], found.scores[keep], found.labels[keep],
                          found.label_names)

@@ -20,7 +20,8 @@ inference needs only ``onnxruntime`` (the ``deep`` extra), not torch or ultralyt
    is what "upsample to the letterboxed input, remove the padding, resize to the image" computes,
    without the full-size intermediates; cropping only at full resolution (not also in prototype
    space, as Ultralytics <= 8.3 did at 1/4 input resolution) keeps the mask's extreme points on
-   the box edges exactly. A detection whose mask comes out empty is dropped.
+   the box edges exactly. A detection whose mask comes out empty is dropped. ``mask_threshold``
+   moves the cut from probability 0.5 (the calyx stage uses 0.6).
 
 Checked against ultralytics 8.4.190 on the same YOLO11n-seg export (random weights, a 1000 x 750
 image, 100 detections): boxes within 5e-4 px, scores within 2e-5, same classes, mask IoU median
@@ -663,8 +664,9 @@ def _import_ultralytics_offline() -> Any:
 class UltralyticsSegmenter:
     """A ``.pt`` YOLO-seg checkpoint run with ultralytics itself: ``image_bgr -> Instances``.
 
-    Same parameters and contract as :class:`YoloOnnxSegmenter` (``providers``/``threads`` do
-    not apply). Masks are Ultralytics' ``retina_masks`` (at image resolution).
+    Same parameters and contract as :class:`YoloOnnxSegmenter` (``providers``, ``threads``,
+    ``mask_interpolation`` and ``mask_threshold`` do not apply). Masks are Ultralytics'
+    ``retina_masks`` (at image resolution).
     """
 
     def __init__(self, model_path: str | os.PathLike, *, conf: float = 0.25, iou: float = 0.5,
