@@ -2,12 +2,14 @@
 
 Usage (from the repository root, on a quiet machine):
 
-    .venv/bin/python bench/timing.py [--pairs 12] [--repeats 5]
+    .venv/bin/python bench/timing.py [--pairs 12] [--repeats 5] [--segmenters yolo,yolo+color]
 
 Times each StereoLocator stage on the first ``--pairs`` scenes of the stereo benchmark set
 (bench/out/stereo_set, rendered by bench/stereo.py) for the default configuration and the
 papers' four-point method, and the matching + localization stages alone on one scene with 20
-apples (the issue's "20 apples" budget). Writes bench/results/timing.md and prints it.
+apples (the issue's "20 apples" budget). ``--segmenters`` times those segmenters (with the
+default centre method) instead of the configurations and skips the 20 apples. Writes
+bench/results/timing.md (or ``--md``) and prints it.
 """
 
 from __future__ import annotations
@@ -98,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--segmenters", help="comma-separated segmenter names to time instead")
+    parser.add_argument("--md", type=Path, default=OUT, help="table to write")
     args = parser.parse_args(argv)
     dirs = sorted(SET.glob("scene_*"))[: args.pairs]
     if len(dirs) < args.pairs:
@@ -113,11 +117,16 @@ def main(argv: list[str] | None = None) -> int:
             StereoConfig(points="four", masked_template=False, two_way=False,
                          second_chance=False, min_depth_m=None),
         "color + sphere, views one after the other": StereoConfig(parallel_views=False)}
+    options = ""
+    if args.segmenters:
+        names = [n.strip() for n in args.segmenters.split(",") if n.strip()]
+        configs = {f"{n} + sphere": StereoConfig(segmenter=n) for n in names}
+        options = f" --segmenters {','.join(names)} --md {args.md}"
     stages = stage_medians(dirs, configs, args.repeats)
-    twenty = twenty_apples(args.repeats)
+    twenty = {} if args.segmenters else twenty_apples(args.repeats)
     lines = ["# Per-stage time per pair", "",
              f"Command: `.venv/bin/python bench/timing.py --pairs {args.pairs} --repeats "
-             f"{args.repeats}`  ",
+             f"{args.repeats}{options}`  ",
              f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
              f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
              f"Python {platform.python_version()}; host yardstick (a 3-million-addition Python "
@@ -125,13 +134,15 @@ def main(argv: list[str] | None = None) -> int:
              "", "| configuration | " + " | ".join(STAGES) + " |", "|---|" + "---:|" * len(STAGES)]
     for name, med in stages.items():
         lines.append(f"| {name} | " + " | ".join(f"{med[k]:.1f}" for k in STAGES) + " |")
-    lines += ["", "Matching and localization alone, 20 unoccluded apples with true masks "
-              f"(median of {args.repeats} runs):", "",
-              "| centre method | pairs | match ms | localize ms | together ms |", "|---|---:|---:|---:|---:|"]
+    if twenty:
+        lines += ["", "Matching and localization alone, 20 unoccluded apples with true masks "
+                  f"(median of {args.repeats} runs):", "",
+                  "| centre method | pairs | match ms | localize ms | together ms |",
+                  "|---|---:|---:|---:|---:|"]
     for method, (n, match_ms, loc_ms) in twenty.items():
         lines.append(f"| {method} | {n} | {match_ms:.1f} | {loc_ms:.1f} | {match_ms + loc_ms:.1f} |")
     text = "\n".join(lines) + "\n"
-    OUT.write_text(text)
+    args.md.write_text(text)
     print(text)
     return 0
 
