@@ -173,7 +173,9 @@ def apple_segmenter(name: str, **params: Any) -> Segmenter:
     return make_segmenter(name, **params)
 
 
-def _boxes_color(**params: Any) -> Segmenter:
+# The factories' names differ from their modules': importing ``._boxes_color`` rebinds the
+# package attribute of that name to the module.
+def _make_boxes_color(**params: Any) -> Segmenter:
     """Boxes of a detector, colour inside each box (:mod:`._boxes_color`)."""
     from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
 
@@ -190,13 +192,11 @@ def _yolo_color(**params: Any) -> Segmenter:
     """``boxes+color`` with fruitloc's ``color`` rule in each box instead of the paper's
     chromatic one, and masks nested in a larger one dropped: the detector's boxes, masks with
     pixel-exact edges for the stereo fits (README, *Localization accuracy*)."""
-    from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
-
-    return make_boxes_color_segmenter(**{"rule": "color",
-                                         "nested_fraction": YOLO_COLOR_NESTED_FRACTION, **params})
+    return _make_boxes_color(**{"rule": "color", "nested_fraction": YOLO_COLOR_NESTED_FRACTION,
+                                **params})
 
 
-def _maskrcnn(**params: Any) -> Segmenter:
+def _make_maskrcnn(**params: Any) -> Segmenter:
     """torchvision Mask R-CNN from a local state_dict (:mod:`._maskrcnn`)."""
     from fruitloc.segmentation._maskrcnn import make_maskrcnn_segmenter
 
@@ -210,9 +210,9 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "otsu-a": _factory(otsu_a_mask),
     "chromatic": _factory(chromatic_mask),
     "yolo": _yolo,
-    "boxes+color": _boxes_color,
+    "boxes+color": _make_boxes_color,
     "yolo+color": _yolo_color,
-    "maskrcnn": _maskrcnn,
+    "maskrcnn": _make_maskrcnn,
 }
 """Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""
 

@@ -30,10 +30,12 @@ CROP_PAD_VALUE = 114
 
 MIN_ON_APPLE = 0.25
 """A calyx found in a crop is kept when at least this fraction of it lies on the crop's own
-apple mask (a neighbour's calyx in the same crop is found in the neighbour's crop). A true
-calyx often straddles the apple mask's edge, where the apple model's mask stops early: on
-out/synth_dev (``--ap-conf``, calyx mask threshold 0.6) 0.5 / 0.25 gave calyx mask AP50
-0.646 / 0.675 (testing against the mask's convex hull instead: 0.681 / 0.675)."""
+apple mask (a neighbour's calyx in the same crop is found in the neighbour's crop). On
+out/synth_dev 19 of the 123 true calyxes that the crop model found (mask IoU >= 0.5, calyx
+score > 0.001, in the crops of apples scoring 0.05 or more) lay less than half on their
+apple's mask; there (``--ap-conf``, calyx mask threshold
+0.6) 0.5 / 0.25 gave calyx mask AP50 0.646 / 0.675 (testing against the mask's convex hull
+instead: 0.681 / 0.675)."""
 
 CALYX_NMS_IOU = 0.5
 """Of calyxes whose boxes overlap by more than this IoU the higher-scoring one is kept: one

@@ -60,8 +60,9 @@ from fruitloc.errors import InputError, expect
 CLASS_NAMES = ("apple", "calyx")
 APPLE_CLASS, CALYX_CLASS = 0, 1
 # Light polygon simplification: vertices may move this far (pixels) off the outline. Half a
-# pixel keeps a disc of 10 px or more exact when rasterised as pycocotools does; 1 px cost
-# small calyxes up to a fifth of their area (IoU 0.8 for a 20 px ellipse).
+# pixel gave ellipses of 10 to 1,484 px back exactly when rasterised as pycocotools does (small
+# discs: IoU >= 0.95, tests/datasets/test_mask_polygon.py); 1 px gave a 20 px ellipse back with
+# IoU 0.8.
 POLYGON_EPSILON_PX = 0.5
 # Instances smaller than this many pixels are not labelled (a few-pixel sliver of an apple or
 # a calyx seen edge-on is no training signal; the real boxes' 1st percentile is ~20 px across).

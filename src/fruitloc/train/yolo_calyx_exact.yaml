@@ -3,8 +3,8 @@
 # Goes on from the shipped calyx model (yolo_calyx_crops.yaml, trained into out/calyx_crops)
 # on crops of the same 600 rendered scenes, relabelled (LABELS_VERSION 3): the polygons now lie
 # on the pixel edges and are simplified by half a pixel, where the shipped model's lay through
-# the edge pixels' centres, simplified by one (a 20 px calyx lost a fifth of its area, or its
-# label). As yolo_calyx_small.yaml, it also crops apples of 30-149 visible pixels and labels
+# the edge pixels' centres, simplified by one (a 13 px disc came back as 8 px; a calyx whose
+# simplified polygon kept fewer than 3 vertices got no label). As yolo_calyx_small.yaml, it also crops apples of 30-149 visible pixels and labels
 # calyxes from 8 crop pixels, which the test views' labels (12 view pixels and up) hold.
 # Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; the starting weights were trained on applebbch81, which must be
