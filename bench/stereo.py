@@ -1,9 +1,13 @@
 """Benchmark stereo localization: every segmenter x every point method against synthetic truth.
 
-Not run by CI. Renders a fixed set of stereo scenes (default 60 pairs, 1280x960, apple centres
-0.5-1.5 m from the left camera; lighting cycles day / overcast / night and the rig alternates
-rectified / rotated + distorted every three scenes, so each of the six combinations gets a
-sixth of the set; occlusion comes from the leaves and branches the sampler places) into
+Not run by CI. Renders a fixed set of stereo scenes (default 80 pairs, 1280x960, apple centres
+0.5-1.5 m from the left camera), stratified by light and variety: scene ``k`` is lit by
+``LIGHTINGS[k % 5]`` (day, overcast, night, sun, backlight), its apples are
+``VARIETIES[(k // 5) % 4]`` (red, bicolour, yellow, green), its rig is rectified when
+``(k // 20) % 2 == 0`` (else rotated + distorted) and it has camera effects (white balance,
+vignetting, blur, JPEG) when ``(k // 40) % 2 == 0``; so any multiple of 20 scenes covers every
+light x variety stratum, and 80 every stratum with both rigs and with and without effects.
+Occlusion comes from the leaves and branches the sampler places. The set goes into
 ``bench/out/stereo_set`` (reused when its parameters and the synth code are unchanged; missing
 scenes are rendered, so a larger ``--count`` extends a smaller set). Then runs every registered
 segmenter (:data:`fruitloc.segmentation.SEGMENTERS`) plus ``oracle`` (the truth's visible label
@@ -48,19 +52,20 @@ from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bi
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.segmentation import SEGMENTERS, apple_segmenter, split_instances
 from fruitloc.stereo import POINT_METHODS
-from fruitloc.synth import (SCHEMA_VERSION, Lighting, LoadedScene, load_scene, render_stereo,
-                            sample_stereo_scene, scene_seed, write_scene)
+from fruitloc.synth import (SCHEMA_VERSION, Lighting, LoadedScene, Variety, load_scene,
+                            render_stereo, sample_stereo_scene, scene_seed, write_scene)
 from fruitloc.types import Instances
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SET = REPO / "bench" / "out" / "stereo_set"
 DEFAULT_MD = REPO / "bench" / "results" / "stereo.md"
-DEFAULT_COUNT = 60
+DEFAULT_COUNT = 80
 BENCH_SEED = 0
 DEV_SEED = 1  # a disjoint set of scenes for choosing parameters (bench/out/stereo_dev)
 IMAGE_WH = (1280, 960)
 DISTANCE_RANGE_M = (0.5, 1.5)
-LIGHTINGS = tuple(m.value for m in Lighting)   # day, overcast, night
+LIGHTINGS = tuple(m.value for m in Lighting)   # day, overcast, night, sun, backlight
+VARIETIES = tuple(m.value for m in Variety)    # red, bicolour, yellow, green
 ORACLE = "oracle"
 # The oracle drops visible slivers a segmenter would drop too: split_instances' own minimum.
 ORACLE_MIN_AREA_PX = inspect.signature(split_instances).parameters["min_area_px"].default
@@ -68,11 +73,15 @@ SYNTH_DIR = REPO / "src" / "fruitloc" / "synth"
 
 
 # ----------------------------------------------------------------------------- the scene set
+STRATUM = len(LIGHTINGS) * len(VARIETIES)
+
+
 def scene_options(k: int) -> dict:
-    """Sampling options of bench scene ``k``: lighting cycles every scene, the rig kind every
-    three, so any multiple of 6 scenes is balanced over the 3 x 2 combinations."""
+    """Sampling options of bench scene ``k`` (the schedule of the module docstring)."""
     return {"lighting": LIGHTINGS[k % len(LIGHTINGS)],
-            "rectified": (k // len(LIGHTINGS)) % 2 == 0}
+            "variety": VARIETIES[(k // len(LIGHTINGS)) % len(VARIETIES)],
+            "rectified": (k // STRATUM) % 2 == 0,
+            "camera_effects": (k // (2 * STRATUM)) % 2 == 0}
 
 
 def set_params(seed: int = 0) -> dict:
@@ -81,7 +90,8 @@ def set_params(seed: int = 0) -> dict:
     for path in sorted(SYNTH_DIR.glob("*.py")):
         code.update(path.name.encode() + path.read_bytes())
     return {"seed": seed, "image_wh": list(IMAGE_WH), "distance_range_m": list(DISTANCE_RANGE_M),
-            "schedule": "lighting = (day, overcast, night)[k % 3]; rectified = (k // 3) % 2 == 0",
+            "schedule": "lighting = LIGHTINGS[k % 5]; variety = VARIETIES[(k // 5) % 4]; "
+                        "rectified = (k // 20) % 2 == 0; camera_effects = (k // 40) % 2 == 0",
             "truth_schema": SCHEMA_VERSION, "synth_code_sha256": code.hexdigest()}
 
 
@@ -241,24 +251,42 @@ def table(reports: dict) -> list[str]:
     return lines
 
 
-def lighting_table(reports: dict) -> list[str]:
-    """Recall and errors of each `color` row by the scenes' lighting (scene k's lighting is
-    :func:`scene_options`'s)."""
-    lines = ["| segmenter | points | lighting | localizable | recall % | 3D err median mm "
-             "| 3D err p95 mm |", "|---|---|---|---:|---:|---:|---:|"]
+def _scene_index(name: str) -> int:
+    return int(name.split("_")[-1])
+
+
+def _summary_row(apples: list[dict], scenes: list[dict]) -> tuple[int, str, str, str, str]:
+    """(localizable, recall %, precision %, median mm, p95 mm) of some apples and the scenes
+    they come from."""
+    loc = [a for a in apples if a["localizable"]]
+    errors = [a["error_3d_mm"] for a in apples if a["matched"]]
+    reported = sum(sc["n_reported"] for sc in scenes)
+    matched = sum(sc["n_matched"] for sc in scenes)
+    recall = sum(a["matched"] for a in loc) / len(loc) if loc else None
+    precision = matched / reported if reported else None
+    med, p95 = ((float(np.median(errors)), float(np.percentile(errors, 95))) if errors
+                else (None, None))
+    return len(loc), _pct(recall), _pct(precision), _f(med), _f(p95)
+
+
+def strata_table(reports: dict) -> list[str]:
+    """Recall, precision and errors of every row by the scenes' variety x lighting stratum
+    (scene k's options are :func:`scene_options`'s)."""
+    lines = ["| segmenter | points | variety | lighting | localizable | recall % | precision % "
+             "| 3D err median mm | 3D err p95 mm |", "|---|---|---|---|---:|---:|---:|---:|---:|"]
     for (s, p), r in reports.items():
-        if s != "color":
-            continue
-        for light in LIGHTINGS:
-            rows = [a for a in r["apples"]
-                    if scene_options(int(a["scene"].split("_")[-1]))["lighting"] == light]
-            loc = [a for a in rows if a["localizable"]]
-            errors = [a["error_3d_mm"] for a in rows if a["matched"]]
-            recall = sum(a["matched"] for a in loc) / len(loc) if loc else None
-            med, p95 = ((float(np.median(errors)), float(np.percentile(errors, 95))) if errors
-                        else (None, None))
-            lines.append(f"| {s} | {p} | {light} | {len(loc)} | {_pct(recall)} | {_f(med)} "
-                         f"| {_f(p95)} |")
+        for variety in VARIETIES:
+            for light in LIGHTINGS:
+                def here(name: str) -> bool:
+                    o = scene_options(_scene_index(name))
+                    return o["lighting"] == light and o["variety"] == variety
+
+                scenes = [sc for sc in r["scenes"] if here(sc["scene"])]
+                if not scenes:
+                    continue
+                row = _summary_row([a for a in r["apples"] if here(a["scene"])], scenes)
+                lines.append(f"| {s} | {p} | {variety} | {light} | " + " | ".join(map(str, row))
+                             + " |")
     return lines
 
 
@@ -342,11 +370,15 @@ def main(argv: list[str] | None = None) -> int:
     n_true, n_loc = any_report["n_true"], any_report["n_localizable"]
     occ = {c: g["n_true"] for c, g in any_report["by_occlusion"].items()}
     lighting = {k: 0 for k in LIGHTINGS}
+    variety = {k: 0 for k in VARIETIES}
     rect = {True: 0, False: 0}
+    effects = 0
     for k in range(args.count):
         o = scene_options(k)
         lighting[o["lighting"]] += 1
+        variety[o["variety"]] += 1
         rect[o["rectified"]] += 1
+        effects += o["camera_effects"]
     command = shlex.join([".venv/bin/python", "bench/stereo.py", *argv])
     png = args.md.with_suffix(".png")
     lines = [
@@ -355,7 +387,9 @@ def main(argv: list[str] | None = None) -> int:
         f"fruitloc {fruitloc.__version__}; {args.count} synthetic pairs "
         f"{IMAGE_WH[0]}x{IMAGE_WH[1]}, seed {args.seed}, apples {DISTANCE_RANGE_M[0]}-"
         f"{DISTANCE_RANGE_M[1]} m; lighting " + ", ".join(f"{k} {v}" for k, v in lighting.items())
-        + f"; rigs rectified {rect[True]}, rotated + distorted {rect[False]}.  ",
+        + "; varieties " + ", ".join(f"{k} {v}" for k, v in variety.items())
+        + f"; rigs rectified {rect[True]}, rotated + distorted {rect[False]}; camera effects "
+          f"in {effects}.  ",
         f"True apples {n_true} ({n_loc} localizable: visible >= 50 % in both views); by "
         "occlusion class " + ", ".join(f"{k} {v}" for k, v in occ.items()) + ".  ",
         "Recall = matched localizable / localizable; precision = matched / reported (Hungarian on "
@@ -367,8 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         "error).", "",
         *table(reports), "",
         f"![error vs distance]({png.name})", "",
-        *(["By lighting (`night` is a flash at the left camera):", "", *lighting_table(reports),
-           ""] if "color" in segmenters else []),
+        "By variety x lighting stratum (`night` is a flash at the left camera):", "",
+        *strata_table(reports), "",
         f"Rendering {render_s:.0f} s (0 when cached), evaluation {eval_s:.0f} s, "
         f"wall {time.perf_counter() - wall:.0f} s.",
     ]

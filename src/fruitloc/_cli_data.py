@@ -56,6 +56,8 @@ class DetectEvalJob:
 def _report_skipped(dataset) -> None:
     for s in dataset.skipped:
         print(f"fruitloc: skipped {s.path}: {s.error}", file=sys.stderr)
+    for s in dataset.dropped_boxes:
+        print(f"fruitloc: warning: left out a box of {s.path}: {s.error}", file=sys.stderr)
 
 
 def _bar(items, desc: str, unit: str):
@@ -216,11 +218,15 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     if not dataset.images:
         raise InputError(f"expected labelled images in {split or job.data} ({job.format}), got "
                          f"none ({len(dataset.skipped)} skipped)")
+    for s in dataset.dropped_boxes:    # skipped images are reported with the failures
+        print(f"fruitloc: warning: left out a box of {s.path}: {s.error}", file=sys.stderr)
     t0 = time.perf_counter()
     report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
     report["config"].update({"data": str(job.data), "format": job.format,
                              "split": str(split) if split else None, "ap_conf": job.ap_conf,
                              "ap_nms_iou": AP_NMS_IOU if job.ap_conf is not None else None,
+                             "dropped_boxes": [{"image": d.path, "error": d.error}
+                                               for d in dataset.dropped_boxes],
                              "wall_s": round(time.perf_counter() - t0, 2)})
     return finish_report(report, "image", "n_images", write_detection_report(report, job.report),
                          markdown_detection(report))

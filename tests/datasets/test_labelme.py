@@ -48,8 +48,6 @@ def test_reads_polygon_rectangle_circle(tmp_path):
     ({"shapes": [{"points": [[1, 2], [3, 4], [5, 6]]}]}, "field 'label' of shapes[0]"),
     ({"shapes": [{"label": "a", "shape_type": "line", "points": [[1, 2], [3, 4]]}]},
      "'shape_type' of shapes[0]"),
-    ({"shapes": [{"label": "a", "shape_type": "rectangle", "points": [[1, 2], [1, 4]]}]},
-     "positive area"),
 ])
 def test_malformed_file_names_file_and_field(tmp_path, overrides, message):
     path = labelme(tmp_path, **overrides)

@@ -43,7 +43,6 @@ def test_jpegimages_layout(tmp_path):
     ("<xmin>10</xmin>", "", "<xmin> in <object> 0"),
     ("<width>64</width>", "<width>-1</width>", "positive integer <width>"),
     ("<name>apple</name>", "", "<name> in <object> 0"),
-    ("<xmax>30</xmax>", "<xmax>10</xmax>", "positive area"),
     ("</annotation>", "", "well-formed XML"),
 ])
 def test_malformed(tmp_path, old, new, message):

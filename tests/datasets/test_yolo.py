@@ -62,7 +62,6 @@ def test_default_names_are_apple_calyx(tmp_path):
     ("0 0.5 nan 0.2 0.2", "normalised coordinates in [0, 1] on line 1"),
     ("0 1.5 0.5 0.2 0.2", "normalised coordinates in [0, 1] on line 1"),
     ("-1 0.5 0.5 0.2 0.2", "a class index >= 0"),
-    ("0 0.5 0.5 0 0.2", "positive area"),
 ])
 def test_bad_label_line_skips_image(tmp_path, line, message):
     yolo(tmp_path, {"a": line + "\n", "b": "0 0.5 0.5 0.2 0.2\n"})

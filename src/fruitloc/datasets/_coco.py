@@ -23,7 +23,7 @@ import numpy as np
 
 from fruitloc._io import write_json
 from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, SkippedFile,
-                                      box_from_points, file_error, files_in, get_field, load_json,
+                                      DegenerateBox, box_from_xywh, file_error, files_in, get_field, load_json,
                                       new_dataset, numbers, relative, type_name)
 from fruitloc.errors import InputError
 
@@ -124,7 +124,7 @@ def _read_file(path: Path, image_root: Path | None, check_images: bool, images: 
             if check_images and not image_path.is_file():
                 raise InputError(f"expected the image {image_path} named in {path} ({where}), "
                                  "got no file")
-            out = []
+            out, dropped = [], []
             for i, a in by_image.get(image_id, []):
                 awhere = f"annotations[{i}]"
                 cat = get_field(a, "category_id", int, path, awhere)
@@ -132,12 +132,16 @@ def _read_file(path: Path, image_root: Path | None, check_images: bool, images: 
                     raise file_error(path, f"'category_id' of {awhere} among {sorted(names)}", cat)
                 x, y, bw, bh = numbers(get_field(a, "bbox", list, path, awhere), 4, path,
                                        f"'bbox' of {awhere}")
+                try:
+                    box = box_from_xywh(x, y, bw, bh, (w, h), path, f"'bbox' of {awhere}")
+                except DegenerateBox as exc:
+                    dropped.append(str(exc))
+                    continue
                 polygon = mask = None
                 if a.get("segmentation"):
                     polygon, mask = _segmentation(a["segmentation"], (w, h), path, awhere)
-                box = box_from_points(np.array([[x, y], [x + bw, y + bh]]), (w, h), path, awhere)
                 out.append(Annotation(names[cat], box, polygon, mask))
-            images.append(LabelledImage(image_path, (w, h), tuple(out)))
+            images.append(LabelledImage(image_path, (w, h), tuple(out), tuple(dropped)))
         except InputError as exc:
             skipped.append(SkippedFile(f"{path}:{where}", str(exc)))
     orphans = sorted(k for k in by_image if k not in image_ids)

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc._io import write_json
-from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, box_from_points,
+from fruitloc.datasets._types import (Annotation, Dataset, DegenerateBox, LabelledImage,
+                                      box_from_points,
                                       check_unique_names,
                                       check_image, file_error, files_in, get_field, load_json,
                                       numbers, polygon_array, read_each, relative, shape_polygon)
@@ -44,30 +45,35 @@ def read_labelme_file(path: str | os.PathLike, *, check_images: bool = True) -> 
         raise file_error(path, "positive 'imageWidth' and 'imageHeight'", f"{w}x{h}")
     if check_images:
         check_image(image_path, path)
-    anns = []
+    anns, dropped = [], []
     for i, shape in enumerate(shapes):
         where = f"shapes[{i}]"
-        label = get_field(shape, "label", str, path, where)
-        kind = shape.get("shape_type") or "polygon"
-        if kind not in SHAPE_TYPES:
-            raise file_error(path, f"'shape_type' of {where} among {list(SHAPE_TYPES)}", repr(kind))
-        points = get_field(shape, "points", list, path, where)
-        if kind == "polygon":
-            poly = polygon_array(points, path, f"'points' of {where}")
-            anns.append(Annotation(label, box_from_points(poly, (w, h), path, where), poly))
-            continue
-        flat = numbers([v for p in points for v in (p if isinstance(p, list) else [p])], 4, path,
-                       f"'points' of {where} ({kind}: two [x, y] points)")
-        corners = flat.reshape(2, 2)
-        if kind == "rectangle":
-            anns.append(Annotation(label, box_from_points(corners, (w, h), path, where)))
-        else:
-            centre, rim = corners
-            r = float(np.hypot(*(rim - centre)))
-            t = np.linspace(0, 2 * np.pi, CIRCLE_VERTICES, endpoint=False)
-            poly = centre + r * np.stack([np.cos(t), np.sin(t)], axis=1)
-            anns.append(Annotation(label, box_from_points(poly, (w, h), path, where), poly))
-    return LabelledImage(image_path, (w, h), tuple(anns))
+        try:
+            anns.append(_shape_annotation(shape, (w, h), path, where))
+        except DegenerateBox as exc:
+            dropped.append(str(exc))
+    return LabelledImage(image_path, (w, h), tuple(anns), tuple(dropped))
+
+
+def _shape_annotation(shape, size_wh: tuple[int, int], path: Path, where: str) -> Annotation:
+    label = get_field(shape, "label", str, path, where)
+    kind = shape.get("shape_type") or "polygon"
+    if kind not in SHAPE_TYPES:
+        raise file_error(path, f"'shape_type' of {where} among {list(SHAPE_TYPES)}", repr(kind))
+    points = get_field(shape, "points", list, path, where)
+    if kind == "polygon":
+        poly = polygon_array(points, path, f"'points' of {where}")
+        return Annotation(label, box_from_points(poly, size_wh, path, where), poly)
+    flat = numbers([v for p in points for v in (p if isinstance(p, list) else [p])], 4, path,
+                   f"'points' of {where} ({kind}: two [x, y] points)")
+    corners = flat.reshape(2, 2)
+    if kind == "rectangle":
+        return Annotation(label, box_from_points(corners, size_wh, path, where))
+    centre, rim = corners
+    r = float(np.hypot(*(rim - centre)))
+    t = np.linspace(0, 2 * np.pi, CIRCLE_VERTICES, endpoint=False)
+    poly = centre + r * np.stack([np.cos(t), np.sin(t)], axis=1)
+    return Annotation(label, box_from_points(poly, size_wh, path, where), poly)
 
 
 def read_labelme(path: str | os.PathLike, *, class_names=None, check_images: bool = True

@@ -60,6 +60,8 @@ class LabelledImage:
     image_path: Path
     size_wh: tuple[int, int]
     annotations: tuple[Annotation, ...] = ()
+    #: why each box of the file that had no area was left out (the rest of the image is kept)
+    dropped: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -93,6 +95,11 @@ class Dataset:
     @property
     def n_annotations(self) -> int:
         return sum(len(im.annotations) for im in self.images)
+
+    @property
+    def dropped_boxes(self) -> list[SkippedFile]:
+        """The boxes of no area the reader left out of otherwise good images, and why."""
+        return [SkippedFile(str(im.image_path), why) for im in self.images for why in im.dropped]
 
     @property
     def has_shapes(self) -> bool:
@@ -172,22 +179,43 @@ def polygon_array(points: Any, path: Path | str, what: str) -> np.ndarray:
     return arr
 
 
+class DegenerateBox(InputError):
+    """A box of no area (zero or negative width or height, or wholly outside the image): a
+    reader leaves that box out with a warning (:attr:`LabelledImage.dropped`), not its image."""
+
+
 def box_from_points(points: np.ndarray, size_wh: tuple[int, int], path: Path | str,
                     what: str) -> tuple[float, float, float, float]:
-    """The box spanning ``points`` (N, 2), clipped to the image; a box of no area raises."""
+    """The box spanning ``points`` (N, 2), clipped to the image; a box of no area raises
+    :class:`DegenerateBox`."""
     w, h = size_wh
     x1, y1 = np.clip(points.min(axis=0), 0, (w, h))
     x2, y2 = np.clip(points.max(axis=0), 0, (w, h))
     if not (x1 < x2 and y1 < y2):
-        raise file_error(path, f"{what} with a positive area inside the {w}x{h} image",
-                         [round(float(v), 2) for v in (x1, y1, x2, y2)])
+        raise DegenerateBox(str(file_error(
+            path, f"{what} with a positive area inside the {w}x{h} image",
+            [round(float(v), 2) for v in (x1, y1, x2, y2)])))
     return float(x1), float(y1), float(x2), float(y2)
 
 
 def box_from_xyxy(x1: float, y1: float, x2: float, y2: float, size_wh: tuple[int, int],
                   path: Path | str, what: str) -> tuple[float, float, float, float]:
-    """A checked, clipped box from corner coordinates (either order)."""
+    """A checked, clipped box from corners; ``x2 <= x1`` or ``y2 <= y1`` raises
+    :class:`DegenerateBox` (a swapped box is a labelling error, not a box to flip)."""
+    if not (x1 < x2 and y1 < y2):
+        raise DegenerateBox(str(file_error(path, f"{what} with x1 < x2 and y1 < y2",
+                                           [x1, y1, x2, y2])))
     return box_from_points(np.array([[x1, y1], [x2, y2]], np.float64), size_wh, path, what)
+
+
+def box_from_xywh(x: float, y: float, w: float, h: float, size_wh: tuple[int, int],
+                  path: Path | str, what: str) -> tuple[float, float, float, float]:
+    """A checked, clipped box from a corner and a size (COCO, VIA); a width or height <= 0
+    raises :class:`DegenerateBox` (never flipped into another box)."""
+    if not (w > 0 and h > 0):
+        raise DegenerateBox(str(file_error(path, f"{what} with a positive width and height",
+                                           [x, y, w, h])))
+    return box_from_points(np.array([[x, y], [x + w, y + h]], np.float64), size_wh, path, what)
 
 
 def image_size_wh(image_path: Path) -> tuple[int, int]:

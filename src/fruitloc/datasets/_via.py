@@ -27,7 +27,8 @@ import numpy as np
 
 from fruitloc._io import write_json
 from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, SkippedFile,
-                                      box_from_points, file_error, files_in, get_field,
+                                      DegenerateBox, box_from_points, box_from_xywh,
+                                      file_error, files_in, get_field,
                                       image_size_wh, load_json, new_dataset, numbers, relative,
                                       shape_polygon, type_name)
 from fruitloc.errors import InputError
@@ -95,21 +96,25 @@ def _entry(entry: object, key: str, path: Path, root: Path, label_key: str | Non
     size_wh = image_size_wh(image_path)
     regions = get_field(entry, "regions", (list, dict), path, where)
     regions = list(regions.values()) if isinstance(regions, dict) else regions  # VIA 1.x
-    anns = []
+    anns, dropped = [], []
     for i, region in enumerate(regions):
         rwhere = f"regions[{i}] of {where}"
         shape = get_field(region, "shape_attributes", dict, path, rwhere)
         label = _label(region.get("region_attributes", {}), label_key, path, rwhere)
         poly = _polygon(shape, path, rwhere)
-        if poly is None:
-            x, y, w, h = (float(numbers([get_field(shape, k, (int, float), path, rwhere)], 1, path,
-                                        f"'{k}' of {rwhere}")[0])
-                          for k in ("x", "y", "width", "height"))
-            box = box_from_points(np.array([[x, y], [x + w, y + h]]), size_wh, path, rwhere)
-        else:
-            box = box_from_points(poly, size_wh, path, rwhere)
+        try:
+            if poly is None:
+                x, y, w, h = (float(numbers([get_field(shape, k, (int, float), path, rwhere)], 1,
+                                            path, f"'{k}' of {rwhere}")[0])
+                              for k in ("x", "y", "width", "height"))
+                box = box_from_xywh(x, y, w, h, size_wh, path, rwhere)
+            else:
+                box = box_from_points(poly, size_wh, path, rwhere)
+        except DegenerateBox as exc:
+            dropped.append(str(exc))
+            continue
         anns.append(Annotation(label, box, poly))
-    return LabelledImage(image_path, size_wh, tuple(anns))
+    return LabelledImage(image_path, size_wh, tuple(anns), tuple(dropped))
 
 
 def read_via(path: str | os.PathLike, *, class_names=None, label_key: str | None = None,

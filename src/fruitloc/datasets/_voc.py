@@ -18,7 +18,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from fruitloc._io import write_atomic
-from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, box_from_xyxy,
+from fruitloc.datasets._types import (Annotation, Dataset, DegenerateBox, LabelledImage,
+                                      box_from_xyxy,
                                       check_unique_names,
                                       file_error, files_in, read_each, relative)
 from fruitloc.errors import InputError
@@ -68,7 +69,7 @@ def read_voc_file(path: str | os.PathLike, *, check_images: bool = True) -> Labe
     if check_images and not image_path.is_file():
         raise InputError(f"expected the image {filename} named in {path}, got no file at "
                          f"{', '.join(str(c) for c in candidates)}")
-    anns = []
+    anns, dropped = [], []
     for i, obj in enumerate(root.findall("object")):
         where = f"<object> {i}"
         label = _text(obj, "name", path, where)
@@ -76,8 +77,11 @@ def read_voc_file(path: str | os.PathLike, *, check_images: bool = True) -> Labe
         if bb is None:
             raise file_error(path, f"<bndbox> in {where}", "none")
         x1, y1, x2, y2 = (_number(bb, t, path, where) for t in ("xmin", "ymin", "xmax", "ymax"))
-        anns.append(Annotation(label, box_from_xyxy(x1, y1, x2, y2, size_wh, path, where)))
-    return LabelledImage(image_path, size_wh, tuple(anns))
+        try:
+            anns.append(Annotation(label, box_from_xyxy(x1, y1, x2, y2, size_wh, path, where)))
+        except DegenerateBox as exc:
+            dropped.append(str(exc))
+    return LabelledImage(image_path, size_wh, tuple(anns), tuple(dropped))
 
 
 def read_voc(path: str | os.PathLike, *, class_names=None, check_images: bool = True) -> Dataset:

@@ -25,7 +25,8 @@ import numpy as np
 from fruitloc._io import write_atomic
 from fruitloc.datasets._types import (IMAGE_SUFFIXES, Annotation, Dataset, LabelledImage,
                                       check_unique_names,
-                                      SkippedFile, box_from_points, check_class_names,
+                                      DegenerateBox, SkippedFile, box_from_points,
+                                      check_class_names,
                                       file_error, image_size_wh, new_dataset, shape_polygon)
 from fruitloc.errors import InputError
 from fruitloc.types import APPLE_LABEL_NAMES
@@ -77,9 +78,10 @@ def _default_names(n: int) -> tuple[str, ...]:
 
 
 def _parse_labels(text: str, path: Path, size_wh: tuple[int, int]
-                  ) -> list[tuple[int, tuple, np.ndarray | None]]:
+                  ) -> tuple[list[tuple[int, tuple, np.ndarray | None]], list[str]]:
+    """The objects of one label file and why each degenerate box in it was left out."""
     w, h = size_wh
-    out = []
+    out, dropped = [], []
     for n, line in enumerate(text.splitlines(), start=1):
         tokens = line.split()
         if not tokens:
@@ -100,14 +102,17 @@ def _parse_labels(text: str, path: Path, size_wh: tuple[int, int]
             raise file_error(path, f"normalised coordinates in [0, 1] on {where}",
                              repr(line.strip()[:60]))
         values = np.clip(values, 0, 1)
-        if len(values) == 4:
-            cx, cy, bw, bh = values * (w, h, w, h)
-            corners = np.array([[cx - bw / 2, cy - bh / 2], [cx + bw / 2, cy + bh / 2]])
-            out.append((cls, box_from_points(corners, size_wh, path, where), None))
-        else:
-            poly = values.reshape(-1, 2) * (w, h)
-            out.append((cls, box_from_points(poly, size_wh, path, where), poly))
-    return out
+        try:
+            if len(values) == 4:
+                cx, cy, bw, bh = values * (w, h, w, h)
+                corners = np.array([[cx - bw / 2, cy - bh / 2], [cx + bw / 2, cy + bh / 2]])
+                out.append((cls, box_from_points(corners, size_wh, path, where), None))
+            else:
+                poly = values.reshape(-1, 2) * (w, h)
+                out.append((cls, box_from_points(poly, size_wh, path, where), poly))
+        except DegenerateBox as exc:
+            dropped.append(str(exc))
+    return out, dropped
 
 
 def read_image_list(path: str | os.PathLike) -> list[Path]:
@@ -158,17 +163,17 @@ def read_yolo(path: str | os.PathLike, *, class_names=None) -> Dataset:
         try:
             size_wh = image_size_wh(image_path)
             text = label_path.read_text(encoding="utf-8") if label_path.is_file() else ""
-            parsed.append((image_path, size_wh, _parse_labels(text, label_path, size_wh)))
+            parsed.append((image_path, size_wh, *_parse_labels(text, label_path, size_wh)))
         except InputError as exc:
             skipped.append(SkippedFile(str(image_path), str(exc)))
         except (OSError, UnicodeDecodeError) as exc:
             skipped.append(SkippedFile(str(label_path), f"expected a readable text file, got "
                                        f"{type(exc).__name__}: {exc}"))
-    top = max((c for _, _, objs in parsed for c, _, _ in objs), default=-1)
+    top = max((c for _, _, objs, _ in parsed for c, _, _ in objs), default=-1)
     if names is None:
         names = _default_names(top + 1)
     labelled = []
-    for image_path, size_wh, objs in parsed:
+    for image_path, size_wh, objs, dropped in parsed:
         bad = [c for c, _, _ in objs if c >= len(names)]
         if bad:
             skipped.append(SkippedFile(str(label_path_for(image_path)), str(file_error(
@@ -176,7 +181,7 @@ def read_yolo(path: str | os.PathLike, *, class_names=None) -> Dataset:
                 bad[0]))))
             continue
         labelled.append(LabelledImage(image_path, size_wh, tuple(
-            Annotation(names[c], box, poly) for c, box, poly in objs)))
+            Annotation(names[c], box, poly) for c, box, poly in objs), tuple(dropped)))
     return new_dataset(labelled, names, skipped)
 
 

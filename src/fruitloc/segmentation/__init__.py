@@ -16,6 +16,10 @@ name                    rule (then :func:`split_instances`)
 ``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
                         inside each box (``rule="chromatic"``), paper 001 s2.2-2.3
                         (:mod:`._boxes_color`); ``boxes+color:PATH.onnx``
+``yolo+refine``         the YOLO model's apples, each outline redrawn at full
+                        resolution by GrabCut from its own mask (:mod:`._refine`;
+                        ``method="ring"``: per-apple colour histograms);
+                        ``yolo+refine:PATH.onnx``
 ``maskrcnn``            torchvision Mask R-CNN, ``maskrcnn:WEIGHTS.pth`` (own or COCO
                         state_dict; :mod:`._maskrcnn`, ``pip install 'fruitloc[train]'``)
 ======================  ==========================================================
@@ -168,8 +172,12 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
 def apple_segmenter(name: str, **params: Any) -> Segmenter:
     """:func:`make_segmenter` for stages that use apples only (stereo, ``boxes+color``'s
     detector): the ``yolo`` entry without its calyx stage, unless ``params`` ask for one."""
-    if name.partition(":")[0] == "yolo":
+    base = name.partition(":")[0]
+    if base == "yolo":
         params.setdefault("calyx_model_path", None)
+    elif base == "yolo+refine":
+        params["detector_params"] = {"calyx_model_path": None,
+                                     **(params.get("detector_params") or {})}
     return make_segmenter(name, **params)
 
 
@@ -196,6 +204,14 @@ def _yolo_color(**params: Any) -> Segmenter:
                                 **params})
 
 
+def _make_refined(**params: Any) -> Segmenter:
+    """A detector's instances, apple outlines refined at full resolution (:mod:`._refine`)."""
+    from fruitloc.segmentation._refine import make_refined_segmenter
+
+    return make_refined_segmenter(**params)
+
+
+
 def _make_maskrcnn(**params: Any) -> Segmenter:
     """torchvision Mask R-CNN from a local state_dict (:mod:`._maskrcnn`)."""
     from fruitloc.segmentation._maskrcnn import make_maskrcnn_segmenter
@@ -212,6 +228,7 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "yolo": _yolo,
     "boxes+color": _make_boxes_color,
     "yolo+color": _yolo_color,
+    "yolo+refine": _make_refined,
     "maskrcnn": _make_maskrcnn,
 }
 """Segmenter name -> factory taking keyword parameters (the rule's and split_instances')."""

@@ -42,12 +42,13 @@ normals, not geometry, so ``center_m`` is exact); no cast shadows; leaves are fl
 """
 
 from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo
-from fruitloc.synth._scene import Apple, Branch, Leaf, Lighting, StereoScene, sample_stereo_scene
+from fruitloc.synth._scene import (Apple, Branch, CameraEffects, Leaf, Lighting, StereoScene,
+                                   Variety, sample_stereo_scene)
 from fruitloc.synth._truth import (OCCLUSION_CLASSES, SCHEMA_VERSION, LoadedScene, load_scene,
                                    occlusion_class, scene_seed, synth_stereo, write_scene)
 
 __all__ = [
-    "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "Leaf", "Lighting", "LoadedScene",
+    "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "CameraEffects", "Leaf", "Lighting", "LoadedScene",
     "StereoRender", "StereoScene", "load_scene", "occlusion_class", "pixel_rays",
-    "render_stereo", "sample_stereo_scene", "scene_seed", "synth_stereo", "write_scene",
+    "render_stereo", "sample_stereo_scene", "scene_seed", "synth_stereo", "Variety", "write_scene",
 ]

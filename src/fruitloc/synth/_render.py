@@ -18,7 +18,7 @@ import numpy as np
 from scipy import ndimage
 
 from fruitloc.errors import expect
-from fruitloc.synth._scene import Lighting, StereoScene, as_generator
+from fruitloc.synth._scene import CameraEffects, Lighting, StereoScene, as_generator
 
 TILE_PX = 16
 # Sub-pixel offsets of the anti-aliasing rays (a rotated-grid pattern), pixels.
@@ -34,6 +34,14 @@ STEM_CAVITY_RAD = 0.42
 KIND_APPLE, KIND_LEAF, KIND_BRANCH = 0, 1, 2
 # Branches are culled as a chain of bounding spheres over pieces this long.
 BRANCH_PIECE_M = 0.05
+# Sun through the canopy: dappled shadows from noise over the plane facing the sun, this many
+# lattice cells per metre (patches of a few centimetres, as leaves cast them), hard-edged.
+CANOPY_SHADOW_PER_M = 14.0
+CANOPY_SHADOW_EDGE = (0.40, 0.45)   # about two thirds of the surface in sun
+# Backlight: veiling glare (light scattered in the lens) added to every pixel, linear units.
+BACKLIGHT_VEIL = 0.06
+DEFAULT_GROUND_BGR = np.array([0.12, 0.62, 0.85])
+RUSSET_BGR = np.array([0.16, 0.32, 0.45])
 # The background (smooth far foliage and sky) is shaded on a grid this much coarser than the
 # image and interpolated bilinearly.
 BACKGROUND_STEP_PX = 4
@@ -324,12 +332,24 @@ def _light(scene: StereoScene, p, n, d, shininess, specular):
         power = scene.light_intensity
         sky = 0.75 + 0.25 * np.clip(-n[:, 1], -1, 1)     # brighter from above (y is down)
         ambient = scene.ambient * sky
+        if scene.lighting is Lighting.SUN:
+            power = power * _canopy_light(scene, p)
     ndl = np.clip(np.einsum("mk,mk->m", n, L), 0, None)
     half = L - d
     half /= np.linalg.norm(half, axis=1, keepdims=True)
     spec = specular * power * np.clip(np.einsum("mk,mk->m", n, half), 0, None) ** shininess
     spec = np.where(ndl > 0, spec, 0.0)
     return ambient + power * ndl, spec
+
+
+def _canopy_light(scene: StereoScene, p: np.ndarray) -> np.ndarray:
+    """1 where sun gets through the canopy to the points ``p`` (M, 3), 0 in a leaf's shadow: a
+    function of where the point lies across the sun's rays, so both views see the same
+    shadows."""
+    L = scene.sun_dir
+    across = (p - np.outer(p @ L, L)) * CANOPY_SHADOW_PER_M
+    dapple = _Noise(scene.texture_seed + 1).fbm(across + 40.0, 2)
+    return _smoothstep(*CANOPY_SHADOW_EDGE, dapple)
 
 
 def _shade_background(scene, noise, d):
@@ -339,7 +359,7 @@ def _shade_background(scene, noise, d):
     foliage = noise.fbm(d * 5.0 + 11.0, 3)
     up = np.clip(-d[:, 1] * 1.5 + 0.3, 0, 1)             # sky shows more toward the top
     sky_w = _smoothstep(0.55, 0.7, foliage * 0.6 + up * 0.5)
-    bright = 1.0 if scene.lighting is Lighting.DAY else 0.8
+    bright = {Lighting.DAY: 1.0, Lighting.SUN: 1.1, Lighting.BACKLIGHT: 1.4}.get(scene.lighting, 0.8)
     sky = np.array([0.95, 0.85, 0.75]) * bright
     if scene.lighting is Lighting.OVERCAST:
         sky = np.array([0.85, 0.85, 0.82])
@@ -367,16 +387,23 @@ def _shade_apples(scene, noise, o, d, t, idx):
     patches = noise.fbm(q * 1.8 + off, 3)
     yellow_w = _smoothstep(1.0 - yellow_amount, 1.15 - 0.5 * yellow_amount, patches + 0.15 * cos_t)
     yellow_w *= (yellow_amount > 0)
-    yellow = np.array([0.12, 0.62, 0.85])
-    albedo = base * (1 - yellow_w[:, None]) + yellow * yellow_w[:, None]
+    ground = np.array([DEFAULT_GROUND_BGR if a.ground_bgr is None else a.ground_bgr
+                       for a in apples])[idx]
+    albedo = base * (1 - yellow_w[:, None]) + ground * yellow_w[:, None]
     # Streaks along the meridians (calyx to stem): noise stretched in latitude.
     streak_p = np.column_stack([np.cos(phi) * 9, np.sin(phi) * 9, theta * 1.5]) + off
     streak = _smoothstep(0.45, 0.75, noise(streak_p))
     albedo = albedo * (1 - 0.8 * (streak_amount * streak)[:, None] * np.array([0.6, 0.9, 0.35]))
     # Blush: low-frequency darkening of the red.
     albedo = albedo * (0.85 + 0.3 * noise(q * 0.9 + off + 31.0))[:, None]
-    # Lenticels: small pale dots.
-    dots = _smoothstep(0.82, 0.9, noise(q * 45.0 + off))
+    # Russet: rough brown patches spreading from the stem cavity.
+    russet_amount = np.array([a.russet_amount for a in apples])[idx]
+    russet_w = _smoothstep(1.0 - russet_amount, 1.1 - 0.6 * russet_amount,
+                           noise.fbm(q * 4.0 + off + 57.0, 3) - 0.3 * cos_t) * (russet_amount > 0)
+    albedo = albedo * (1 - 0.8 * russet_w[:, None]) + RUSSET_BGR * (0.8 * russet_w)[:, None]
+    # Lenticels: small pale dots (more and larger with spot_amount).
+    spots = np.array([a.spot_amount for a in apples])[idx]
+    dots = _smoothstep(0.82 - 0.1 * spots, 0.9 - 0.08 * spots, noise(q * 45.0 + off))
     albedo = albedo * (1 - 0.6 * dots[:, None]) + np.array([0.45, 0.7, 0.85]) * 0.6 * dots[:, None]
     # Calyx basin and stem cavity: dark russet, with normals tilted as in a bowl.
     calyx_w = 1 - _smoothstep(0.6 * CALYX_BASIN_RAD, CALYX_BASIN_RAD, theta)
@@ -500,11 +527,14 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
         sub_col = np.empty((len(order), 3))
         sub_col[order] = _shade(scene, prims, noise, view.origin, sub_dirs, ts, ids_s)
         colour_img[ev, eu] = sub_col.reshape(len(ev), len(AA_OFFSETS_PX), 3).mean(axis=1)
+    if scene.lighting is Lighting.BACKLIGHT:
+        colour_img = colour_img + BACKLIGHT_VEIL
+    colour_img = _optics(colour_img, scene.camera, view)
     # Sensor: 8-bit scale, Gaussian read noise plus signal-dependent shot noise.
     signal = np.clip(colour_img, 0, 1) * 255.0
     sigma = np.sqrt(scene.read_noise ** 2 + scene.shot_noise_gain * signal)
     noisy = signal + sigma * rng.standard_normal(signal.shape)
-    image = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+    image = _compress(np.clip(np.rint(noisy), 0, 255).astype(np.uint8), scene.camera)
     # Labels: visible apple = the nearest primitive is that apple.
     apple_prims = np.flatnonzero(prims.kind == KIND_APPLE)
     label_of_prim = np.zeros(len(prims.kind) + 1, np.uint16)        # last entry: background
@@ -516,6 +546,36 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
         flat[idx] = True
         amodal[i] = _to_image(flat, view)
     return image, visible, amodal, _calyx_labels(scene, view, visible, t_img, dirs_img)
+
+
+def _optics(colour: np.ndarray, camera: CameraEffects, view: _View) -> np.ndarray:
+    """Linear colour (H, W, 3) through the camera: white balance, vignetting (cos^4-like
+    falloff, quadratic in the distance from the principal point) and a linear motion blur."""
+    h, w = colour.shape[:2]
+    out = colour * np.asarray(camera.white_balance_bgr)[None, None, :]
+    if camera.vignetting > 0:
+        v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+        r2 = ((u - view.K[0, 2]) ** 2 + (v - view.K[1, 2]) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
+        out = out * (1 - camera.vignetting * r2)[:, :, None]
+    if camera.motion_blur_px > 0:
+        size = int(np.ceil(camera.motion_blur_px)) | 1
+        kernel = np.zeros((size, size), np.float32)
+        c = (size - 1) / 2
+        dx, dy = np.cos(camera.motion_blur_angle_rad), np.sin(camera.motion_blur_angle_rad)
+        for s in np.linspace(-camera.motion_blur_px / 2, camera.motion_blur_px / 2, 4 * size):
+            kernel[int(round(c + s * dy)), int(round(c + s * dx))] += 1
+        out = cv2.filter2D(out.astype(np.float32), -1, kernel / kernel.sum(),
+                           borderType=cv2.BORDER_REFLECT).astype(np.float64)
+    return out
+
+
+def _compress(image: np.ndarray, camera: CameraEffects) -> np.ndarray:
+    """``image`` after a JPEG round trip at ``camera.jpeg_quality`` (None: unchanged)."""
+    if camera.jpeg_quality is None:
+        return image
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, camera.jpeg_quality])
+    expect(ok, "a JPEG encoding of the rendered view", "cv2.imencode failed")
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
 
 def _calyx_labels(scene, view: _View, visible, t_flat, dirs_flat) -> np.ndarray:

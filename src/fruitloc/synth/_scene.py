@@ -41,11 +41,41 @@ DEFAULT_APPLE_COUNT_RANGE = (3, 12)   # inclusive
 
 class Lighting(Choice):
     """How a scene is lit: ``DAY`` sun + ambient, ``OVERCAST`` soft sky light, ``NIGHT`` a
-    flash at the left camera (1/r^2 falloff, dark background)."""
+    flash at the left camera (1/r^2 falloff, dark background), ``SUN`` strong direct sun
+    through the canopy (hard-edged dappled shadows, little ambient), ``BACKLIGHT`` the sun
+    behind the tree (apples lit from behind, a bright sky, veiling glare)."""
 
     DAY = "day"
     OVERCAST = "overcast"
     NIGHT = "night"
+    SUN = "sun"
+    BACKLIGHT = "backlight"
+
+
+class Variety(Choice):
+    """Apple skin colour: ``RED`` (red over a yellow ground, streaks), ``BICOLOUR`` (a red blush
+    and stripes over a yellow-green ground), ``YELLOW`` (golden, some russet), ``GREEN``
+    (green to yellow-green among green leaves, pale lenticel spots)."""
+
+    RED = "red"
+    BICOLOUR = "bicolour"
+    YELLOW = "yellow"
+    GREEN = "green"
+
+
+@dataclass(frozen=True, eq=False)
+class CameraEffects:
+    """What the camera adds on top of the scene's light, the same for both views.
+
+    ``white_balance_bgr`` gains per channel; ``vignetting`` the darkening at the image corners
+    (0: none, 0.3: corners at 70 %); ``motion_blur_px`` the length of a linear motion blur at
+    ``motion_blur_angle_rad`` (0: none); ``jpeg_quality`` 1-100, or None for lossless PNG."""
+
+    white_balance_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    vignetting: float = 0.0
+    motion_blur_px: float = 0.0
+    motion_blur_angle_rad: float = 0.0
+    jpeg_quality: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,10 +90,13 @@ class Apple:
     center_m: np.ndarray          # (3,), left camera frame
     radius_m: float
     left_from_apple: np.ndarray   # (3, 3) rotation
-    base_bgr: np.ndarray          # (3,) in [0, 1], the red ground colour
-    yellow_amount: float          # 0 = all red, 1 = large yellow-green patches
+    base_bgr: np.ndarray          # (3,) in [0, 1], the over colour (red for a red apple)
+    yellow_amount: float          # 0 = all over colour, 1 = large patches of the ground colour
     streak_amount: float          # strength of the red streaks along meridians
     texture_offset: np.ndarray    # (3,) offset into the scene's noise lattice
+    ground_bgr: np.ndarray | None = None   # colour showing through the patches (None: yellow)
+    russet_amount: float = 0.0    # brown russet patches, more toward the stem
+    spot_amount: float = 0.0      # 0: faint lenticels, 1: pale spots all over
 
     @property
     def calyx_axis(self) -> np.ndarray:
@@ -114,6 +147,8 @@ class StereoScene:
     shot_noise_gain: float        # shot noise variance per grey level
     texture_seed: int
     seed: int | None = None
+    variety: Variety = Variety.RED
+    camera: CameraEffects = CameraEffects()
 
     @property
     def image_wh(self) -> tuple[int, int]:
@@ -192,8 +227,36 @@ def _pixel_direction(K: np.ndarray, u: float, v: float) -> np.ndarray:
     return _unit(np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0]))
 
 
+def _skin(rng: np.random.Generator, variety: Variety, red: np.ndarray) -> dict:
+    """Colour fields of one :class:`Apple` of ``variety`` (BGR in [0, 1]; ``red`` is the red
+    over colour, drawn first). Red draws exactly what it drew before varieties existed, so older
+    seeds keep their scenes."""
+    if variety is Variety.RED:
+        return {"base_bgr": red,
+                "yellow_amount": float(rng.choice([0.0, rng.uniform(0.1, 0.6)], p=[0.4, 0.6])),
+                "streak_amount": float(rng.uniform(0.0, 0.7))}
+    if variety is Variety.BICOLOUR:
+        ground = np.array([rng.uniform(0.1, 0.3), rng.uniform(0.55, 0.75), rng.uniform(0.55, 0.85)])
+        return {"base_bgr": red, "ground_bgr": ground,
+                "yellow_amount": float(rng.uniform(0.5, 0.95)),
+                "streak_amount": float(rng.uniform(0.4, 1.0)),
+                "spot_amount": float(rng.uniform(0.0, 0.5))}
+    if variety is Variety.YELLOW:
+        golden = np.array([rng.uniform(0.05, 0.25), rng.uniform(0.55, 0.78), rng.uniform(0.72, 0.95)])
+        return {"base_bgr": golden, "ground_bgr": golden * np.array([1.3, 1.0, 0.8]),
+                "yellow_amount": float(rng.uniform(0.0, 0.4)), "streak_amount": 0.0,
+                "russet_amount": float(rng.uniform(0.0, 0.6)),
+                "spot_amount": float(rng.uniform(0.0, 0.6))}
+    green = np.array([rng.uniform(0.1, 0.32), rng.uniform(0.45, 0.72), rng.uniform(0.25, 0.55)])
+    return {"base_bgr": green, "ground_bgr": green * np.array([1.2, 1.1, 1.35]),
+            "yellow_amount": float(rng.uniform(0.0, 0.5)), "streak_amount": 0.0,
+            "russet_amount": float(rng.uniform(0.0, 0.3)),
+            "spot_amount": float(rng.uniform(0.3, 1.0))}
+
+
 def _sample_apples(rng: np.random.Generator, rig: StereoRig, n: int,
-                   distance_range_m: tuple[float, float]) -> list[Apple]:
+                   distance_range_m: tuple[float, float],
+                   variety: Variety = Variety.RED) -> list[Apple]:
     w, h = rig.image_wh
     mw, mh = IMAGE_MARGIN_FRACTION * w, IMAGE_MARGIN_FRACTION * h
     centers: list[np.ndarray] = []
@@ -217,11 +280,10 @@ def _sample_apples(rng: np.random.Generator, rig: StereoRig, n: int,
         # Calyx mostly facing sideways or toward the camera, stem up-ish (apples hang).
         calyx = _unit(rng.standard_normal(3) + np.array([0.0, 0.8, -0.3]))
         red = np.array([rng.uniform(0.05, 0.2), rng.uniform(0.03, 0.14), rng.uniform(0.55, 0.85)])
-        apples.append(Apple(
-            center_m=c, radius_m=r, left_from_apple=_frame_with_z(calyx, rng), base_bgr=red,
-            yellow_amount=float(rng.choice([0.0, rng.uniform(0.1, 0.6)], p=[0.4, 0.6])),
-            streak_amount=float(rng.uniform(0.0, 0.7)),
-            texture_offset=rng.uniform(0, 64, 3)))
+        left_from_apple = _frame_with_z(calyx, rng)
+        skin = _skin(rng, variety, red)
+        apples.append(Apple(center_m=c, radius_m=r, left_from_apple=left_from_apple,
+                            texture_offset=rng.uniform(0, 64, 3), **skin))
         centers.append(c)
         radii.append(r)
     return apples
@@ -308,6 +370,8 @@ def sample_stereo_scene(
     occluders: bool = True,
     n_leaves: int | None = None,
     n_branches: int | None = None,
+    variety: Variety | str | None = None,
+    camera_effects: bool = False,
 ) -> StereoScene:
     """Sample a stereo orchard scene.
 
@@ -317,7 +381,8 @@ def sample_stereo_scene(
     image_wh : (width, height) in pixels of both views.
     n_apples : number of apples (default: 3 to 12); fewer may be placed when the distance
         range is too tight to fit them without interpenetration.
-    lighting : ``"day"``, ``"overcast"``, ``"night"`` or a :class:`Lighting` (default random).
+    lighting : ``"day"``, ``"overcast"``, ``"night"``, ``"sun"``, ``"backlight"`` or a
+        :class:`Lighting` (default random among the first three).
     rectified : True for an exactly rectified rig without distortion, False for a distorted,
         slightly rotated one (default: either, with probability 1/2).
     distance_range_m : (near, far), Euclidean distance in metres of apple centres from the left
@@ -325,6 +390,10 @@ def sample_stereo_scene(
     occluders : False puts every leaf and branch behind all apples (nothing occludes an apple
         but another apple).
     n_leaves, n_branches : leaf and branch counts (default random).
+    variety : ``"red"``, ``"bicolour"``, ``"yellow"``, ``"green"`` or a :class:`Variety`, the
+        skin of every apple in the scene (default red: a row of an orchard is one variety).
+    camera_effects : True draws white balance, vignetting, motion blur and JPEG compression
+        (:class:`CameraEffects`); False leaves the images as the sensor saw them.
 
     Returns
     -------
@@ -348,6 +417,9 @@ def sample_stereo_scene(
         raise InputError(f"expected distance_range_m as (near, far) in metres, got {distance_range_m!r}") from None
     expect(0.1 <= near <= far and np.isfinite(far),
            "distance_range_m (near, far) with 0.1 <= near <= far, finite", repr(distance_range_m))
+    variety = Variety.parse(variety, "variety") if variety is not None else Variety.RED
+    expect(isinstance(camera_effects, (bool, np.bool_)), "camera_effects as bool",
+           repr(camera_effects))
     light = Lighting.parse(lighting, "lighting") if lighting is not None else \
         list(Lighting)[int(rng.choice(3, p=[0.5, 0.3, 0.2]))]
     if rectified is None:
@@ -355,7 +427,7 @@ def sample_stereo_scene(
     rig = sample_rig(rng, image_wh, bool(rectified))
     if n_apples is None:
         n_apples = int(rng.integers(DEFAULT_APPLE_COUNT_RANGE[0], DEFAULT_APPLE_COUNT_RANGE[1] + 1))
-    apples = _sample_apples(rng, rig, int(n_apples), (near, far))
+    apples = _sample_apples(rng, rig, int(n_apples), (near, far), variety)
     if n_leaves is None:
         n_leaves = int(rng.integers(10, 40))
     if n_branches is None:
@@ -376,13 +448,37 @@ def sample_stereo_scene(
         leaves += _sample_leaves(rng, rig, [], n_leaves, (behind + 0.1, behind + 1.0), False, behind)
         branches += _sample_branches(rng, rig, [], n_branches, (behind + 0.1, behind + 1.0), behind)
     sun = _unit(np.array([rng.uniform(-0.8, 0.8), rng.uniform(-1.0, -0.3), rng.uniform(-0.6, 0.4)]))
+    # The three older modes keep their draws (and so their seeds' scenes); the new ones draw on.
+    old = light if light in (Lighting.DAY, Lighting.OVERCAST, Lighting.NIGHT) else Lighting.DAY
     intensity = {Lighting.DAY: rng.uniform(0.8, 1.1), Lighting.OVERCAST: rng.uniform(0.3, 0.45),
-                 Lighting.NIGHT: rng.uniform(0.5, 0.8)}[light]
+                 Lighting.NIGHT: rng.uniform(0.5, 0.8)}[old]
     ambient = {Lighting.DAY: rng.uniform(0.25, 0.4), Lighting.OVERCAST: rng.uniform(0.55, 0.75),
-               Lighting.NIGHT: rng.uniform(0.01, 0.03)}[light]
+               Lighting.NIGHT: rng.uniform(0.01, 0.03)}[old]
+    read_noise = float(rng.uniform(1.0, 3.0) * (2.0 if light is Lighting.NIGHT else 1.0))
+    shot_noise_gain = float(rng.uniform(0.02, 0.08))
+    texture_seed = int(rng.integers(2**31))
+    if light is Lighting.SUN:
+        intensity, ambient = rng.uniform(1.0, 1.3), rng.uniform(0.18, 0.3)
+    elif light is Lighting.BACKLIGHT:
+        # The sun behind the tree (+z is away from the camera), low to high in the sky.
+        sun = _unit(np.array([rng.uniform(-0.6, 0.6), rng.uniform(-0.8, -0.1), rng.uniform(0.5, 1.0)]))
+        intensity, ambient = rng.uniform(0.9, 1.2), rng.uniform(0.15, 0.3)
+    camera = _sample_camera_effects(rng) if camera_effects else CameraEffects()
     return StereoScene(
         rig=rig, apples=tuple(apples), leaves=tuple(leaves), branches=tuple(branches),
         lighting=light, sun_dir=sun, light_intensity=float(intensity), ambient=float(ambient),
-        read_noise=float(rng.uniform(1.0, 3.0) * (2.0 if light is Lighting.NIGHT else 1.0)),
-        shot_noise_gain=float(rng.uniform(0.02, 0.08)),
-        texture_seed=int(rng.integers(2**31)), seed=seed)
+        read_noise=read_noise, shot_noise_gain=shot_noise_gain, texture_seed=texture_seed,
+        seed=seed, variety=variety, camera=camera)
+
+
+def _sample_camera_effects(rng: np.random.Generator) -> CameraEffects:
+    """White balance off by up to about +-20 % per channel, vignetting up to 35 %, motion blur
+    up to 5 px in half the scenes, JPEG at quality 60-95 in half (the compression of the
+    phones and web cameras that take most orchard photos)."""
+    wb = rng.uniform(0.8, 1.2, 3)
+    wb = wb / wb[1]
+    blur = float(rng.uniform(1.0, 5.0)) if rng.random() < 0.5 else 0.0
+    return CameraEffects(white_balance_bgr=tuple(float(v) for v in wb),
+                         vignetting=float(rng.uniform(0.0, 0.35)), motion_blur_px=blur,
+                         motion_blur_angle_rad=float(rng.uniform(0, np.pi)),
+                         jpeg_quality=int(rng.integers(60, 96)) if rng.random() < 0.5 else None)

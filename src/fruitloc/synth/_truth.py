@@ -98,6 +98,7 @@ def build_truth(scene: StereoScene, left_visible: np.ndarray, right_visible: np.
         apples.append(entry)
     return {"schema_version": SCHEMA_VERSION, "seed": scene.seed,
             "image_wh": list(scene.image_wh), "lighting": scene.lighting.value,
+            "variety": scene.variety.value,
             "rig_rectified": bool(scene.rig.is_rectified),
             "n_leaves": len(scene.leaves), "n_branches": len(scene.branches), "apples": apples}
 

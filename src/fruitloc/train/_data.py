@@ -88,10 +88,17 @@ class YoloSegDataConfig:
     ----------
     real_root : folder of the real tiles (``train.txt``, ``val.txt``, ``images/``,
         ``labels/``), or None for synthetic only.
+    more_real_roots : further folders of the same layout (applebbch76 beside applebbch81),
+        each split as ``real_root`` is.
     real_train_limit, real_val_limit : use only the first N tiles of ``train.txt`` /
         ``val.txt`` (None: all), for quick runs.
     synthetic_count : synthetic training views; ``synthetic_val_count`` more for ``val``.
     synthetic_seed : batch seed of the synthetic scenes.
+    lightings, varieties : synthetic view ``k`` is lit by ``lightings[k % L]`` and its apples
+        are ``varieties[(k // L) % V]`` (:class:`fruitloc.synth.Lighting`,
+        :class:`fruitloc.synth.Variety` names).
+    camera_effects : synthetic views with white balance, vignetting, blur and JPEG drawn per
+        view (:func:`fruitloc.synth.sample_stereo_scene`).
     tile_px : side of the synthetic views, pixels (the real tiles are 640).
     pseudo_mask_method : ``grabcut``, ``colour`` or ``ellipse``.
     crop_px : None for whole views; else one crop of this side per apple (calyx stage).
@@ -101,6 +108,7 @@ class YoloSegDataConfig:
     """
 
     real_root: str | None = None
+    more_real_roots: tuple[str, ...] = ()
     real_train_limit: int | None = None
     real_val_limit: int | None = None
     synthetic_count: int = 0
@@ -109,6 +117,9 @@ class YoloSegDataConfig:
     tile_px: int = 640
     pseudo_mask_method: str = "grabcut"
     sampling_options: dict = field(default_factory=dict)
+    lightings: tuple[str, ...] = LIGHTINGS
+    varieties: tuple[str, ...] = ("red",)
+    camera_effects: bool = False
     crop_px: int | None = None
     crop_min_apple_px: int = MIN_CROP_APPLE_PIXELS
     crop_min_calyx_px: int = MIN_CROP_CALYX_PIXELS
@@ -128,6 +139,19 @@ class YoloSegDataConfig:
                "crop_px as None or an integer >= 32", repr(self.crop_px))
         expect(self.crop_px is None or self.real_root is None, "real_root None with crop_px "
                "(real tiles have no calyx labels)", self.real_root)
+        expect(isinstance(self.more_real_roots, (tuple, list))
+               and all(isinstance(r, str) for r in self.more_real_roots),
+               "more_real_roots as a list of folder paths", repr(self.more_real_roots))
+        expect(not self.more_real_roots or self.real_root is not None,
+               "real_root set when more_real_roots is", repr(self.more_real_roots))
+        object.__setattr__(self, "more_real_roots", tuple(self.more_real_roots))
+        from fruitloc.synth import Lighting, Variety
+
+        for name, kind in (("lightings", Lighting), ("varieties", Variety)):
+            values = getattr(self, name)
+            expect(isinstance(values, (tuple, list)) and len(values) > 0,
+                   f"{name} as a non-empty list", repr(values))
+            object.__setattr__(self, name, tuple(kind.parse(v, name).value for v in values))
 
 
 # ------------------------------------------------------------------------------ polygons
@@ -273,11 +297,12 @@ def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataC
     n_lines = 0
     for k in tqdm(indices, desc=f"synthetic {split}", unit="view", disable=not progress):
         s = scene_seed(config.synthetic_seed, k)
-        lighting = LIGHTINGS[k % len(LIGHTINGS)]
+        lighting = config.lightings[k % len(config.lightings)]
+        options = {**config.sampling_options, "camera_effects": config.camera_effects,
+                   "variety": config.varieties[(k // len(config.lightings)) % len(config.varieties)]}
         if config.crop_px is None:
             size = (config.tile_px, config.tile_px)
-            image, apples, calyxes = synthetic_view(s, config.tile_px, lighting,
-                                                    **config.sampling_options)
+            image, apples, calyxes = synthetic_view(s, config.tile_px, lighting, **options)
             samples = [(f"synth_{k:05d}", image,
                         _label_lines(apples, APPLE_CLASS, MIN_APPLE_PIXELS, size)
                         + _label_lines(calyxes, CALYX_CLASS, MIN_CALYX_PIXELS, size))]
@@ -287,7 +312,7 @@ def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataC
                         _label_lines(calyxes, CALYX_CLASS, config.crop_min_calyx_px, size))
                        for i, (image, calyxes) in enumerate(synthetic_crops(
                            s, config.tile_px, config.crop_px, lighting,
-                           config.crop_min_apple_px, **config.sampling_options))]
+                           config.crop_min_apple_px, **options))]
         for name, image, lines in samples:
             if not cv2.imwrite(str(out / "images" / split / f"{name}.jpg"), image,
                                [cv2.IMWRITE_JPEG_QUALITY, SYNTH_JPEG_QUALITY]):
@@ -333,11 +358,14 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
             return out / "data.yaml"
     real_train: list = []
     real_val: list = []
-    if config.real_root is not None:
-        root = Path(config.real_root)
-        expect(root.is_dir(), "real_root as an existing folder", str(root))
-        real_train = _real_split(root, "train.txt", config.real_train_limit)
-        real_val = _real_split(root, "val.txt", config.real_val_limit)
+    roots = [config.real_root, *config.more_real_roots] if config.real_root is not None else []
+    for root in map(Path, roots):
+        expect(root.is_dir(), "real_root and more_real_roots as existing folders", str(root))
+        real_train += _real_split(root, "train.txt", config.real_train_limit)
+        real_val += _real_split(root, "val.txt", config.real_val_limit)
+    stems = [Path(t.image_path).stem for t in real_train + real_val]
+    expect(len(set(stems)) == len(stems), "tile names unique across the real roots",
+           f"{len(stems) - len(set(stems))} repeated")
     expect(len(real_train) + config.synthetic_count > 0, "some training images (real tiles "
            "or synthetic_count > 0)", "none")
     show = progress and sys.stderr.isatty()

@@ -104,8 +104,9 @@ class YoloTrainConfig:
                "a model architecture (.yaml); start from a local checkpoint with init_weights",
                self.model)
         if self.init_weights is not None:
-            expect(str(self.init_weights).endswith(".pt"), "init_weights as a local .pt "
-                   "checkpoint of an earlier run", self.init_weights)
+            expect(str(self.init_weights).endswith((".pt", ".onnx")), "init_weights as a local "
+                   ".pt checkpoint of an earlier run or a shipped .onnx model",
+                   self.init_weights)
 
 
 def _section(doc: dict, key: str) -> dict:
@@ -255,14 +256,25 @@ class YoloTrainResult:
     summary: dict
 
 
-def _init_weights(config: YoloTrainConfig) -> str | bool:
+def _init_weights(config: YoloTrainConfig, out: Path, data_yaml: Path, imgsz: int) -> str | bool:
     """Ultralytics' ``pretrained`` argument: the recipe's local ``init_weights`` file (its
-    tensors are copied by name and shape), or False (from scratch). Never a hub name."""
+    tensors are copied by name and shape), or False (from scratch). Never a hub name. An
+    ``.onnx`` file (a shipped model) is first turned into ``OUT/init_from_onnx.pt``
+    (:func:`fruitloc.train._warm_start.checkpoint_from_onnx`, calibrated on training images)."""
     if config.init_weights is None:
         return False
     path = Path(config.init_weights).absolute()
-    expect(path.is_file(), "init_weights as an existing local checkpoint", f"none at {path}")
-    return str(path)
+    expect(path.is_file(), "init_weights as an existing local file", f"none at {path}")
+    if path.suffix != ".onnx":
+        return str(path)
+    from fruitloc.train._data import CLASS_NAMES
+    from fruitloc.train._warm_start import CALIBRATION_IMAGES, checkpoint_from_onnx
+
+    train_images = sorted((data_yaml.parent / "images" / "train").iterdir())
+    step = max(1, len(train_images) // CALIBRATION_IMAGES)     # spread over every source
+    return str(checkpoint_from_onnx(path, out / "init_from_onnx.pt", model_yaml=config.model,
+                                    class_names=CLASS_NAMES, calibration=train_images[::step],
+                                    imgsz=imgsz))
 
 
 def _default_device() -> str:
@@ -357,7 +369,7 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
                             batch=config.batch, device=device, workers=config.workers,
                             seed=config.seed, deterministic=config.deterministic,
                             patience=config.patience, project=str(out), name=RUN_NAME,
-                            exist_ok=True, pretrained=_init_weights(config), plots=False,
+                            exist_ok=True, pretrained=_init_weights(config, out, data_yaml, imgsz), plots=False,
                             amp=False, **config.extra)
         except (FileNotFoundError, RuntimeError, AssertionError, ValueError) as exc:
             raise ModelError(f"expected YOLO training to finish, got {type(exc).__name__}: "

@@ -1,0 +1,222 @@
+"""Outline refinement: a learned model's coarse masks moved onto each apple's true edge.
+
+A YOLO-seg mask comes from prototypes at a quarter of the network's input, so at a 1280x960
+view its outline is off by several pixels, and the stereo sphere fits that use the outline
+inherit that error. :class:`RefinedSegmenter` keeps the detector's instances (which apples,
+their scores) and redraws each mask at full resolution, inside a window around its box, with
+no fixed colour window: the colours that count as apple are learned per apple from the
+mask's own core against its surrounding ring, so a green apple among green leaves is told
+from them by whatever differs in that one window. Two routes (:class:`RefineMethod`; GrabCut
+is the default, chosen on perturbed truth masks of rendered views of every variety: median
+outline IoU 0.97-0.99 against the ring route's 0.89-0.96, docs/tuning.md):
+
+- ``ring`` (:func:`refine_ring`): colour histograms (Lab, ``RING_BINS`` per axis) of the
+  eroded mask (apple) and of a ring outside the dilated mask (background); each pixel of the
+  uncertain band between them is apple where the histograms' posterior, with the coarse mask as
+  prior, says so. The largest component with holes filled is kept.
+- ``grabcut`` (:func:`refine_grabcut`): OpenCV's GrabCut (Gaussian mixtures and a graph cut
+  that also follows image edges) in the window, started from the same core / band / ring.
+
+Both fall back to the detector's mask when it is too small to learn from, or when the result
+loses most of it (a refinement never turns one apple into nothing). The band width scales
+with the apple: ``BAND_FRACTION`` of its equivalent radius, at least ``MIN_BAND_PX``.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from fruitloc.errors import expect
+from fruitloc.segmentation._boxes_color import largest_component
+from fruitloc.segmentation._color import check_image_bgr
+from fruitloc.types import Instances, boxes_from_masks
+
+# The uncertain band on each side of the coarse outline, as a fraction of the apple's
+# equivalent radius (the YOLO outline's error at 1280x960 is a few pixels: see docs/tuning.md).
+BAND_FRACTION = 0.2
+MIN_BAND_PX = 3
+# Masks smaller than this have too few pixels to learn colours from: kept as they are.
+MIN_REFINE_AREA_PX = 80
+# Lab histogram bins per axis of the ring route.
+RING_BINS = 12
+# Prior probability of "apple" inside / outside the coarse mask, in the band.
+MASK_PRIOR = (0.6, 0.4)
+# A refined mask keeping less than this share of the coarse one is rejected (the colour model
+# failed, e.g. a touching apple of the same colour filled the ring).
+MIN_KEPT_FRACTION = 0.5
+# One iteration: the same outline IoU as three on perturbed truth masks (docs/tuning.md), 1.5x faster.
+GRABCUT_ITERATIONS = 1
+
+
+class RefineMethod(enum.Enum):
+    """How :class:`RefinedSegmenter` redraws each mask."""
+
+    RING = "ring"
+    GRABCUT = "grabcut"
+
+
+def _disk(radius_px: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def band_px(area_px: int) -> int:
+    """The band half-width, pixels, for a mask of ``area_px`` pixels."""
+    return max(MIN_BAND_PX, int(round(BAND_FRACTION * np.sqrt(area_px / np.pi))))
+
+
+def _zones(mask: np.ndarray, band: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(core, band, ring) of a bool window mask: eroded mask, the uncertain band around the
+    outline, and a ring of background just outside it."""
+    m8 = mask.astype(np.uint8)
+    core = cv2.erode(m8, _disk(band)).astype(bool)
+    grown = cv2.dilate(m8, _disk(band)).astype(bool)
+    outer = cv2.dilate(m8, _disk(2 * band)).astype(bool)
+    return core, grown & ~core, outer & ~grown
+
+
+def _lab_bins(crop_bgr: np.ndarray) -> np.ndarray:
+    lab = cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2LAB).astype(np.int32)
+    b = lab * RING_BINS // 256
+    return (b[..., 0] * RING_BINS + b[..., 1]) * RING_BINS + b[..., 2]
+
+
+def refine_ring(crop_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """The ring route on one window: ``crop_bgr`` (h, w, 3) uint8, ``mask`` (h, w) bool the
+    coarse mask in it. Returns the refined bool mask, or None where it cannot refine."""
+    band = band_px(int(mask.sum()))
+    core, uncertain, ring = _zones(mask, band)
+    if core.sum() < MIN_REFINE_AREA_PX // 4 or ring.sum() < MIN_REFINE_AREA_PX // 4:
+        return None
+    bins = _lab_bins(crop_bgr)
+    n = RING_BINS ** 3
+    # Laplace smoothing: a colour seen in neither sample stays at the prior.
+    fg = (np.bincount(bins[core], minlength=n) + 1.0) / (core.sum() + n)
+    bg = (np.bincount(bins[ring], minlength=n) + 1.0) / (ring.sum() + n)
+    prior = np.where(mask, MASK_PRIOR[0], MASK_PRIOR[1])
+    p_fg = fg[bins] * prior
+    apple = np.where(uncertain, p_fg > bg[bins] * (1 - prior), core)
+    return ndimage.binary_fill_holes(largest_component(apple))
+
+
+def refine_grabcut(crop_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """The GrabCut route on one window (arguments and result as :func:`refine_ring`)."""
+    band = band_px(int(mask.sum()))
+    core, uncertain, ring = _zones(mask, band)
+    if core.sum() < MIN_REFINE_AREA_PX // 4 or ring.sum() < MIN_REFINE_AREA_PX // 4:
+        return None
+    gc = np.full(mask.shape, cv2.GC_BGD, np.uint8)
+    gc[uncertain & ~mask] = cv2.GC_PR_BGD
+    gc[uncertain & mask] = cv2.GC_PR_FGD
+    gc[core] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.grabCut(crop_bgr, gc, None, bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+    apple = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
+    return ndimage.binary_fill_holes(largest_component(apple))
+
+
+_METHODS: dict[RefineMethod, Callable[[np.ndarray, np.ndarray], np.ndarray | None]] = {
+    RefineMethod.RING: refine_ring,
+    RefineMethod.GRABCUT: refine_grabcut,
+}
+
+
+def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
+                 method: RefineMethod | str = RefineMethod.GRABCUT) -> np.ndarray:
+    """Every mask of ``masks`` (N, H, W) bool refined on ``image_bgr`` (H, W, 3) uint8 BGR, in a
+    window of twice the band around it; a mask that cannot be refined is returned as it is.
+
+    >>> img = np.zeros((60, 60, 3), np.uint8); img[15:45, 15:45] = (40, 200, 120)
+    >>> coarse = np.zeros((1, 60, 60), bool); coarse[0, 18:48, 12:42] = True
+    >>> int(refine_masks(img, coarse)[0].sum())    # the 30 x 30 square, not the shifted guess
+    900
+    """
+    method = RefineMethod(method)
+    h, w = image_bgr.shape[:2]
+    out = masks.copy()
+    for i, mask in enumerate(masks):
+        area = int(mask.sum())
+        if area < MIN_REFINE_AREA_PX:
+            continue
+        pad = 2 * band_px(area) + 1
+        x1, y1, x2, y2 = boxes_from_masks(mask[None])[0].astype(int)
+        r0, r1, c0, c1 = max(0, y1 - pad), min(h, y2 + pad), max(0, x1 - pad), min(w, x2 + pad)
+        window = mask[r0:r1, c0:c1]
+        refined = _METHODS[method](np.ascontiguousarray(image_bgr[r0:r1, c0:c1]), window)
+        if refined is None or (refined & window).sum() < MIN_KEPT_FRACTION * area:
+            continue
+        out[i] = False
+        out[i, r0:r1, c0:c1] = refined
+    return out
+
+
+class RefinedSegmenter:
+    """A detector's instances with refined masks (:func:`refine_masks`); boxes are the refined
+    masks' tight boxes, scores, labels and label names the detector's. Only ``apple``
+    instances are refined (a calyx keeps its mask).
+
+    >>> img = np.zeros((60, 60, 3), np.uint8); img[15:45, 15:45] = (40, 200, 120)
+    >>> coarse = np.zeros((1, 60, 60), bool); coarse[0, 18:48, 12:42] = True
+    >>> seg = RefinedSegmenter(lambda im: Instances.from_masks(coarse))
+    >>> seg(img).boxes_xyxy.tolist()
+    [[15.0, 15.0, 45.0, 45.0]]
+    """
+
+    def __init__(self, detector: Callable[[np.ndarray], Instances], *,
+                 method: RefineMethod | str = RefineMethod.GRABCUT) -> None:
+        expect(callable(detector), "a detector callable (image_bgr) -> Instances",
+               type(detector).__name__)
+        valid = [m.value for m in RefineMethod]
+        expect(isinstance(method, RefineMethod) or method in valid, f"method among {valid}",
+               repr(method))
+        self.detector = detector
+        self.method = RefineMethod(method)
+
+    def __repr__(self) -> str:
+        return f"RefinedSegmenter({self.detector!r}, method={self.method.value!r})"
+
+    def __call__(self, image_bgr: np.ndarray) -> Instances:
+        image_bgr = check_image_bgr(image_bgr)
+        found = self.detector(image_bgr)
+        expect(isinstance(found, Instances), "a detector returning Instances",
+               type(found).__name__)
+        if len(found) == 0:
+            return found
+        apple = (np.array([found.label_names[int(k)] == "apple" for k in found.labels])
+                 if "apple" in found.label_names else np.ones(len(found), bool))
+        masks = found.masks.copy()
+        masks[apple] = refine_masks(image_bgr, found.masks[apple], self.method)
+        keep = masks.reshape(len(masks), -1).any(axis=1)
+        boxes = np.where(apple[:, None], boxes_from_masks(masks), found.boxes_xyxy)
+        return Instances(boxes[keep], masks[keep], found.scores[keep], found.labels[keep],
+                         found.label_names)
+
+
+def make_refined_segmenter(**params: Any) -> RefinedSegmenter:
+    """A :class:`RefinedSegmenter` from keyword parameters (the registry's ``yolo+refine``):
+    ``detector`` (a segmenter name, default ``"yolo"``, or a callable), ``detector_params``,
+    ``model_path`` (the detector's model), ``method`` (``grabcut``, the default, or ``ring``)."""
+    from fruitloc.segmentation import make_segmenter
+
+    known = ("detector", "detector_params", "model_path", "method")
+    unknown = sorted(set(params) - set(known))
+    expect(not unknown, f"parameters among {list(known)} for the refined segmenter", unknown)
+    detector = params.pop("detector", "yolo")
+    detector_params = dict(params.pop("detector_params", None) or {})
+    if "model_path" in params:
+        detector_params["model_path"] = params.pop("model_path")
+    if isinstance(detector, str):
+        detector = make_segmenter(detector, **detector_params)
+    else:
+        expect(not detector_params, "no detector parameters with a callable detector",
+               sorted(detector_params))
+    return RefinedSegmenter(detector, **params)
+
+
+__all__ = ["RefineMethod", "RefinedSegmenter", "band_px", "make_refined_segmenter",
+           "refine_grabcut", "refine_masks", "refine_ring"]
