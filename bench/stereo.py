@@ -277,7 +277,7 @@ def strata_table(reports: dict) -> list[str]:
     for (s, p), r in reports.items():
         for variety in VARIETIES:
             for light in LIGHTINGS:
-                def here(name: str) -> bool:
+                def here(name: str, light=light, variety=variety) -> bool:
                     o = scene_options(_scene_index(name))
                     return o["lighting"] == light and o["variety"] == variety
 

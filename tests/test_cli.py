@@ -159,7 +159,7 @@ def test_batch_skips_and_counts_bad_pairs(scenes, tmp_path, capsys):
 def test_find_pairs_flat_naming(tmp_path):
     for name in ("a_left.png", "a_right.png", "b_left.jpg", "b_right.jpg", "notes.txt"):
         (tmp_path / name).write_bytes(b"")
-    names = [(n, l.name, r.name, rig) for n, l, r, rig in find_pairs(tmp_path)]
+    names = [(n, left.name, right.name, rig) for n, left, right, rig in find_pairs(tmp_path)]
     assert names == [("a", "a_left.png", "a_right.png", None), ("b", "b_left.jpg", "b_right.jpg", None)]
 
 

@@ -220,17 +220,24 @@ def test_eval_detect_bad_data(tmp_path, capsys):
 
 
 def test_eval_detect_ap_conf(tmp_path, disc_yolo, capsys):
-    from fruitloc._cli_data import _ap_conf_params
+    from fruitloc._cli_data import AP_NMS_IOU, threshold_params
 
     # the colour rules have no score threshold to lower
-    rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo", "--ap-conf",
-               "0.001", "--report", str(tmp_path / "rep")])
+    for option in ("--ap-conf", "--conf"):
+        rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo", option,
+                   "0.001", "--report", str(tmp_path / "rep")])
+        assert rc == 2 and "learned segmenter" in capsys.readouterr().err
+    rc = main(["segment", "--image", str(disc_yolo), "--out", str(tmp_path / "s"), "--conf", "0.1"])
     assert rc == 2 and "learned segmenter" in capsys.readouterr().err
     # each learned backend's own name for its threshold, the calyx stage's too, and the YOLO
-    # models' NMS IoU as Ultralytics validates
-    assert _ap_conf_params("yolo:m.onnx", 0.001) == {"conf": 0.001, "iou": 0.7,
-                                                     "calyx_conf": 0.001}
-    assert _ap_conf_params("boxes+color", 0.01) == {"detector_params": {"conf": 0.01,
-                                                                        "iou": 0.7}}
-    assert _ap_conf_params("maskrcnn:w.pth", 0.01) == {"score_threshold": 0.01}
-    assert _ap_conf_params("color", None) == {}
+    # models' NMS IoU as Ultralytics validates (--ap-conf) or their own (--conf)
+    assert threshold_params("yolo:m.onnx", 0.001, AP_NMS_IOU) == {
+        "conf": 0.001, "iou": 0.7, "calyx_conf": 0.001}
+    assert threshold_params("yolo", 0.4) == {"conf": 0.4, "calyx_conf": 0.4}
+    assert threshold_params("boxes+color", 0.01, 0.7) == {"detector_params": {"conf": 0.01,
+                                                                              "iou": 0.7}}
+    assert threshold_params("yolo+refine", 0.3) == {"detector_params": {"conf": 0.3}}
+    assert threshold_params("maskrcnn:w.pth", 0.01) == {"score_threshold": 0.01}
+    assert threshold_params("color", None) == {}
+    with pytest.raises(InputError, match=r"--conf in \[0, 1\)"):
+        threshold_params("yolo", 1.5)

@@ -85,7 +85,7 @@ def test_eval_stereo_every_scene_bad_exits_1(tmp_path, capsys):
 
 
 def test_every_point_method_runs_the_whole_pipeline(scenes):
-    from fruitloc.metrics import evaluate_stereo
+    from fruitloc.evaluation import evaluate_stereo
     from fruitloc.pipeline import StereoConfig
     from fruitloc.stereo import POINT_METHODS
 

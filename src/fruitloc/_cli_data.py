@@ -41,6 +41,7 @@ class SegmentJob:
     out: Path
     segmenter: str
     annotate: bool = False  # also NAME.png: the instances drawn on the image
+    conf: float | None = None  # score threshold of a learned segmenter (None: its own)
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ class DetectEvalJob:
     report: Path
     split: Path | None
     ap_conf: float | None = None  # score threshold of learned segmenters (None: their own)
+    conf: float | None = None     # the same at the segmenter's own NMS IoU
 
 
 def _report_skipped(dataset) -> None:
@@ -146,7 +148,7 @@ def run_segment(job: SegmentJob) -> int:
     from fruitloc._io import write_json
     from fruitloc.segmentation import make_segmenter
 
-    segmenter = make_segmenter(job.segmenter)
+    segmenter = make_segmenter(job.segmenter, **threshold_params(job.segmenter, job.conf))
     images = _images_of(job.image)
     if job.image.is_file():  # one image: an error is the command's error (exit 2)
         instances = _segment_one(segmenter, job.image, job)
@@ -183,29 +185,41 @@ def _split_path(data: Path, split: Path) -> Path:
 AP_NMS_IOU = 0.7
 
 
-def _ap_conf_params(segmenter: str, ap_conf: float | None) -> dict:
-    """The segmenter parameters for ``--ap-conf`` (also the calyx stage's threshold)."""
-    if ap_conf is None:
+#: Segmenters with a score threshold (``--conf``, ``--ap-conf``).
+LEARNED_SEGMENTERS = ("yolo", "boxes+color", "yolo+color", "yolo+refine", "maskrcnn")
+
+
+def threshold_params(segmenter: str, conf: float | None, nms_iou: float | None = None,
+                     option: str = "--conf") -> dict:
+    """The segmenter parameters that make a learned segmenter keep detections scoring above
+    ``conf`` (the ``yolo`` entry's calyx stage too), with NMS at ``nms_iou`` (None: the
+    segmenter's own); ``{}`` for ``conf`` None."""
+    if conf is None:
         return {}
     name = segmenter.partition(":")[0]
-    learned = ("yolo", "boxes+color", "yolo+color", "maskrcnn")
-    if name not in learned:
-        raise InputError(f"expected --ap-conf with a learned segmenter {learned}, got {name!r} "
-                         "(the colour rules have no score threshold)")
-    expect(0 <= ap_conf < 1, "--ap-conf in [0, 1)", ap_conf)
-    yolo = {"conf": ap_conf, "iou": AP_NMS_IOU}
-    return {"yolo": {**yolo, "calyx_conf": ap_conf},
+    if name not in LEARNED_SEGMENTERS:
+        raise InputError(f"expected {option} with a learned segmenter {LEARNED_SEGMENTERS}, got "
+                         f"{name!r} (the colour rules have no score threshold)")
+    expect(0 <= conf < 1, f"{option} in [0, 1)", conf)
+    yolo = {"conf": conf, **({"iou": nms_iou} if nms_iou is not None else {})}
+    return {"yolo": {**yolo, "calyx_conf": conf},
             "boxes+color": {"detector_params": yolo},
             "yolo+color": {"detector_params": yolo},
-            "maskrcnn": {"score_threshold": ap_conf}}[name]
+            "yolo+refine": {"detector_params": yolo},
+            "maskrcnn": {"score_threshold": conf}}[name]
 
 
 def run_eval_detect(job: DetectEvalJob) -> int:
     from fruitloc.datasets import read_dataset, read_image_list
-    from fruitloc.metrics import evaluate_detection, markdown_detection, write_detection_report
+    from fruitloc.evaluation import (evaluate_detection, markdown_detection,
+                                     write_detection_report)
     from fruitloc.segmentation import make_segmenter
 
-    segmenter = make_segmenter(job.segmenter, **_ap_conf_params(job.segmenter, job.ap_conf))
+    expect(job.conf is None or job.ap_conf is None, "--conf or --ap-conf, not both",
+           f"--conf {job.conf} --ap-conf {job.ap_conf}")
+    params = (threshold_params(job.segmenter, job.ap_conf, AP_NMS_IOU, "--ap-conf")
+              if job.ap_conf is not None else threshold_params(job.segmenter, job.conf))
+    segmenter = make_segmenter(job.segmenter, **params)
     split = _split_path(job.data, job.split) if job.split is not None else None
     if split is not None and job.format == "yolo":
         dataset = read_dataset("yolo", split)
@@ -224,6 +238,7 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
     report["config"].update({"data": str(job.data), "format": job.format,
                              "split": str(split) if split else None, "ap_conf": job.ap_conf,
+                             "conf": job.conf,
                              "ap_nms_iou": AP_NMS_IOU if job.ap_conf is not None else None,
                              "dropped_boxes": [{"image": d.path, "error": d.error}
                                                for d in dataset.dropped_boxes],

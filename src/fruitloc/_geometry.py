@@ -1,4 +1,5 @@
-"""Small geometric fits shared by the segmentation and stereo stages."""
+"""Small geometric helpers shared by the segmentation, stereo and metrics stages (a leaf
+module: it imports nothing of fruitloc)."""
 
 from __future__ import annotations
 
@@ -24,3 +25,29 @@ def kasa_circle(points: np.ndarray) -> np.ndarray:
     except np.linalg.LinAlgError:
         return np.full(3, np.nan)
     return np.array([xc, yc, np.sqrt(max(k + xc ** 2 + yc ** 2, 0.0))])
+
+
+def box_iou(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Pairwise intersection over union of ``(x1, y1, x2, y2)`` boxes.
+
+    Parameters
+    ----------
+    boxes_a : ndarray of shape (N, 4), pixels
+    boxes_b : ndarray of shape (M, 4), pixels
+
+    Returns
+    -------
+    ndarray of shape (N, M), float64 in [0, 1]; 0 where a union is empty.
+
+    >>> box_iou(np.array([[0, 0, 2, 2]]), np.array([[1, 0, 3, 2]])).round(4).tolist()
+    [[0.3333]]
+    """
+    a = np.asarray(boxes_a, np.float64).reshape(-1, 4)
+    b = np.asarray(boxes_b, np.float64).reshape(-1, 4)
+    iw = np.minimum(a[:, None, 2], b[None, :, 2]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    ih = np.minimum(a[:, None, 3], b[None, :, 3]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)

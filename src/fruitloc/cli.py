@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     SEGMENTER_HELP = (f"segmentation backend: {', '.join(SEGMENTERS)}; yolo:MODEL.onnx or "
                       f"maskrcnn:WEIGHTS.pth for your own model (default {DEFAULT_SEGMENTER})")
+    CONF_HELP = ("learned segmenters keep detections scoring above C (default: their operating "
+                 "threshold, 0.25 for the YOLO models)")
     from fruitloc.stereo import POINT_METHODS
 
     DATA_FORMATS = ("labelme", "via", "voc", "coco", "yolo")  # = fruitloc.datasets.FORMATS
@@ -148,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="report path stem: writes OUT.json, OUT.md, OUT.png (default eval_detect)")
     ed.add_argument("--split", type=Path, help="image-list file (e.g. val.txt), relative to --data "
                     "or to the current folder")
+    ed.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
     ed.add_argument("--ap-conf", type=float, metavar="C",
                     help="learned segmenters (yolo, boxes+color, yolo+color, maskrcnn) keep "
                          "detections scoring above C instead of their operating threshold, for "
@@ -177,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help=SEGMENTER_HELP)
     seg.add_argument("--annotate", action="store_true",
                      help="also write NAME.png: each instance's mask, box and label drawn")
+    seg.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
 
     from fruitloc.train._yolo import TrainBackend
     tr = sub.add_parser("train", help="train a segmentation model (needs the train extra)",
@@ -414,7 +418,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from fruitloc.metrics import evaluate_stereo, find_scene_dirs, markdown, write_eval_report
+    from fruitloc.evaluation import evaluate_stereo, find_scene_dirs, write_eval_report
+    from fruitloc.metrics import markdown
 
     if args.eval_kind == "stereo":
         scene_dirs = find_scene_dirs(args.data)
@@ -425,7 +430,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.eval_kind == "detect":
         from fruitloc._cli_data import DetectEvalJob, run_eval_detect
         return run_eval_detect(DetectEvalJob(args.data, args.format, args.segmenter, args.report,
-                                             args.split, args.ap_conf))
+                                             args.split, args.ap_conf, args.conf))
     raise InputError(f"expected an eval kind among ['stereo', 'detect'], got {args.eval_kind!r}")
 
 
@@ -442,7 +447,7 @@ def cmd_data(args: argparse.Namespace) -> int:
 
 def cmd_segment(args: argparse.Namespace) -> int:
     from fruitloc._cli_data import SegmentJob, run_segment
-    return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate))
+    return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate, args.conf))
 
 
 def cmd_train(args: argparse.Namespace) -> int:

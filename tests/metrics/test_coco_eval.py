@@ -9,7 +9,8 @@ import pytest
 
 from fruitloc.datasets import Annotation, LabelledImage
 from fruitloc.errors import InputError
-from fruitloc.metrics import DetectionEval, markdown_detection, write_detection_report
+from fruitloc.evaluation import markdown_detection, write_detection_report
+from fruitloc.metrics import DetectionEval
 from fruitloc.types import Instances
 
 H, W = 40, 60

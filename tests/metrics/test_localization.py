@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from fruitloc.errors import InputError
+from fruitloc.evaluation import report_paths
 from fruitloc.metrics import (DISTANCE_BINS_M, LocalizationEval, markdown, match_to_truth,
-                              plot_report, report_paths)
+                              plot_report)
 from fruitloc.metrics._localization import OCCLUSION_CLASSES
 
 

@@ -12,10 +12,10 @@ import pytest
 
 ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed (fruitloc[deep])")
 onnx = pytest.importorskip("onnx", reason="onnx not installed (needed to build test models)")
-from onnx import TensorProto, helper, numpy_helper
+from onnx import TensorProto, helper, numpy_helper  # noqa: E402 - after the importorskips
 
-from fruitloc.errors import InputError, ModelError
-from fruitloc.segmentation._yolo_onnx import (
+from fruitloc.errors import InputError, ModelError  # noqa: E402
+from fruitloc.segmentation._yolo_onnx import (  # noqa: E402
     Letterbox,
     MaskInterpolation,
     ModelSpec,

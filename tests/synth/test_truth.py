@@ -1,4 +1,4 @@
-"""Tests of fruitloc.synth._truth: scene folders, loading, batches, determinism."""
+"""Tests of fruitloc.synth._truth and ._folder: truth, scene folders, loading, batches, determinism."""
 
 from __future__ import annotations
 

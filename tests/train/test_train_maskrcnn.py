@@ -11,7 +11,7 @@ import pytest
 
 from fruitloc.cli import main
 from fruitloc.errors import InputError
-from fruitloc.train._maskrcnn import (DEFAULT_RECIPE, MaskRCNNTrainConfig, load_recipe,
+from fruitloc.train._maskrcnn import (DEFAULT_RECIPE, load_recipe,
                                       polygons_to_target, recipe_from_dict)
 
 needs_torch = pytest.mark.skipif(

@@ -51,7 +51,7 @@ def test_data_argument_forms(tmp_path):
 
 @pytest.mark.parametrize("doc, match", [
     ({"model": "yolo11n-seg.pt", "data": {"synthetic_count": 1}}, "init_weights"),
-    ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "local .pt"),
+    ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.pth"}}, "local .pt"),
     ({"data": {"synthetic_count": 1}, "export": {"weights": "middle"}}, "'best' or 'last'"),
     ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
     ({"data": {"synthetic_count": 1}, "optimizer": {}}, "recipe sections"),
@@ -67,18 +67,19 @@ def test_init_weights_must_be_a_local_file(tmp_path):
 
     config = recipe_from_dict({"data": {"synthetic_count": 1},
                                "train": {"init_weights": str(tmp_path / "none.pt")}})
-    with pytest.raises(InputError, match="existing local checkpoint"):
-        _init_weights(config)
+    args = (tmp_path, tmp_path / "data.yaml", 64)
+    with pytest.raises(InputError, match="existing local file"):
+        _init_weights(config, *args)
     (tmp_path / "w.pt").write_bytes(b"")
     config = recipe_from_dict({"data": {"synthetic_count": 1},
                                "train": {"init_weights": str(tmp_path / "w.pt")}})
-    assert _init_weights(config) == str(tmp_path / "w.pt")
-    assert _init_weights(recipe_from_dict({"data": {"synthetic_count": 1}})) is False
+    assert _init_weights(config, *args) == str(tmp_path / "w.pt")
+    assert _init_weights(recipe_from_dict({"data": {"synthetic_count": 1}}), *args) is False
 
 
 def test_shipped_recipes_load():
     for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml",
-                 "yolo_cpu_stage3.yaml"):
+                 "yolo_cpu_stage3.yaml", "yolo_varieties.yaml"):
         config = load_recipe(DEFAULT_RECIPE.with_name(name))
         assert config.data is not None
     stage2 = load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml"))
@@ -143,3 +144,45 @@ def test_config_is_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.epochs = 3  # type: ignore[misc]
     assert isinstance(config, YoloTrainConfig)
+
+
+@needs_ultralytics
+def test_checkpoint_from_onnx_computes_what_the_onnx_model_computes(tmp_path):
+    """The shipped ONNX model (BatchNorm folded) back as a trainable checkpoint: the same
+    outputs in eval mode, and in train mode on the calibration batch."""
+    import cv2
+    import numpy as np
+    import onnxruntime as ort
+
+    from fruitloc.train._yolo import _import_ultralytics, prepare_offline
+
+    if "ultralytics" not in sys.modules:
+        _import_ultralytics(prepare_offline(tmp_path / "cache"))
+    import torch
+
+    from fruitloc.segmentation import DEFAULT_YOLO_MODEL
+    from fruitloc.train._warm_start import _calibration_batch, checkpoint_from_onnx
+
+    rng = np.random.default_rng(0)
+    images = []
+    for k in range(3):
+        path = tmp_path / f"{k}.png"
+        cv2.imwrite(str(path), (rng.random((96, 96, 3)) * 255).astype(np.uint8))
+        images.append(path)
+    pt = checkpoint_from_onnx(DEFAULT_YOLO_MODEL, tmp_path / "w.pt", model_yaml="yolo11n-seg.yaml",
+                              class_names=("apple", "calyx"), calibration=images, imgsz=96)
+    model = torch.load(pt, weights_only=False)["model"]
+    x = _calibration_batch(images, 96)
+    session = ort.InferenceSession(str(DEFAULT_YOLO_MODEL))
+    expected = session.run(None, {session.get_inputs()[0].name: x.numpy()})[0]
+    with torch.no_grad():
+        got = model.eval()(x)
+    while isinstance(got, (list, tuple)):       # (predictions, protos), nested by version
+        got = got[0]
+    got = got.numpy()
+    scale = np.abs(expected).max()
+    assert np.abs(got - expected).max() < 1e-4 * scale
+    assert all(p.requires_grad for p in model.parameters())
+    with pytest.raises(Exception, match="folded conv|tensor"):
+        checkpoint_from_onnx(DEFAULT_YOLO_MODEL, tmp_path / "x.pt", model_yaml="yolo11s-seg.yaml",
+                             class_names=("apple", "calyx"), calibration=images, imgsz=96)

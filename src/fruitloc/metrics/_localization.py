@@ -306,7 +306,7 @@ class LocalizationEval:
                 "depth_error_pct": _stats([r["depth_error_pct"] for r in hit], p95=False)}
 
     def compute(self) -> dict[str, Any]:
-        """The report: a JSON-ready dict (see :func:`fruitloc.metrics.evaluate_stereo` for the
+        """The report: a JSON-ready dict (see :func:`fruitloc.evaluation.evaluate_stereo` for the
         fields). Empty input gives counts 0 and ``None`` statistics."""
         rows = self._apples
         overall = self._group(rows)
@@ -369,7 +369,7 @@ def _pct(value: float | None) -> str:
 
 def markdown(report: Mapping[str, Any]) -> str:
     """A Markdown summary of a report from :meth:`LocalizationEval.compute` or
-    :func:`~fruitloc.metrics.evaluate_stereo` (config and failures shown when present)."""
+    :func:`~fruitloc.evaluation.evaluate_stereo` (config and failures shown when present)."""
     lines = ["# Stereo localization against ground truth", ""]
     cfg = report.get("config")
     if cfg:

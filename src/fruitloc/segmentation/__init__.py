@@ -181,13 +181,51 @@ def apple_segmenter(name: str, **params: Any) -> Segmenter:
     return make_segmenter(name, **params)
 
 
+#: The box detector of the registry's detector-based segmenters (the shipped YOLO model).
+DEFAULT_DETECTOR: str = "yolo"
+
+
+def _with_detector(params: dict[str, Any], known: tuple[str, ...], what: str,
+                   calyx: bool = False) -> dict[str, Any]:
+    """``params`` with ``detector`` (a registry name, default :data:`DEFAULT_DETECTOR`, or a
+    callable ``(image_bgr) -> Instances`` used as is), ``detector_params`` (keyword parameters
+    of a named detector) and ``model_path`` (the detector's model file, as in
+    ``boxes+color:model.onnx``) replaced by the detector callable. ``calyx`` keeps the
+    ``yolo`` detector's calyx stage."""
+    params = dict(params)
+    allowed = ("detector", "detector_params", "model_path", *known)
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise InputError(f"expected parameters among {list(allowed)} for the {what} "
+                         f"segmenter, got {unknown}")
+    detector = params.pop("detector", DEFAULT_DETECTOR)
+    detector_params = dict(params.pop("detector_params", None) or {})
+    if "model_path" in params:
+        if "model_path" in detector_params or (isinstance(detector, str) and ":" in detector):
+            raise InputError(f"expected one model file (in the spec, detector or "
+                             f"detector_params), got {params['model_path']!r} and another")
+        detector_params["model_path"] = params.pop("model_path")
+    if isinstance(detector, str):
+        build = make_segmenter if calyx else apple_segmenter
+        detector = build(detector, **detector_params)
+    elif detector_params:
+        raise InputError(f"expected no detector parameters with a callable detector, got "
+                         f"{sorted(detector_params)}")
+    elif not callable(detector):
+        raise InputError(f"expected a detector name or callable, got {type(detector).__name__}")
+    return {"detector": detector, **params}
+
+
 # The factories' names differ from their modules': importing ``._boxes_color`` rebinds the
 # package attribute of that name to the module.
 def _make_boxes_color(**params: Any) -> Segmenter:
-    """Boxes of a detector, colour inside each box (:mod:`._boxes_color`)."""
-    from fruitloc.segmentation._boxes_color import make_boxes_color_segmenter
+    """Boxes of a detector, colour inside each box (:mod:`._boxes_color`): ``detector``
+    (default ``"yolo"``), ``detector_params``, ``model_path``, and
+    :class:`~._boxes_color.BoxesColorSegmenter`'s ``rule``, ``rule_params``,
+    ``min_fraction``, ``nested_fraction``."""
+    from fruitloc.segmentation._boxes_color import PARAMS, BoxesColorSegmenter
 
-    return make_boxes_color_segmenter(**params)
+    return BoxesColorSegmenter(**_with_detector(params, PARAMS, "boxes+color"))
 
 
 #: ``yolo+color``'s ``nested_fraction``, chosen on the stereo development set (bench/out/
@@ -205,10 +243,12 @@ def _yolo_color(**params: Any) -> Segmenter:
 
 
 def _make_refined(**params: Any) -> Segmenter:
-    """A detector's instances, apple outlines refined at full resolution (:mod:`._refine`)."""
-    from fruitloc.segmentation._refine import make_refined_segmenter
+    """A detector's instances, apple outlines refined at full resolution (:mod:`._refine`):
+    ``detector`` (default ``"yolo"`` with its calyx stage), ``detector_params``,
+    ``model_path``, ``method`` (``grabcut``, the default, or ``ring``)."""
+    from fruitloc.segmentation._refine import RefinedSegmenter
 
-    return make_refined_segmenter(**params)
+    return RefinedSegmenter(**_with_detector(params, ("method",), "yolo+refine", calyx=True))
 
 
 
@@ -257,6 +297,7 @@ def make_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
 
 __all__ = [
     "DEFAULT_CALYX_MODEL",
+    "DEFAULT_DETECTOR",
     "DEFAULT_SEGMENTER",
     "DEFAULT_YOLO_MODEL",
     "MaskSegmenter",

@@ -225,50 +225,9 @@ class BoxesColorSegmenter:
                          found.label_names)
 
 
-DEFAULT_DETECTOR: str = "yolo"
-"""The registry's default box detector (the shipped YOLO model)."""
-
-_PARAMS = tuple(inspect.signature(BoxesColorSegmenter.__init__).parameters)[2:]
+#: Keyword parameters of :class:`BoxesColorSegmenter` after the detector.
+PARAMS = tuple(inspect.signature(BoxesColorSegmenter.__init__).parameters)[2:]
 
 
-def make_boxes_color_segmenter(**params: Any) -> BoxesColorSegmenter:
-    """A :class:`BoxesColorSegmenter` from keyword parameters (the registry's ``boxes+color``).
-
-    Parameters
-    ----------
-    detector : str or callable, default ``"yolo"``: a segmenter name or spec built with
-        :func:`~fruitloc.segmentation.make_segmenter` (``"yolo"``, ``"yolo:model.onnx"``,
-        ``"maskrcnn:weights.pth"``), or a callable ``(image_bgr) -> Instances`` used as is
-    detector_params : dict, keyword parameters of the detector when it is given by name
-    model_path : the detector's model file (the spec ``boxes+color:model.onnx`` gives
-        ``detector="yolo"`` that model)
-    rule, rule_params, min_fraction : see :class:`BoxesColorSegmenter`
-
-    Raises
-    ------
-    InputError
-        If a parameter is unknown, or detector parameters come with a callable detector.
-    """
-    from fruitloc.segmentation import apple_segmenter
-
-    known = ("detector", "detector_params", "model_path", *_PARAMS)
-    unknown = sorted(set(params) - set(known))
-    expect(not unknown, f"parameters among {list(known)} for the boxes+color segmenter", unknown)
-    detector = params.pop("detector", DEFAULT_DETECTOR)
-    detector_params = dict(params.pop("detector_params", None) or {})
-    if "model_path" in params:
-        expect("model_path" not in detector_params and not (
-            isinstance(detector, str) and ":" in detector),
-            "one model file (in the spec, detector or detector_params)", params["model_path"])
-        detector_params["model_path"] = params.pop("model_path")
-    if isinstance(detector, str):
-        detector = apple_segmenter(detector, **detector_params)
-    else:
-        expect(not detector_params, "no detector parameters with a callable detector",
-               sorted(detector_params))
-    return BoxesColorSegmenter(detector, **params)
-
-
-__all__ = ["BoxRule", "BoxesColorSegmenter", "DEFAULT_DETECTOR", "DEFAULT_RULE",
-           "box_pixel_range", "inscribed_ellipse", "largest_component",
-           "make_boxes_color_segmenter", "nested"]
+__all__ = ["BoxRule", "BoxesColorSegmenter", "DEFAULT_RULE", "PARAMS", "box_pixel_range",
+           "inscribed_ellipse", "largest_component", "nested"]

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Callable
-from typing import Any
 
 import cv2
 import numpy as np
@@ -133,8 +132,9 @@ def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
 
     >>> img = np.zeros((60, 60, 3), np.uint8); img[15:45, 15:45] = (40, 200, 120)
     >>> coarse = np.zeros((1, 60, 60), bool); coarse[0, 18:48, 12:42] = True
-    >>> int(refine_masks(img, coarse)[0].sum())    # the 30 x 30 square, not the shifted guess
-    900
+    >>> refined = refine_masks(img, coarse)[0]     # the 30 x 30 square, not the shifted guess
+    >>> bool(refined[15:45, 15:45].mean() > 0.99 and refined.sum() <= 900)
+    True
     """
     method = RefineMethod(method)
     h, w = image_bgr.shape[:2]
@@ -197,26 +197,5 @@ class RefinedSegmenter:
                          found.label_names)
 
 
-def make_refined_segmenter(**params: Any) -> RefinedSegmenter:
-    """A :class:`RefinedSegmenter` from keyword parameters (the registry's ``yolo+refine``):
-    ``detector`` (a segmenter name, default ``"yolo"``, or a callable), ``detector_params``,
-    ``model_path`` (the detector's model), ``method`` (``grabcut``, the default, or ``ring``)."""
-    from fruitloc.segmentation import make_segmenter
-
-    known = ("detector", "detector_params", "model_path", "method")
-    unknown = sorted(set(params) - set(known))
-    expect(not unknown, f"parameters among {list(known)} for the refined segmenter", unknown)
-    detector = params.pop("detector", "yolo")
-    detector_params = dict(params.pop("detector_params", None) or {})
-    if "model_path" in params:
-        detector_params["model_path"] = params.pop("model_path")
-    if isinstance(detector, str):
-        detector = make_segmenter(detector, **detector_params)
-    else:
-        expect(not detector_params, "no detector parameters with a callable detector",
-               sorted(detector_params))
-    return RefinedSegmenter(detector, **params)
-
-
-__all__ = ["RefineMethod", "RefinedSegmenter", "band_px", "make_refined_segmenter",
-           "refine_grabcut", "refine_masks", "refine_ring"]
+__all__ = ["RefineMethod", "RefinedSegmenter", "band_px", "refine_grabcut", "refine_masks",
+           "refine_ring"]

@@ -49,6 +49,7 @@ import cv2
 import numpy as np
 from scipy.special import expit, logit
 
+from fruitloc._geometry import box_iou
 from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.segmentation._color import check_image_bgr
 from fruitloc.types import APPLE_LABEL_NAMES, Instances
@@ -220,17 +221,6 @@ def input_blob(padded_bgr: np.ndarray, pixel_scale: float = PIXEL_SCALE) -> np.n
 # Post-processing (pure functions on numpy arrays)
 
 
-def box_iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """IoU of one box (4,) with boxes (N, 4), all ``(x1, y1, x2, y2)``; 0 where the union is 0."""
-    iw = np.clip(np.minimum(box[2], boxes[:, 2]) - np.maximum(box[0], boxes[:, 0]), 0, None)
-    ih = np.clip(np.minimum(box[3], boxes[:, 3]) - np.maximum(box[1], boxes[:, 1]), 0, None)
-    inter = iw * ih
-    area = (box[2] - box[0]) * (box[3] - box[1])
-    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    union = area + areas - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
-
-
 def nms(boxes: np.ndarray, scores: np.ndarray, labels: np.ndarray, iou: float,
         max_keep: int | None = None) -> np.ndarray:
     """Class-aware greedy non-maximum suppression.
@@ -252,7 +242,7 @@ def nms(boxes: np.ndarray, scores: np.ndarray, labels: np.ndarray, iou: float,
         i = int(order[0])
         keep.append(i)
         rest = order[1:]
-        overlap = (box_iou(boxes[i], boxes[rest]) > iou) & (labels[rest] == labels[i])
+        overlap = (box_iou(boxes[i], boxes[rest])[0] > iou) & (labels[rest] == labels[i])
         order = rest[~overlap]
     return np.asarray(keep, np.int64)
 

@@ -577,7 +577,7 @@ def ransac_triples(n, draws, count):
         return out
     threshold = (4294967296 - n) % n
     k, kept, last = 0, 0, draws.shape[0] - 1
-    for t in range(count):
+    for _ in range(count):
         for j in range(3):
             m = draws[min(k, last)] * n
             k += 1

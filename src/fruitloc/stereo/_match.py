@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from fruitloc.errors import expect
-from fruitloc.metrics._detection import box_iou
+from fruitloc._geometry import box_iou
 from fruitloc.stereo import _kernels
 from fruitloc.stereo._threads import both, run_split
 

@@ -41,11 +41,19 @@ Limits: apples are exact spheres (the calyx basin and stem cavity are shading an
 normals, not geometry, so ``center_m`` is exact); no cast shadows; leaves are flat ellipses.
 """
 
+from fruitloc.synth._folder import LoadedScene, load_scene, scene_seed, synth_stereo, write_scene
 from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo
-from fruitloc.synth._scene import (Apple, Branch, CameraEffects, Leaf, Lighting, StereoScene,
-                                   Variety, sample_stereo_scene)
-from fruitloc.synth._truth import (OCCLUSION_CLASSES, SCHEMA_VERSION, LoadedScene, load_scene,
-                                   occlusion_class, scene_seed, synth_stereo, write_scene)
+from fruitloc.synth._scene import (
+                                   Apple,
+                                   Branch,
+                                   CameraEffects,
+                                   Leaf,
+                                   Lighting,
+                                   StereoScene,
+                                   Variety,
+                                   sample_stereo_scene,
+)
+from fruitloc.synth._truth import OCCLUSION_CLASSES, SCHEMA_VERSION, occlusion_class
 
 __all__ = [
     "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "CameraEffects", "Leaf", "Lighting", "LoadedScene",

@@ -19,6 +19,7 @@ from scipy import ndimage
 
 from fruitloc.errors import expect
 from fruitloc.synth._scene import CameraEffects, Lighting, StereoScene, as_generator
+from fruitloc.synth._truth import build_truth
 
 TILE_PX = 16
 # Sub-pixel offsets of the anti-aliasing rays (a rotated-grid pattern), pixels.
@@ -182,13 +183,16 @@ class _Primitives:
 def _primitives(scene: StereoScene) -> _Primitives:
     kinds, index, bounds = [], [], []
     for i, a in enumerate(scene.apples):
-        kinds.append(KIND_APPLE); index.append(i)
+        kinds.append(KIND_APPLE)
+        index.append(i)
         bounds.append((a.center_m[None], np.array([a.radius_m])))
     for i, lf in enumerate(scene.leaves):
-        kinds.append(KIND_LEAF); index.append(i)
+        kinds.append(KIND_LEAF)
+        index.append(i)
         bounds.append((lf.center_m[None], np.array([lf.semi_axes_m[0]])))
     for i, b in enumerate(scene.branches):
-        kinds.append(KIND_BRANCH); index.append(i)
+        kinds.append(KIND_BRANCH)
+        index.append(i)
         length = float(np.linalg.norm(b.end_m - b.start_m))
         pieces = max(1, int(np.ceil(length / BRANCH_PIECE_M)))
         s = (np.arange(pieces) + 0.5) / pieces
@@ -513,8 +517,10 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
     edge = np.zeros((h, w), bool)
     diff_x = id_img[:, 1:] != id_img[:, :-1]
     diff_y = id_img[1:, :] != id_img[:-1, :]
-    edge[:, 1:] |= diff_x; edge[:, :-1] |= diff_x
-    edge[1:, :] |= diff_y; edge[:-1, :] |= diff_y
+    edge[:, 1:] |= diff_x
+    edge[:, :-1] |= diff_x
+    edge[1:, :] |= diff_y
+    edge[:-1, :] |= diff_y
     ev, eu = np.nonzero(edge)
     if len(ev):
         uv = (np.column_stack([eu, ev]).astype(np.float64)[:, None, :] + AA_OFFSETS_PX[None]).reshape(-1, 2)
@@ -614,8 +620,6 @@ def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = No
     >>> r.left.shape, r.left_visible.dtype.name
     ((48, 64, 3), 'uint16')
     """
-    from fruitloc.synth._truth import build_truth
-
     expect(isinstance(scene, StereoScene), "a StereoScene", type(scene).__name__)
     rng = as_generator(rng)
     rig = scene.rig

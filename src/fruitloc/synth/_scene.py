@@ -63,7 +63,7 @@ class Variety(Choice):
     GREEN = "green"
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True)
 class CameraEffects:
     """What the camera adds on top of the scene's light, the same for both views.
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fruitloc.errors import InputError
-from fruitloc.metrics import evaluate_stereo, find_scene_dirs, write_eval_report
+from fruitloc.evaluation import evaluate_stereo, find_scene_dirs, write_eval_report
 from fruitloc.synth import synth_stereo
 from fruitloc.types import Instances
 
