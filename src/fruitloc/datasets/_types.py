@@ -17,9 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from fruitloc._names import IMAGE_SUFFIXES  # noqa: F401 - the readers import it from here
 from fruitloc.errors import InputError
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 @dataclass(frozen=True, eq=False)

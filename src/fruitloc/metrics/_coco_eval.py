@@ -29,15 +29,17 @@ from __future__ import annotations
 
 import contextlib
 import io
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from fruitloc.datasets import LabelledImage, rle_encode
 from fruitloc.errors import InputError, expect
 from fruitloc.metrics._detection import DetectionCounts, box_iou
 from fruitloc.types import Instances
+
+if TYPE_CHECKING:
+    from fruitloc.datasets import LabelledImage
 
 REPORT_VERSION = "1.0"
 IOU_MATCH = 0.5
@@ -61,6 +63,8 @@ def _coco_api():
 
 
 def _truth_segmentation(ann, size_wh) -> Any:
+    from fruitloc.datasets import rle_encode   # not at import: stereo imports metrics
+
     if ann.polygon is not None:
         return [np.asarray(ann.polygon, np.float64).reshape(-1).tolist()]
     return rle_encode(ann.mask)
@@ -138,6 +142,8 @@ class DetectionEval:
             det = {"image_id": image_id, "category_id": int(cls) + 1,
                    "bbox": [x1, y1, x2 - x1, y2 - y1], "score": float(score)}
             if self.masks:
+                from fruitloc.datasets import rle_encode
+
                 det["segmentation"] = rle_encode(mask)
             self._dets.append(det)
         truth_cls = np.array([self.class_names.index(a.label) for a in truth.annotations], int)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from fruitloc._names import OCCLUSION_CLASSES
 from fruitloc.errors import InputError, expect
 
 # A reported apple further than this from every true centre is a false positive: well over
@@ -42,9 +43,6 @@ LOCALIZABLE_MIN_VISIBLE = 0.5
 # Distance bins (metres, norm of the true centre): near, middle and far thirds of the
 # 0.5-1.5 m working range of the synthetic scenes (and of papers 000-002's orchards).
 DISTANCE_BINS_M: tuple[tuple[float, float], ...] = ((0.5, 0.8), (0.8, 1.1), (1.1, 1.5))
-# Paper 002's occlusion classes (share hidden: < 30 %, 30-60 %, 60-90 %, > 90 %); the same
-# names as fruitloc.synth.OCCLUSION_CLASSES and truth.json's ``occlusion_class``.
-OCCLUSION_CLASSES: tuple[str, ...] = ("slight", "moderate", "severe", "complete")
 SPREAD_KEYS: tuple[str, ...] = ("sd_m", "lp", "cov", "pa")
 DROP_KEYS: tuple[str, ...] = ("left_only", "right_only", "unmatched")
 REPORT_VERSION = "1.0"

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from fruitloc._names import OCCLUSION_CLASSES
 from fruitloc.synth._scene import StereoScene
 
 SCHEMA_VERSION = 1
-# Occlusion classes of paper 002 (share of the fruit hidden): slight < 30 %, moderate 30-60 %,
-# severe 60-90 %, complete > 90 %.
-OCCLUSION_CLASSES = ("slight", "moderate", "severe", "complete")
 _HIDDEN_UPPER = (0.30, 0.60, 0.90)
 VIEWS = ("left", "right")
 

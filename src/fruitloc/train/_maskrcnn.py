@@ -36,11 +36,11 @@ import cv2
 import numpy as np
 import yaml
 
+from fruitloc._names import IMAGE_SUFFIXES
 from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.train._data import CLASS_NAMES, YoloSegDataConfig, build_yolo_seg_dataset
 
 DEFAULT_RECIPE = Path(__file__).with_name("maskrcnn_default.yaml")
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,21 @@
+"""Facts that several layers repeat, in one leaf module (it imports nothing), so that the CLI
+can build its parser without loading OpenCV or numba. Each registry checks its own entries
+against these at import (tests/test_names.py)."""
+
+from __future__ import annotations
+
+#: Image files fruitloc reads (lower-case suffixes).
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+#: Annotation formats (:data:`fruitloc.datasets.FORMATS`).
+DATA_FORMATS: tuple[str, ...] = ("labelme", "via", "voc", "coco", "yolo")
+#: Paper 002's occlusion classes (share of the fruit hidden): slight < 30 %, moderate 30-60 %,
+#: severe 60-90 %, complete > 90 %; truth.json's ``occlusion_class``.
+OCCLUSION_CLASSES: tuple[str, ...] = ("slight", "moderate", "severe", "complete")
+#: The segmentation registry's names (:data:`fruitloc.segmentation.SEGMENTERS`).
+SEGMENTER_NAMES: tuple[str, ...] = ("color", "hue", "otsu-r", "otsu-a", "chromatic", "yolo",
+                                    "boxes+color", "yolo+color", "yolo+refine", "maskrcnn")
+#: Those with a learned model and a score threshold (``--conf``, ``--ap-conf``).
+LEARNED_SEGMENTERS: tuple[str, ...] = ("yolo", "boxes+color", "yolo+color", "yolo+refine",
+                                       "maskrcnn")
+#: The stereo centre / feature-point methods (:data:`fruitloc.stereo.POINT_METHODS`).
+POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture")

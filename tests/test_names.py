@@ -1,0 +1,38 @@
+"""The repeated facts of fruitloc._names agree with the registries they stand for, and the
+CLI's light start needs no heavy import."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from fruitloc import _names
+
+
+def test_names_match_their_registries():
+    from fruitloc.datasets import FORMATS
+    from fruitloc.metrics._localization import OCCLUSION_CLASSES as METRIC_CLASSES
+    from fruitloc.segmentation import SEGMENTERS
+    from fruitloc.stereo import POINT_METHODS
+    from fruitloc.synth import OCCLUSION_CLASSES
+
+    assert tuple(SEGMENTERS) == _names.SEGMENTER_NAMES
+    assert set(_names.LEARNED_SEGMENTERS) <= set(SEGMENTERS)
+    assert tuple(FORMATS) == _names.DATA_FORMATS
+    assert tuple(POINT_METHODS) == _names.POINT_METHOD_NAMES
+    assert OCCLUSION_CLASSES == METRIC_CLASSES == _names.OCCLUSION_CLASSES
+
+
+def test_import_fruitloc_stereo_loads_no_dataset_reader():
+    code = ("import sys, fruitloc.stereo; "
+            "print(sorted(m for m in sys.modules if m.startswith('fruitloc.datasets')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_import_fruitloc_is_light_and_reexports_lazily():
+    code = ("import sys, fruitloc; heavy = [m for m in ('numpy', 'cv2', 'numba') if m in "
+            "sys.modules]; print(heavy); from fruitloc import StereoLocator, StereoConfig, "
+            "load_rig, make_segmenter, Instances, Fruit; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["[]", "ok"]
