@@ -1,9 +1,13 @@
-# `make demo`: set up .venv and run the demo; `make test`: set up .venv with test extras and run pytest.
+# `make demo`: set up .venv and run the demo; `make test`: set up .venv with every test
+# dependency (torch and ultralytics included) and run ruff, the tests and the doctests;
+# `make docs`: build the documentation site (MkDocs, strict) into site/.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# Ultralytics goes in with --no-deps: its opencv-python would replace the headless OpenCV.
+ULTRALYTICS := ultralytics==8.4.190
 
-.PHONY: demo test clean train-venv
+.PHONY: demo test lint docs bench clean train-venv
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -15,20 +19,36 @@ $(VENV)/.core: $(BIN)/python pyproject.toml
 
 $(VENV)/.dev: $(BIN)/python pyproject.toml
 	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet --no-deps $(ULTRALYTICS)
 	touch $@ $(VENV)/.core
+
+$(VENV)/.docs: $(BIN)/python pyproject.toml
+	$(BIN)/pip install --quiet -e ".[docs]"
+	touch $@
 
 demo: $(VENV)/.core
 	$(BIN)/fruitloc demo --out demo_out
 
-test: $(VENV)/.dev
+lint: $(VENV)/.dev
+	$(BIN)/ruff check src tests bench
+
+test: lint
 	$(BIN)/python -m pytest
+
+docs: $(VENV)/.docs
+	$(BIN)/mkdocs build --strict --site-dir site
+
+# The benchmarks (long; not run by CI): results go to bench/results/, stamped.
+bench: $(VENV)/.dev
+	$(BIN)/python bench/stereo.py
+	$(BIN)/python bench/timing.py
 
 # Training (optional, heavy): a separate venv with torch and ultralytics, offline.
 train-venv: .venv-train/bin/python
 .venv-train/bin/python:
 	$(PYTHON) -m venv .venv-train
 	.venv-train/bin/pip install --quiet -e ".[train]"
-	.venv-train/bin/pip install --quiet --no-deps ultralytics
+	.venv-train/bin/pip install --quiet --no-deps $(ULTRALYTICS)
 
 clean:
-	rm -rf $(VENV) demo_out
+	rm -rf $(VENV) demo_out site

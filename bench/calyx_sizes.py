@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from fruitloc.datasets import read_dataset
-from fruitloc.metrics._coco_eval import _mask_iou, _truth_mask
+from fruitloc.metrics import mask_iou, truth_mask
 from fruitloc.segmentation import make_segmenter
 
 SIZE_CLASSES_PX = ((120, None), (60, 120), (30, 60), (0, 30))  # largest first
@@ -31,7 +31,7 @@ def found_calyxes(truth: list[np.ndarray], predicted: list[tuple[float, np.ndarr
     """(N,) bool: which ``truth`` masks a prediction ``(score, mask)`` matches at IoU >= 0.5."""
     found = np.zeros(len(truth), bool)
     for _, mask in sorted(predicted, key=lambda p: -p[0]):
-        ious = [(_mask_iou(mask, t) if not found[k] else -1.0) for k, t in enumerate(truth)]
+        ious = [(mask_iou(mask, t) if not found[k] else -1.0) for k, t in enumerate(truth)]
         if ious and max(ious) >= 0.5:
             found[int(np.argmax(ious))] = True
     return found
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     segmenter = make_segmenter("yolo")
     areas, found = [], []
     for item in dataset.images:
-        truth = [_truth_mask(a, item.size_wh) for a in item.annotations if a.label == "calyx"]
+        truth = [truth_mask(a, item.size_wh) for a in item.annotations if a.label == "calyx"]
         if not truth:
             continue
         calyx = segmenter(cv2.imread(str(item.image_path))).of_label("calyx")

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitloc.datasets._pseudo_masks import PseudoMaskMethod, pseudo_masks
+from fruitloc.datasets import PseudoMaskMethod, pseudo_masks
 from fruitloc.metrics import box_iou
 from fruitloc.synth import OCCLUSION_CLASSES, render_stereo, sample_stereo_scene, scene_seed
 

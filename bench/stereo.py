@@ -45,9 +45,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from stamp import stamp_line
 
 import fruitloc
-from fruitloc._io import write_json
 from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bin_label
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.segmentation import SEGMENTERS, apple_segmenter, split_instances
@@ -104,7 +104,7 @@ def ensure_set(set_dir: Path, count: int, seed: int = 0) -> tuple[list[Path], fl
         print(f"bench set parameters or synth code changed: re-rendering {set_dir}")
         shutil.rmtree(set_dir)
     set_dir.mkdir(parents=True, exist_ok=True)
-    write_json(manifest, {"params": params})
+    manifest.write_text(json.dumps({"params": params}, indent=1) + "\n")
     dirs, seconds, todo = [], 0.0, []
     for k in range(count):
         d = set_dir / f"scene_{k:04d}"
@@ -365,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     reports_dir = args.set.with_name(f"{args.set.name}_reports")
     reports_dir.mkdir(parents=True, exist_ok=True)
     for (s, p), r in reports.items():
-        write_json(reports_dir / f"{s}_{p}.json", r)
+        (reports_dir / f"{s}_{p}.json").write_text(json.dumps(r, indent=1) + "\n")
     any_report = next(iter(reports.values()))
     n_true, n_loc = any_report["n_true"], any_report["n_localizable"]
     occ = {c: g["n_true"] for c, g in any_report["by_occlusion"].items()}
@@ -383,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     png = args.md.with_suffix(".png")
     lines = [
         "# Stereo localization benchmark", "",
-        f"Command: `{command}`  ",
+        f"Command: `{command}`  ", stamp_line(),
         f"fruitloc {fruitloc.__version__}; {args.count} synthetic pairs "
         f"{IMAGE_WH[0]}x{IMAGE_WH[1]}, seed {args.seed}, apples {DISTANCE_RANGE_M[0]}-"
         f"{DISTANCE_RANGE_M[1]} m; lighting " + ", ".join(f"{k} {v}" for k, v in lighting.items())

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from stamp import stamp_line
 
 from fruitloc.pipeline import DEFAULT_MIN_DEPTH_M, StereoConfig, StereoLocator
 from fruitloc.stereo import localize_pairs, match_apples
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     twenty = {} if args.segmenters else twenty_apples(args.repeats)
     lines = ["# Per-stage time per pair", "",
              f"Command: `.venv/bin/python bench/timing.py --pairs {args.pairs} --repeats "
-             f"{args.repeats}{options}`  ",
+             f"{args.repeats}{options}`  ", stamp_line(),
              f"{args.pairs} benchmark pairs (1280x960) x {args.repeats} runs each, medians in ms; "
              f"{os.cpu_count()} CPU cores, {platform.processor() or platform.machine()}, "
              f"Python {platform.python_version()}; host yardstick (a 3-million-addition Python "

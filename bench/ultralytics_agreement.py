@@ -20,7 +20,7 @@ import numpy as np
 
 from fruitloc.metrics import box_iou
 from fruitloc.segmentation import DEFAULT_YOLO_INPUT_SCALE, DEFAULT_YOLO_MODEL, make_segmenter
-from fruitloc.train._yolo import _import_ultralytics, prepare_offline
+from fruitloc.train import import_ultralytics, prepare_offline
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared" / "data" / "applebbch81"
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tiles", type=int, default=20)
     args = parser.parse_args(argv)
-    _import_ultralytics(prepare_offline(ROOT / "bench" / "out" / ".ultralytics"))
+    import_ultralytics(prepare_offline(ROOT / "bench" / "out" / ".ultralytics"))
     from ultralytics import YOLO
 
     ours = make_segmenter("yolo")

@@ -154,10 +154,10 @@ def test_checkpoint_from_onnx_computes_what_the_onnx_model_computes(tmp_path):
     import numpy as np
     import onnxruntime as ort
 
-    from fruitloc.train._yolo import _import_ultralytics, prepare_offline
+    from fruitloc.train import import_ultralytics, prepare_offline
 
     if "ultralytics" not in sys.modules:
-        _import_ultralytics(prepare_offline(tmp_path / "cache"))
+        import_ultralytics(prepare_offline(tmp_path / "cache"))
     import torch
 
     from fruitloc.segmentation import DEFAULT_YOLO_MODEL

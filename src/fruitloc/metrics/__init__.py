@@ -4,7 +4,7 @@ against ground truth (:class:`LocalizationEval`). The runs that fill them from p
 write reports are :mod:`fruitloc.evaluation`."""
 
 from fruitloc.metrics._detection import DetectionCounts, box_iou
-from fruitloc.metrics._coco_eval import DetectionEval
+from fruitloc.metrics._coco_eval import DetectionEval, mask_iou, truth_mask
 from fruitloc.metrics._localization import (DISTANCE_BINS_M, LOCALIZABLE_MIN_VISIBLE,
                                             MATCH_GATE_M, LocalizationEval, bin_label, markdown,
                                             match_to_truth, plot_report)
@@ -15,4 +15,5 @@ from fruitloc.metrics._spread import (DepthSpread, coefficient_of_variation, dep
 __all__ = ["DISTANCE_BINS_M", "DetectionCounts", "DetectionEval", "LOCALIZABLE_MIN_VISIBLE",
            "LocalizationEval", "MATCH_GATE_M", "bin_label", "box_iou", "DepthSpread",
            "coefficient_of_variation", "depth_sd", "depth_spread", "localization_precision",
-           "markdown", "match_to_truth", "plot_report", "positioning_accuracy"]
+           "markdown", "mask_iou", "match_to_truth", "plot_report", "positioning_accuracy",
+           "truth_mask"]

@@ -70,12 +70,13 @@ def _truth_segmentation(ann, size_wh) -> Any:
     return rle_encode(ann.mask)
 
 
-def _mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two bool masks of one shape (0 when both are empty)."""
     union = np.logical_or(a, b).sum()
     return float(np.logical_and(a, b).sum() / union) if union else 0.0
 
 
-def _truth_mask(ann, size_wh) -> np.ndarray:
+def truth_mask(ann, size_wh) -> np.ndarray:
     """The annotation's mask; a polygon is rasterised by pycocotools, as COCOeval does."""
     from fruitloc.datasets import rle_decode
     from pycocotools import mask as mask_api
@@ -135,7 +136,7 @@ class DetectionEval:
                      "iscrowd": 0}
             if self.masks:
                 entry["segmentation"] = _truth_segmentation(ann, truth.size_wh)
-                entry["area"] = float(_truth_mask(ann, truth.size_wh).sum())
+                entry["area"] = float(truth_mask(ann, truth.size_wh).sum())
             self._truth.append(entry)
         for box, mask, score, cls in zip(pred.boxes_xyxy, pred.masks, pred.scores, pred_cls):
             x1, y1, x2, y2 = (float(v) for v in box)
@@ -161,8 +162,8 @@ class DetectionEval:
                     self._ious.append(float(iou[r, k]))
                     if self.masks:
                         ann = truth.annotations[t[k]]
-                        self._mask_ious.append(_mask_iou(pred.masks[p[r]],
-                                                         _truth_mask(ann, truth.size_wh)))
+                        self._mask_ious.append(mask_iou(pred.masks[p[r]],
+                                                         truth_mask(ann, truth.size_wh)))
         if time_ms is not None:
             self._ms.append(float(time_ms))
         self._rows.append({"image": str(truth.image_path), "n_truth": len(truth.annotations),

@@ -4,6 +4,7 @@ imported only when called, so ``import fruitloc.train`` never imports torch)."""
 
 from fruitloc.train._data import (CLASS_NAMES, YoloSegDataConfig, build_yolo_seg_dataset,
                                   polygon_line, polygon_onto_box, simplified_polygon)
+from fruitloc.train._yolo import import_ultralytics, prepare_offline
 
-__all__ = ["CLASS_NAMES", "YoloSegDataConfig", "build_yolo_seg_dataset", "polygon_line",
-           "polygon_onto_box", "simplified_polygon"]
+__all__ = ["CLASS_NAMES", "YoloSegDataConfig", "build_yolo_seg_dataset", "import_ultralytics",
+           "polygon_line", "polygon_onto_box", "prepare_offline", "simplified_polygon"]

@@ -208,7 +208,7 @@ def _font_source() -> Path:
 def prepare_offline(cache_dir: str | os.PathLike) -> Path:
     """Set Ultralytics' offline environment (call before ``import ultralytics``) with its
     config dir in ``cache_dir``; returns that dir. Fonts and settings go in after import
-    (:func:`_import_ultralytics`)."""
+    (:func:`import_ultralytics`)."""
     cache_dir = Path(cache_dir).absolute()
     cache_dir.mkdir(parents=True, exist_ok=True)
     os.environ["YOLO_OFFLINE"] = "1"
@@ -222,7 +222,9 @@ def ultralytics_available() -> bool:
     return all(importlib.util.find_spec(m) is not None for m in ("ultralytics", "torch"))
 
 
-def _import_ultralytics(cache_dir: Path):
+def import_ultralytics(cache_dir: Path):
+    """Import ultralytics offline with its settings, integrations and fonts in ``cache_dir``
+    (call :func:`prepare_offline` first); returns the module."""
     if not ultralytics_available():
         raise ModelError(f"expected ultralytics and torch for training (the train extra), got "
                          f"them not installed; {INSTALL_HINT}")
@@ -332,11 +334,11 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
 
     expect(isinstance(config, YoloTrainConfig), "a YoloTrainConfig", type(config).__name__)
     if not ultralytics_available():
-        _import_ultralytics(Path())          # raises ModelError with the install hint
+        import_ultralytics(Path())          # raises ModelError with the install hint
     out = Path(out_dir).absolute()
     out.mkdir(parents=True, exist_ok=True)
     cache = prepare_offline(out / ".cache" / "ultralytics")
-    _import_ultralytics(cache)
+    import_ultralytics(cache)
     from ultralytics import YOLO
 
     device = device if device is not None else _default_device()
