@@ -255,14 +255,16 @@ def test_angular_residuals_are_the_angle_inside_the_cone_with_their_derivatives(
 
 
 def test_warm_up_loads_the_compiled_stages():
-    from fruitloc.stereo import _kernels, warm_up
+    from fruitloc.stereo import _fit_kernels as fit
+    from fruitloc.stereo import _match_kernels as match
+    from fruitloc.stereo import warm_up
 
     warm_up()
-    for kernel in (_kernels.locate_pairs, _kernels.match_in_bands,
-                   _kernels.search_band,  # the common path
-                   _kernels.edge_points_in_box, _kernels.rays_of, _kernels.view_cone,
-                   _kernels.anchored_search,
-                   _kernels.joint_refine, _kernels.angular_residuals_px):  # the rescue
+    for kernel in (fit.locate_pairs, match.match_in_bands,
+                   match.search_band,  # the common path
+                   fit.edge_points_in_box, fit.rays_of, fit.view_cone,
+                   fit.anchored_search,
+                   fit.joint_refine, fit.angular_residuals_px):  # the rescue
         assert kernel.signatures  # loaded (or compiled) for at least one argument type
 
 
@@ -285,7 +287,7 @@ def test_compile_lock_makes_processes_take_turns():
     import threading
     import time
 
-    from fruitloc.stereo._localize import compile_lock
+    from fruitloc.stereo._compile import compile_lock
 
     order = []
 

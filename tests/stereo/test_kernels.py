@@ -4,7 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fruitloc.stereo import _kernels
+from fruitloc.stereo import _fit_kernels as _kernels
+from fruitloc.stereo import _match_kernels
 
 FX = 1000.0
 
@@ -112,15 +113,15 @@ def test_sqdiff_normed_is_opencvs_masked_cost():
     image = rng.integers(0, 256, (30, 60, 3), dtype=np.uint8)
     template = image[8:20, 20:34].copy()
     mask = rng.random((12, 14)) < 0.7
-    costs = _kernels.sqdiff_normed(image, template, mask, 0, 60 - 14, 0, 30 - 12)
+    costs = _match_kernels.sqdiff_normed(image, template, mask, 0, 60 - 14, 0, 30 - 12)
     expected = cv2.matchTemplate(image, template, cv2.TM_SQDIFF_NORMED,
                                  mask=mask.view(np.uint8))
     np.testing.assert_allclose(costs, expected, atol=1e-5)
     assert costs[8, 20] == pytest.approx(0.0, abs=1e-9)  # the template's own place
-    window = _kernels.sqdiff_normed(image, template, mask, 18, 22, 7, 9)  # a window of it
+    window = _match_kernels.sqdiff_normed(image, template, mask, 18, 22, 7, 9)  # a window of it
     np.testing.assert_array_equal(window, costs[7:10, 18:23])
     black = np.zeros_like(template)
-    assert np.isinf(_kernels.sqdiff_normed(image, black, mask, 0, 3, 0, 0)).all()
+    assert np.isinf(_match_kernels.sqdiff_normed(image, black, mask, 0, 3, 0, 0)).all()
 
 
 def test_arange_is_numpys_value_for_value():
@@ -167,7 +168,7 @@ def test_halve_template_is_opencvs_area_halving_and_the_masks_majority():
     rng = np.random.default_rng(7)
     template = rng.integers(0, 256, (13, 10, 3), dtype=np.uint8)  # odd height: last row dropped
     mask = rng.random((13, 10)) < 0.5
-    half, half_mask = _kernels.halve_template(template, mask)
+    half, half_mask = _match_kernels.halve_template(template, mask)
     np.testing.assert_array_equal(half, cv2.resize(template[:12], (5, 6),
                                                    interpolation=cv2.INTER_AREA))
     np.testing.assert_array_equal(half_mask, cv2.resize(mask[:12].view(np.uint8) * 255, (5, 6),
@@ -203,7 +204,7 @@ def test_block_mask_is_the_majority_of_each_block():
     mask[0:3, 4:6] = True        # block (0, 1): 6 of 16: False
     mask[4:8, 8:12] = True       # block (1, 2): all: True
     mask[7, 0] = True            # block (1, 0): 1 of 16: False
-    np.testing.assert_array_equal(_kernels.block_mask(mask, 0, 2, 0, 3, 4),
+    np.testing.assert_array_equal(_match_kernels.block_mask(mask, 0, 2, 0, 3, 4),
                                   [[True, False, False], [False, False, True]])
     # a window of it, and blocks past the image's edge (their pixels count as False)
-    np.testing.assert_array_equal(_kernels.block_mask(mask, 1, 2, 2, 4, 4), [[True, False]])
+    np.testing.assert_array_equal(_match_kernels.block_mask(mask, 1, 2, 2, 4, 4), [[True, False]])

@@ -247,7 +247,7 @@ def test_coarse_to_fine_finds_the_full_search_minimum():
     # a smooth texture (so that the halved image still tells places apart), a masked template
     # cut from it: searched on the halved image first, then at full resolution around the best
     # two places, the minimum is the full search's (OpenCV's masked matchTemplate)
-    from fruitloc.stereo import _kernels
+    from fruitloc.stereo import _match_kernels as _kernels
     from fruitloc.stereo._match import _C2F_CANDIDATES, _C2F_WINDOW_PX, _best_position
 
     rng = np.random.default_rng(6)

@@ -248,7 +248,8 @@ def _make_refined(**params: Any) -> Segmenter:
     ``model_path``, ``method`` (``grabcut``, the default, or ``ring``)."""
     from fruitloc.segmentation._refine import RefinedSegmenter
 
-    return RefinedSegmenter(**_with_detector(params, ("method",), "yolo+refine", calyx=True))
+    return RefinedSegmenter(**_with_detector(params, ("method", "max_side_px"), "yolo+refine",
+                                             calyx=True))
 
 
 

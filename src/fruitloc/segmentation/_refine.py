@@ -51,6 +51,9 @@ MASK_PRIOR = (0.6, 0.4)
 MIN_KEPT_FRACTION = 0.5
 # One iteration: the same outline IoU as three on perturbed truth masks (docs/tuning.md), 1.5x faster.
 GRABCUT_ITERATIONS = 1
+# Refine windows at most this long (pixels), larger apples scaled down and back: 5x faster
+# than full resolution for outline IoU 0.96-0.98 instead of 0.97-0.99 (docs/tuning.md).
+DEFAULT_MAX_SIDE_PX = 96
 
 
 class RefineMethod(enum.Enum):
@@ -125,10 +128,29 @@ _METHODS: dict[RefineMethod, Callable[[np.ndarray, np.ndarray], np.ndarray | Non
 }
 
 
+def _refine_window(crop_bgr: np.ndarray, mask: np.ndarray, method: RefineMethod,
+                   max_side_px: int | None) -> np.ndarray | None:
+    """One window refined, at most ``max_side_px`` on its long side (a larger window is
+    refined scaled down and its result scaled back up, bilinearly)."""
+    h, w = mask.shape
+    scale = 1.0 if max_side_px is None else min(1.0, max_side_px / max(h, w))
+    if scale == 1.0:
+        return _METHODS[method](crop_bgr, mask)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    small = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    refined = _METHODS[method](cv2.resize(crop_bgr, size, interpolation=cv2.INTER_AREA), small)
+    if refined is None:
+        return None
+    return cv2.resize(refined.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+
+
 def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
-                 method: RefineMethod | str = RefineMethod.GRABCUT) -> np.ndarray:
+                 method: RefineMethod | str = RefineMethod.GRABCUT, *,
+                 max_side_px: int | None = None) -> np.ndarray:
     """Every mask of ``masks`` (N, H, W) bool refined on ``image_bgr`` (H, W, 3) uint8 BGR, in a
     window of twice the band around it; a mask that cannot be refined is returned as it is.
+    ``max_side_px`` caps the window's long side that the refinement works on (None: full
+    resolution), for speed on large apples.
 
     >>> img = np.zeros((60, 60, 3), np.uint8); img[15:45, 15:45] = (40, 200, 120)
     >>> coarse = np.zeros((1, 60, 60), bool); coarse[0, 18:48, 12:42] = True
@@ -147,7 +169,8 @@ def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
         x1, y1, x2, y2 = boxes_from_masks(mask[None])[0].astype(int)
         r0, r1, c0, c1 = max(0, y1 - pad), min(h, y2 + pad), max(0, x1 - pad), min(w, x2 + pad)
         window = mask[r0:r1, c0:c1]
-        refined = _METHODS[method](np.ascontiguousarray(image_bgr[r0:r1, c0:c1]), window)
+        refined = _refine_window(np.ascontiguousarray(image_bgr[r0:r1, c0:c1]), window, method,
+                                 max_side_px)
         if refined is None or (refined & window).sum() < MIN_KEPT_FRACTION * area:
             continue
         out[i] = False
@@ -168,17 +191,22 @@ class RefinedSegmenter:
     """
 
     def __init__(self, detector: Callable[[np.ndarray], Instances], *,
-                 method: RefineMethod | str = RefineMethod.GRABCUT) -> None:
+                 method: RefineMethod | str = RefineMethod.GRABCUT,
+                 max_side_px: int | None = DEFAULT_MAX_SIDE_PX) -> None:
         expect(callable(detector), "a detector callable (image_bgr) -> Instances",
                type(detector).__name__)
         valid = [m.value for m in RefineMethod]
         expect(isinstance(method, RefineMethod) or method in valid, f"method among {valid}",
                repr(method))
+        expect(max_side_px is None or int(max_side_px) >= 16, "max_side_px >= 16 or None",
+               max_side_px)
         self.detector = detector
         self.method = RefineMethod(method)
+        self.max_side_px = None if max_side_px is None else int(max_side_px)
 
     def __repr__(self) -> str:
-        return f"RefinedSegmenter({self.detector!r}, method={self.method.value!r})"
+        return (f"RefinedSegmenter({self.detector!r}, method={self.method.value!r}, "
+                f"max_side_px={self.max_side_px})")
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
         image_bgr = check_image_bgr(image_bgr)
@@ -190,7 +218,8 @@ class RefinedSegmenter:
         apple = (np.array([found.label_names[int(k)] == "apple" for k in found.labels])
                  if "apple" in found.label_names else np.ones(len(found), bool))
         masks = found.masks.copy()
-        masks[apple] = refine_masks(image_bgr, found.masks[apple], self.method)
+        masks[apple] = refine_masks(image_bgr, found.masks[apple], self.method,
+                                    max_side_px=self.max_side_px)
         keep = masks.reshape(len(masks), -1).any(axis=1)
         boxes = np.where(apple[:, None], boxes_from_masks(masks), found.boxes_xyxy)
         return Instances(boxes[keep], masks[keep], found.scores[keep], found.labels[keep],

@@ -7,11 +7,25 @@
 """
 
 from fruitloc.stereo._localize import PairLocation, localize_pair, localize_pairs, warm_up
-from fruitloc.stereo._match import (DEFAULT_BAND_SLACK_PX, DEFAULT_MAX_COST, DEFAULT_MIN_IOU,
-                                    DEFAULT_RELAXED_MAX_COST, StereoMatches, StereoPair, associate, match_apples,
-                                    match_template_in_band, search_band)
-from fruitloc.stereo._points import (POINT_METHODS, PointMethod, feature_point_pairs,
-                                     feature_points, point_method)
+from fruitloc.stereo._match import (
+                                    DEFAULT_BAND_SLACK_PX,
+                                    DEFAULT_MAX_COST,
+                                    DEFAULT_MIN_IOU,
+                                    DEFAULT_RELAXED_MAX_COST,
+                                    StereoMatches,
+                                    StereoPair,
+                                    associate,
+                                    match_apples,
+                                    match_template_in_band,
+                                    search_band,
+)
+from fruitloc.stereo._points import (
+                                    POINT_METHODS,
+                                    PointMethod,
+                                    feature_point_pairs,
+                                    feature_points,
+                                    point_method,
+)
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 
 __all__ = [

@@ -40,7 +40,7 @@ import numpy as np
 
 from fruitloc._geometry import kasa_circle
 from fruitloc.errors import expect
-from fruitloc.stereo import _kernels
+from fruitloc.stereo import _fit_kernels
 
 # RANSAC: this many random triples; a point is an inlier within this many pixels of the fit.
 # 1 px covers the +-0.5 px quantisation of edge midpoints with margin; 96 triples find an
@@ -124,12 +124,12 @@ def edge_points(mask: np.ndarray, box_xyxy: np.ndarray | None = None) -> np.ndar
     mask = np.ascontiguousarray(mask if mask.dtype == bool else mask != 0)
     box = (np.array([0.0, 0.0, mask.shape[1], mask.shape[0]]) if box_xyxy is None
            else np.asarray(box_xyxy, np.float64))
-    return _kernels.edge_points_in_box(mask, box)
+    return _fit_kernels.edge_points_in_box(mask, box)
 
 
 def _rays(points_px: np.ndarray, rect) -> np.ndarray:
     """Unit rays (N, 3) through pixels of a rectified view (both views share K)."""
-    return _kernels.rays_of(np.ascontiguousarray(points_px, np.float64), float(rect.fx_px),
+    return _fit_kernels.rays_of(np.ascontiguousarray(points_px, np.float64), float(rect.fx_px),
                             float(rect.fy_px), float(rect.cx_px), float(rect.cy_px))
 
 
@@ -143,7 +143,7 @@ def _circle_residual_px(points: np.ndarray, circle: np.ndarray) -> np.ndarray:
 def _ransac_circle(points: np.ndarray) -> np.ndarray | None:
     """The circle ``(u, v, r)`` through one of :data:`RANSAC_TRIPLES` random point triples with
     the most inliers among at most :data:`RANSAC_SCORE_POINTS` evenly spread outline points;
-    None if every triple is degenerate (for cones: :func:`fruitloc.stereo._kernels.ransac_cone`)."""
+    None if every triple is degenerate (for cones: :func:`fruitloc.stereo._fit_kernels.ransac_cone`)."""
     p3 = points[_triples(len(points))]                    # (T, 3, 2)
     a = np.concatenate([2 * p3, np.ones((len(p3), 3, 1))], axis=2)
     ok = np.abs(np.linalg.det(a)) > 1e-9
@@ -157,7 +157,7 @@ def _ransac_circle(points: np.ndarray) -> np.ndarray | None:
 
 
 def _fit_circle(points: np.ndarray) -> tuple[np.ndarray, float, bool]:
-    """:func:`fit_view`'s circle fit, the steps of :func:`fruitloc.stereo._kernels.fit_cone`
+    """:func:`fit_view`'s circle fit, the steps of :func:`fruitloc.stereo._fit_kernels.fit_cone`
     with image circles (Kasa): ``(circle (u, v, r), inlier fraction, ok)``."""
     def inliers_of(circle: np.ndarray) -> np.ndarray:
         return np.abs(_circle_residual_px(points, circle)[0]) <= INLIER_PX
@@ -199,7 +199,7 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     points = edge_points(mask, box_xyxy) if points is None else points
     if model == "sphere":
         rays = _rays(points, rect) if rays is None else rays
-        return _view_fit(_kernels.view_cone(rays, _triples(len(points)), *_intrinsics(rect),
+        return _view_fit(_fit_kernels.view_cone(rays, _triples(len(points)), *_intrinsics(rect),
                                             INLIER_PX, MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION,
                                             RANSAC_SCORE_POINTS), len(points))
     failed = np.array([np.nan] * 4 + [0.0, 1.0])  # a failed view_cone row: too few points
@@ -220,12 +220,12 @@ def _intrinsics(rect) -> tuple[float, float, float, float]:
 def _triples(n: int) -> np.ndarray:
     """The RANSAC's (T, 3) triples of distinct indices among an outline's ``n`` points (none
     below MIN_EDGE_POINTS): the same ones for every outline of ``n`` points, so that the fit of
-    a given mask is reproducible (:func:`fruitloc.stereo._kernels.ransac_triples`)."""
-    return _kernels.ransac_triples(n if n >= MIN_EDGE_POINTS else 0, _DRAWS, RANSAC_TRIPLES)
+    a given mask is reproducible (:func:`fruitloc.stereo._fit_kernels.ransac_triples`)."""
+    return _fit_kernels.ransac_triples(n if n >= MIN_EDGE_POINTS else 0, _DRAWS, RANSAC_TRIPLES)
 
 
 def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
-    """The :class:`ViewFit` of a row of :func:`fruitloc.stereo._kernels.view_cone`."""
+    """The :class:`ViewFit` of a row of :func:`fruitloc.stereo._fit_kernels.view_cone`."""
     failure = int(view[5])
     if failure == 0:
         return ViewFit(view[:2].copy(), float(view[2]), float(view[3]), float(view[4]), n_points)
@@ -236,12 +236,12 @@ def _view_fit(view: np.ndarray, n_points: int) -> ViewFit:
 
 def _spread(points: np.ndarray) -> np.ndarray:
     """At most about :data:`RANSAC_SCORE_POINTS` evenly spread outline points."""
-    return _kernels.spread(points, RANSAC_SCORE_POINTS)
+    return _fit_kernels.spread(points, RANSAC_SCORE_POINTS)
 
 
 def _axis(fit: ViewFit, rect) -> np.ndarray:
     """Unit direction (3,) of a view fit's cone axis, in its camera's (rectified) frame."""
-    return _kernels.unit_axis(float(fit.centre_px[0]), float(fit.centre_px[1]), *_intrinsics(rect))
+    return _fit_kernels.unit_axis(float(fit.centre_px[0]), float(fit.centre_px[1]), *_intrinsics(rect))
 
 
 def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarray,
@@ -257,7 +257,7 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     within a coarse step of the best; the best (most inliers, then the smallest squared
     residual) is kept.
     """
-    centre, radius, count = _kernels.anchored_search(
+    centre, radius, count = _fit_kernels.anchored_search(
         _axis(anchor, rect), anchor_origin_m, float(anchor.sin_half_angle),
         np.asarray(disparities_px, np.float64), float(rect.fx_px * rect.baseline_m),
         other_rays, other_origin_m, float(rect.fx_px), INLIER_PX, COARSE_STEP_PX)
@@ -270,13 +270,13 @@ def _angular_residuals_px(params: np.ndarray, rays: np.ndarray, origin_m: np.nda
     """For the sphere ``params`` = (x, y, z, r) seen from ``origin_m`` ((3,), or (N, 3): each
     ray's own camera): each ray's angle inside the sphere's cone, ``f sin(alpha - theta)``
     pixels (N,), and its derivatives (N, 4) (None unless ``jacobian``); computed by
-    :func:`fruitloc.stereo._kernels.angular_residuals_px`.
+    :func:`fruitloc.stereo._fit_kernels.angular_residuals_px`.
 
     The sine of the angle is the angle to within 2e-7 of a pixel inside the 1 px inlier band
     (``f = 1000`` px) and orders rays the same way; unlike ``arcsin`` and ``arccos`` it needs
     no transcendental function."""
     origins = np.ascontiguousarray(np.broadcast_to(origin_m, rays.shape), np.float64)
-    res, jac = _kernels.angular_residuals_px(np.asarray(params, np.float64),
+    res, jac = _fit_kernels.angular_residuals_px(np.asarray(params, np.float64),
                                              np.ascontiguousarray(rays, np.float64), origins,
                                              float(f_px), jacobian)
     return res, jac if jacobian else None
@@ -289,11 +289,11 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
     they changed; the start itself if the steps leave a sphere in front of both cameras. Each
     round stops once a step moves the sphere by under 0.1 mm. (The second round took the
     development set's median from 0.80 to 0.73 mm and its p95 from 7.20 to 7.02 mm.) The loop
-    is :func:`fruitloc.stereo._kernels.joint_refine`."""
+    is :func:`fruitloc.stereo._fit_kernels.joint_refine`."""
     rays = np.ascontiguousarray(np.concatenate([v[0] for v in views]), np.float64)
     origins = np.ascontiguousarray(np.concatenate([np.broadcast_to(o, v.shape) for v, o in views]),
                                    np.float64)
-    params = _kernels.joint_refine(np.r_[centre_m, radius_m].astype(np.float64), rays, origins,
+    params = _fit_kernels.joint_refine(np.r_[centre_m, radius_m].astype(np.float64), rays, origins,
                                    float(f_px), INLIER_PX, JOINT_ITERATIONS)
     return params[:3], float(params[3])
 
@@ -382,7 +382,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     rect : :class:`fruitloc.camera.Rectification`.
     model : ``"sphere"`` (exact cone fit) or ``"circle"`` (image circles).
     joint : ``sphere`` only: one sphere (centre and radius) fitted to both views' outlines
-        (:func:`fruitloc.stereo._kernels.sphere_pair`), started from each view's cone in turn
+        (:func:`fruitloc.stereo._fit_kernels.sphere_pair`), started from each view's cone in turn
         with the distance along it chosen where the sphere's cone in the other view explains
         most of that view's outline; the start with the most inliers in both views is refined
         by least squares on them. A view whose outline is shrunk on one side (a dark rim, a
@@ -401,7 +401,7 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
     """
     points = (edge_points(left_mask, left_box_xyxy), edge_points(right_mask, right_box_xyxy))
     if joint and model == "sphere":  # every step but the checks in one compiled call
-        fit = _kernels.sphere_pair(*points, *_sphere_pair_args(rect, disparity_hint_px))
+        fit = _fit_kernels.sphere_pair(*points, *_sphere_pair_args(rect, disparity_hint_px))
         return joint_fit(*fit[:4], tuple(len(p) for p in points), lambda: points, rect)
     left, right = (fit_view(mask, rect, model=model, points=p)
                    for mask, p in zip((left_mask, right_mask), points))
@@ -423,14 +423,14 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
 
 
 def _sphere_pair_args(rect, disparity_hint_px: float) -> tuple:
-    """The arguments of :func:`fruitloc.stereo._kernels.sphere_pair` after the two outlines."""
+    """The arguments of :func:`fruitloc.stereo._fit_kernels.sphere_pair` after the two outlines."""
     settings = fit_settings(rect)
     return (*settings[:7], float(disparity_hint_px), *settings[7:])
 
 
 def fit_settings(rect) -> tuple:
     """The random stream, camera and settings the compiled sphere fits take, in their order
-    (:func:`fruitloc.stereo._kernels.locate_pairs`; :func:`~fruitloc.stereo._kernels.sphere_pair`
+    (:func:`fruitloc.stereo._fit_kernels.locate_pairs`; :func:`~fruitloc.stereo._fit_kernels.sphere_pair`
     takes the disparity hint after the baseline)."""
     return (_DRAWS, RANSAC_TRIPLES, *_intrinsics(rect), float(rect.baseline_m), INLIER_PX,
             MIN_EDGE_POINTS, CLEAN_OUTLINE_FRACTION, RANSAC_SCORE_POINTS, ANCHOR_RANGE_PX,
@@ -452,7 +452,7 @@ def _unfitted(left: ViewFit, right: ViewFit) -> CentreFit | None:
 
 def joint_fit(views: np.ndarray, position: np.ndarray, joint_radius: float, radii: np.ndarray,
               n_points: tuple[int, int], outline_points, rect) -> CentreFit:
-    """:func:`fit_centre`'s ``joint`` result from :func:`fruitloc.stereo._kernels.sphere_pair`'s
+    """:func:`fit_centre`'s ``joint`` result from :func:`fruitloc.stereo._fit_kernels.sphere_pair`'s
     ``views, position, joint_radius, radii`` of outlines of ``n_points`` points:
     ``outline_points()`` gives the two outlines (:func:`edge_points`) where the rescue needs
     them."""
@@ -490,7 +490,7 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
 
 
 def passes_checks(views: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """For rows of :func:`fruitloc.stereo._kernels.sphere_pair`'s ``views`` (P, 2, 6) and
+    """For rows of :func:`fruitloc.stereo._fit_kernels.sphere_pair`'s ``views`` (P, 2, 6) and
     ``radii`` (P, 2), whether :func:`joint_fit` accepts the fit as it is, (P,) bool: both views
     fitted, the centres' disparity > 0 (:func:`_unfitted`), the views' radii in agreement and
     apple-sized (:func:`_plausible`, no rescue needed)."""

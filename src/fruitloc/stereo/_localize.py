@@ -8,29 +8,25 @@ silhouette fits (:mod:`fruitloc.stereo._centre`), giving every value a
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import hashlib
 import math
-import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
 from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spreads
-from fruitloc.stereo import _centre, _kernels
+from fruitloc.stereo import _centre, _fit_kernels
 from fruitloc.stereo._centre import edge_points, fit_centre
+from fruitloc.stereo._compile import compile_lock
 from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
-from fruitloc.stereo._threads import run_split
 from fruitloc.stereo._points import PointMethod, _box_slices, point_method
+from fruitloc.stereo._threads import run_split
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 from fruitloc.types import Fruit
-
 
 #: ``sphere+texture`` takes the texture's depth only where it moves the apple's disparity by more
 #: than this from the outlines' (within it the outline fit is the more precise; beyond it the
@@ -155,7 +151,7 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     the right ones by ``pair.right``.
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
-    (:func:`fruitloc.stereo._kernels.locate_pairs`), on two threads where there are enough
+    (:func:`fruitloc.stereo._fit_kernels.locate_pairs`), on two threads where there are enough
     apples (:mod:`fruitloc.stereo._threads`; 18 apples' ``sphere``: 5.3 -> 2.0 ms).
     """
     kind = point_method(method)
@@ -193,12 +189,12 @@ def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> 
 
 def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
               n_points: int, sphere: bool, rect) -> tuple:
-    """:func:`fruitloc.stereo._kernels.locate_pairs` of every pair, in pair order, on two
+    """:func:`fruitloc.stereo._fit_kernels.locate_pairs` of every pair, in pair order, on two
     threads from :data:`~fruitloc.stereo._threads.THREADED_ITEMS` pairs up: the outline's
     length (the boxes' width plus height in both views) taken as each pair's work (every other
     pair instead gave halves of 1.8 and 0.9 ms for 18 apples; this 1.4 and 1.3)."""
     def run(rows: np.ndarray) -> tuple:
-        return _kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
+        return _fit_kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
                                      right_boxes, hints, rows, n_points, sphere,
                                      *_centre.fit_settings(rect))
 
@@ -324,7 +320,7 @@ def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect
 
 @functools.cache
 def warm_up() -> None:
-    """Load the compiled stages (:mod:`fruitloc.stereo._kernels`: the matching's template
+    """Load the compiled stages (:mod:`._fit_kernels`, :mod:`._match_kernels`: the matching's template
     costs, the extreme points, the sphere fits) now, so that a process's first pair does not
     pay for it (about 0.2 s from numba's cache, a compile on a new machine): matches (with
     masks and without) and fits grey discs of radius 60 and 20 px (a large and a small
@@ -355,31 +351,3 @@ def warm_up() -> None:
             localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
                            method=PointMethod.SPHERE)
         _centre.warm_up_rescue(*masks, rect)
-
-
-@contextlib.contextmanager
-def compile_lock():
-    """An exclusive lock, across the processes of this machine, on this installation's compiled
-    kernels: a lock file in the temporary folder, named after the kernels' source path
-    (``fcntl.flock``). No lock where there is no ``fcntl`` (Windows) or the file cannot be
-    opened (another user's)."""
-    try:
-        import fcntl
-    except ImportError:
-        fcntl = None
-    source = str(Path(_kernels.__file__).resolve())
-    path = Path(tempfile.gettempdir()) / (
-        f"fruitloc-kernels-{hashlib.sha1(source.encode()).hexdigest()[:12]}.lock")
-    try:
-        handle = open(path, "a") if fcntl is not None else None
-    except OSError:
-        handle = None
-    if handle is None:
-        yield
-        return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)

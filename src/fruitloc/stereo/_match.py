@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from fruitloc.errors import expect
 from fruitloc._geometry import box_iou
-from fruitloc.stereo import _kernels
+from fruitloc.errors import expect
+from fruitloc.stereo import _match_kernels
 from fruitloc.stereo._threads import both, run_split
 
 #: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
@@ -63,11 +63,11 @@ DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
 #: Templates of twice that are searched on the coarse pair halved once more first, then at the
-#: coarse level only within 2 px of the best two places found there (`_kernels.coarse_to_fine`,
-#: with direct sums in :func:`fruitloc.stereo._kernels.sqdiff_normed`), at about a quarter of
+#: coarse level only within 2 px of the best two places found there (`_match_kernels.coarse_to_fine`,
+#: with direct sums in :func:`fruitloc.stereo._match_kernels.sqdiff_normed`), at about a quarter of
 #: the time (OpenCV's masked matchTemplate takes about 0.2 ms a template whatever its size, for
 #: the transforms it sets up). A masked template's mask at the coarse scale is the majority
-#: of the block each coarse pixel is the mean of (`_kernels.block_mask`). It used to be the
+#: of the block each coarse pixel is the mean of (`_match_kernels.block_mask`). It used to be the
 #: mask's box crop resized to the template's size by OpenCV (INTER_AREA), blocks lined up
 #: with the box instead of the image; on the development set (colour masks, ``sphere``) the
 #: change kept recall 92.6 % and precision 98.9 % (p95 7.0 -> 7.1 mm; truth masks: recall
@@ -176,7 +176,7 @@ def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
     (100, 170, 48, 93)
     """
     expect(slack_px >= 0, "slack_px >= 0", slack_px)
-    x0, x1, y0, y1 = _kernels.search_band(
+    x0, x1, y0, y1 = _match_kernels.search_band(
         np.asarray(box_xyxy, np.float64), int(image_wh[0]), int(image_wh[1]), int(slack_px),
         math.nan if max_disparity_px is None else float(max_disparity_px), bool(rightward))
     return int(x0), int(x1), int(y0), int(y1)
@@ -222,17 +222,17 @@ def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np
                    image_wh: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """:func:`match_template_in_band`'s masked search on the shrunk pair ``coarse`` for the
     templates ``rows`` (their boxes ``boxes[rows]`` and masks ``masks[rows]``, full
-    resolution), all at once (:func:`fruitloc.stereo._kernels.match_in_bands`), on two threads
+    resolution), all at once (:func:`fruitloc.stereo._match_kernels.match_in_bands`), on two threads
     where there are several (:mod:`fruitloc.stereo._threads`, the boxes' areas taken as the
     work). ``max_disparity_px``: None, one for all, or one per entry of ``rows``;
     ``image_wh`` the full-resolution size of the searched view.
 
     A template's mask at the shrunk scale is the majority of the block each of its pixels
-    stands for (:func:`~fruitloc.stereo._kernels.block_mask`), and the search is
-    :func:`~fruitloc.stereo._kernels.coarse_to_fine`: the band searched on the pair halved once
+    stands for (:func:`~fruitloc.stereo._match_kernels.block_mask`), and the search is
+    :func:`~fruitloc.stereo._match_kernels.coarse_to_fine`: the band searched on the pair halved once
     more first, then at the coarse level only within ``_C2F_WINDOW_PX`` of the best
     ``_C2F_CANDIDATES`` columns found there, with direct sums
-    (:func:`~fruitloc.stereo._kernels.sqdiff_normed`; OpenCV's masked matchTemplate takes about
+    (:func:`~fruitloc.stereo._match_kernels.sqdiff_normed`; OpenCV's masked matchTemplate takes about
     0.2 ms a template whatever its size, for the transforms it sets up).
 
     Returns ``(matched_boxes_xyxy (R, 4), costs (R,))``, NaN where nothing was found."""
@@ -245,7 +245,7 @@ def _masked_coarse(coarse: tuple, masks: np.ndarray, boxes: np.ndarray, rows: np
     boxes = np.ascontiguousarray(boxes, np.float64)
 
     def run(part: np.ndarray) -> tuple:
-        return _kernels.match_in_bands(template_image, image, half, masks, boxes, rows[part],
+        return _match_kernels.match_in_bands(template_image, image, half, masks, boxes, rows[part],
                                        limit, *image_wh, f, int(slack_px), bool(rightward),
                                        _MIN_COARSE_TEMPLATE_PX, _C2F_CANDIDATES, _C2F_WINDOW_PX)
 

@@ -29,7 +29,7 @@ from enum import Enum
 import numpy as np
 
 from fruitloc.errors import InputError, expect
-from fruitloc.stereo import _kernels
+from fruitloc.stereo import _fit_kernels
 
 
 class PointMethod(str, Enum):
@@ -46,8 +46,8 @@ SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE, PointMethod.SPHERE
 
 
 _METHODS: dict[PointMethod, Callable[[np.ndarray], np.ndarray]] = {
-    PointMethod.TWO: _kernels.two_points,  # compiled, as localize_pairs runs them
-    PointMethod.FOUR: _kernels.four_points,
+    PointMethod.TWO: _fit_kernels.two_points,  # compiled, as localize_pairs runs them
+    PointMethod.FOUR: _fit_kernels.four_points,
 }
 _FEATURE_METHODS = (f"a feature-point method in {tuple(m.value for m in _METHODS)} "
                     "(silhouette fits go through localize_pair)")

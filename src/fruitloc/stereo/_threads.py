@@ -1,7 +1,7 @@
 """Compiled per-apple work split over two threads.
 
-The kernels that take all of a pair's apples at once (:func:`fruitloc.stereo._kernels.locate_pairs`,
-:func:`~fruitloc.stereo._kernels.match_in_bands`) release the interpreter lock, so two
+The kernels that take all of a pair's apples at once (:func:`fruitloc.stereo._fit_kernels.locate_pairs`,
+:func:`~fruitloc.stereo._match_kernels.match_in_bands`) release the interpreter lock, so two
 threads can each run one on half of the apples. (Two threads calling the kernels apple by
 apple were slower than one, 5.8 -> 7.1 ms for 18 apples' fits: the Python between the calls
 took turns on the lock.)
