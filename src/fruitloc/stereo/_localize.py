@@ -172,6 +172,31 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
                      left_image, right_image)
 
 
+@dataclass(frozen=True)
+class _Estimate:
+    """One pair's position as a method gives it, in the rectified left frame (the
+    :class:`PairLocation` fields that do not depend on the spread or the frame)."""
+
+    position_in_rect_m: np.ndarray
+    diameter_m: float
+    points_left: np.ndarray
+    points_right: np.ndarray
+    depths_m: np.ndarray
+    triangulation: Triangulation
+    method: str
+
+
+@dataclass(frozen=True)
+class _TextureInputs:
+    """What ``"sphere+texture"``'s depth check reads of one pair (:func:`refine_scale`)."""
+
+    left_image: np.ndarray
+    right_image: np.ndarray
+    left_mask: np.ndarray
+    right_mask: np.ndarray
+    left_box: np.ndarray
+
+
 def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> None:
     """Raise :func:`fruitloc.stereo.feature_points`'s error for the first of the boxes
     ``boxes[used]`` that is not a box inside an image of ``hw`` (H, W)."""
@@ -231,12 +256,12 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
     located = []
     for p, (i, j) in enumerate(zip(left_idx, right_idx)):
         part = tri.part(slice(n_points * p, n_points * (p + 1)))
-        fields = (mean_point[p], float(diameter[p]), points[p, 0], points[p, 1], depths[p], part,
-                  kind.value)
+        estimate = _Estimate(mean_point[p], float(diameter[p]), points[p, 0], points[p, 1],
+                             depths[p], part, kind.value)
         if sphere and plain[p]:
             u_left, u_right, v = centre_images[p]
-            fields = (position[p], 2 * float(joint_radius[p]), np.array([[u_left, v]]),
-                      np.array([[u_right, v]]), position[p, 2:3], part, kind.value)
+            estimate = _Estimate(position[p], 2 * float(joint_radius[p]), np.array([[u_left, v]]),
+                                 np.array([[u_right, v]]), position[p, 2:3], part, kind.value)
         elif sphere or kind is PointMethod.CIRCLE:
             def outlines(i=i, j=j) -> tuple[np.ndarray, np.ndarray]:
                 return (edge_points(left_masks[i], left_boxes[i]),
@@ -246,16 +271,16 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
                    if sphere else
                    fit_centre(left_masks[i], right_masks[j], rect, model="circle",
                               left_box_xyxy=left_boxes[i], right_box_xyxy=right_boxes[j]))
-            photo = ((left_image, right_image, left_masks[i], right_masks[j], left_boxes[i])
-                     if texture else None)
-            fields = _silhouette(fields, fit, kind, photo, rect)
-        located.append((fields, spread[p, 1:], costs[p]))
-    in_left = rect_to_left(np.array([f[0] for f, _, _ in located]).reshape(-1, 3),
+            photo = (_TextureInputs(left_image, right_image, left_masks[i], right_masks[j],
+                                    left_boxes[i]) if texture else None)
+            estimate = _silhouette(estimate, fit, kind, photo, rect)
+        located.append(estimate)
+    in_left = rect_to_left(np.array([e.position_in_rect_m for e in located]).reshape(-1, 3),
                            np.asarray(rect.left_from_rect))
-    return [PairLocation(position, in_rect_m, diameter_m, points_l, points_r, depths,
-                         *(float(v) for v in figures), float(cost), part, used)
-            for position, ((in_rect_m, diameter_m, points_l, points_r, depths, part, used),
-                           figures, cost) in zip(in_left, located)]
+    return [PairLocation(position, e.position_in_rect_m, e.diameter_m, e.points_left,
+                         e.points_right, e.depths_m, *(float(v) for v in spread[p, 1:]),
+                         float(costs[p]), e.triangulation, e.method)
+            for p, (position, e) in enumerate(zip(in_left, located))]
 
 
 def _rim_figures(points: np.ndarray, rect) -> tuple:
@@ -290,32 +315,33 @@ def _centre_images(positions_in_rect: np.ndarray, rect) -> np.ndarray:
                             rect.cy_px + rect.fy_px * y / z])
 
 
-def _silhouette(fields: tuple, fit, kind: PointMethod, photo: tuple | None, rect) -> tuple:
-    """The fields ``(position_in_rect, diameter, points_left, points_right, depths,
-    triangulation, method)`` of a :class:`PairLocation`, given those of its feature points,
-    with the silhouette ``fit`` (a :class:`~fruitloc.stereo._centre.CentreFit`) in their place
-    where it succeeded, ``"sphere+texture"``'s depth check applied when ``photo`` (left image,
-    right image, left mask, right mask, left box) is given (see :func:`localize_pair`)."""
+def _silhouette(points: _Estimate, fit, kind: PointMethod, photo: _TextureInputs | None,
+                rect) -> _Estimate:
+    """The estimate of the silhouette ``fit`` (a :class:`~fruitloc.stereo._centre.CentreFit`)
+    where it succeeded, else that of the feature ``points``; ``"sphere+texture"``'s depth check
+    applied when ``photo`` is given (see :func:`localize_pair`)."""
     used = PointMethod.SPHERE.value if photo is not None else kind.value
     if fit and photo is not None:
-        left_image, right_image, left_mask, right_mask, left_box = photo
-        found = refine_scale(left_image, right_image, left_mask, right_mask,
-                             fit.position_in_rect_m, fit.radius_m, rect, left_box)
+        found = refine_scale(photo.left_image, photo.right_image, photo.left_mask,
+                             photo.right_mask, fit.position_in_rect_m, fit.radius_m, rect,
+                             photo.left_box)
         if found and abs(found.shift_px) > TEXTURE_OVERRIDE_PX:
             fit = dataclasses.replace(fit, position_in_rect_m=found.scale * fit.position_in_rect_m,
                                       radius_m=found.scale * fit.radius_m)
             used = kind.value
     if fit:
         u_left, u_right, v = _centre_images(fit.position_in_rect_m[None], rect)[0]
-        return (fit.position_in_rect_m, 2 * fit.radius_m, np.array([[u_left, v]]),
-                np.array([[u_right, v]]), fit.position_in_rect_m[2:3].copy(), fields[5], used)
+        return _Estimate(fit.position_in_rect_m, 2 * fit.radius_m, np.array([[u_left, v]]),
+                         np.array([[u_right, v]]), fit.position_in_rect_m[2:3].copy(),
+                         points.triangulation, used)
     if fit.implausible:
         # Both outlines were fitted but are not one apple: most likely two different apples
         # were paired, and the rim points would be wrong too. Report nothing.
         tri = Triangulation(np.full((1, 3), np.nan), np.zeros(1, bool), np.full(1, np.nan),
                             np.full(1, np.nan), f"silhouette fit refused: {fit.reason}")
-        return (np.full(3, np.nan), *fields[1:5], tri, used)
-    return (*fields[:6], f"{PointMethod.FOUR.value} (fallback)")
+        return dataclasses.replace(points, position_in_rect_m=np.full(3, np.nan),
+                                   triangulation=tri, method=used)
+    return dataclasses.replace(points, method=f"{PointMethod.FOUR.value} (fallback)")
 
 
 @functools.cache
