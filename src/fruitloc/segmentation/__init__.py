@@ -16,6 +16,8 @@ name                    rule (then :func:`split_instances`)
 ``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
                         inside each box (``rule="chromatic"``), paper 001 s2.2-2.3
                         (:mod:`._boxes_color`); ``boxes+color:PATH.onnx``
+``yolo+color``          ``boxes+color`` with the ``color`` rule in each box and masks
+                        nested in a larger one dropped; ``yolo+color:PATH.onnx``
 ``yolo+refine``         the YOLO model's apples, each outline redrawn at full
                         resolution by GrabCut from its own mask (:mod:`._refine`;
                         ``method="ring"``: per-apple colour histograms);

@@ -43,8 +43,9 @@ from fruitloc.errors import expect
 from fruitloc.stereo import _fit_kernels
 
 # RANSAC: this many random triples; a point is an inlier within this many pixels of the fit.
-# 1 px covers the +-0.5 px quantisation of edge midpoints with margin; 96 triples find an
-# all-inlier triple with probability > 0.99 when a third of the outline is inliers.
+# 1 px covers the +-0.5 px quantisation of edge midpoints with margin; 64 triples find an
+# all-inlier triple with probability 1 - (7/8)^64 > 0.999 when half of the outline is inliers
+# (1 - (26/27)^64 = 0.91 when a third is).
 RANSAC_TRIPLES = 64
 INLIER_PX = 1.0
 # Fewer edge points than this in a view cannot pin a cone down robustly.
