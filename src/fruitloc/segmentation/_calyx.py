@@ -2,7 +2,7 @@
 
 Why a second stage: a calyx is about 0.37 of its apple's diameter when it faces the camera,
 14 px in a 640 px orchard tile and 9 px at the apple model's 416 px input, close to the 8 px
-stride of YOLO's finest head; the one-stage model never learned it (README's model card). Cut
+stride of YOLO's finest head; the one-stage model never learned it (docs/model-cards.md). Cut
 out and scaled so the apple fills most of ``crop_px`` pixels, the same calyx is 30-40 px.
 
 :func:`crop_affine` is the one definition of the crop, shared by training
@@ -30,19 +30,13 @@ CROP_PAD_VALUE = 114
 
 MIN_ON_APPLE = 0.25
 """A calyx found in a crop is kept when at least this fraction of it lies on the crop's own
-apple mask (a neighbour's calyx in the same crop is found in the neighbour's crop). On
-out/synth_dev 19 of the 123 true calyxes that the crop model found (mask IoU >= 0.5, calyx
-score > 0.001, in the crops of apples scoring 0.05 or more) lay less than half on their
-apple's mask; there (``--ap-conf``, calyx mask threshold
-0.6) 0.5 / 0.25 gave calyx mask AP50 0.646 / 0.675 (testing against the mask's convex hull
-instead: 0.681 / 0.675)."""
+apple mask (a neighbour's calyx in the same crop is found in the neighbour's crop). Chosen on
+the 40 rendered development views, seed 2000 (docs/tuning.md)."""
 
 CALYX_NMS_IOU = 0.5
 """Of calyxes whose boxes overlap by more than this IoU the higher-scoring one is kept: one
-calyx found in the crops of two overlapping apple boxes (the apple model's NMS IoU). On
-out/synth_dev (its version-2 labels): calyx mask AP50 unchanged at the operating thresholds
-(0.590); with every apple scoring above 0.001 (``eval detect --ap-conf``) 0.452 without it,
-0.607 with it."""
+calyx found in the crops of two overlapping apple boxes (the apple model's NMS IoU). Checked
+on the 40 rendered development views, seed 2000 (docs/tuning.md)."""
 
 
 def crop_affine(box_xyxy, crop_px: int, scale: float = CROP_SCALE,
@@ -109,7 +103,7 @@ class CalyxCropSegmenter:
     ``__call__(image_bgr)`` returns the apples followed by the calyxes, labels ``apple`` and
     ``calyx``. A calyx is kept when at least ``MIN_ON_APPLE`` of it lies on its crop's apple
     mask; its mask is the calyx model's (not cut to the apple's, whose coarser edge cost mask
-    AP on the calyx development set, out/synth_dev), its score the calyx model's. Calyxes
+    AP on the rendered development views, docs/tuning.md), its score the calyx model's. Calyxes
     found twice (in the crops of overlapping apple boxes) are suppressed (``CALYX_NMS_IOU``).
     """
 

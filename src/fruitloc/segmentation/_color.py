@@ -30,15 +30,15 @@ PAPER_HUE_RANGES: tuple[tuple[int, int], ...] = ((0, 20), (160, 179))
 PAPER_MIN_RG_DIFFERENCE: float = 0.0
 PAPER_MIN_RG_RB_RATIO: float = 1.0
 
-# Default rule (hsv_window_mask): tuned on applebbch81 train, see bench/segmentation.py.
+# Default rule (hsv_window_mask): tuned on applebbch81 train by bench/segmentation.py
+# (docs/tuning.md).
 TUNED_HUE_LOW_MAX: int = 10
 TUNED_HUE_HIGH_MIN: int = 150
 TUNED_SATURATION_MIN: int = 40
 TUNED_VALUE_MIN: int = 20
 # The dark rim (hsv_window_mask): below the value floor, pixels of the same hue and saturation
-# are kept within this many pixels of the mask. Chosen on the stereo development set
-# (bench/out/stereo_dev, night scenes; README "Centre estimation"), not on applebbch81, whose
-# daylight boxes it leaves unchanged.
+# are kept within this many pixels of the mask. Chosen on the stereo development set's night
+# scenes, not on applebbch81, whose daylight boxes it leaves unchanged (docs/tuning.md).
 TUNED_RIM_VALUE_MIN: int = 8
 TUNED_RIM_PX: int = 4
 
@@ -216,8 +216,7 @@ def hsv_window_mask(image_bgr: np.ndarray, *,
     if rim_px:
         _, bright = cv2.threshold(cv2.extractChannel(hsv, 2), value_min - 1, 255,
                                   cv2.THRESH_BINARY)
-        # a disc: a square (2.7x faster in OpenCV) grew the corners and cost development-set
-        # precision (98.0 to 96.9 % at 4 px, 96.5 % at 3 px)
+        # a disc: a square, though faster, grows the corners and costs precision (docs/tuning.md)
         near = cv2.dilate(cv2.bitwise_and(mask, bright), cv2.getStructuringElement(
             cv2.MORPH_ELLIPSE, (2 * rim_px + 1, 2 * rim_px + 1)))
         mask = cv2.bitwise_and(mask, near)

@@ -32,9 +32,9 @@ from fruitloc._geometry import kasa_circle
 from fruitloc.errors import expect
 from fruitloc.types import APPLE_LABEL_NAMES, Instances
 
-# Defaults for applebbch81-sized fruit (640 x 640 tiles, apples about 30..90 px across; see
-# the data folder's labels) unless stated otherwise; tuned on its train split, see
-# bench/segmentation.py.
+# Defaults for applebbch81-sized fruit (640 x 640 tiles, apples about 30..90 px across in its
+# labels) unless stated otherwise; tuned on its train split by bench/segmentation.py
+# (docs/tuning.md).
 DEFAULT_MIN_AREA_PX: int = 1000
 DEFAULT_OPEN_RADIUS_PX: int = 3
 DEFAULT_CLOSE_RADIUS_PX: int = 7
@@ -47,7 +47,7 @@ _SADDLE_SAMPLES: int = 16  # points sampled on the segment between two seeds
 # by the front one, while an arc of a leaf's edge bends the other way and puts its disc
 # outside). A split is refused when a part exceeds MAX_PIECE_TO_DISC times its circle's disc.
 # Contour points of a digital circle number about CONTOUR_POINTS_PER_RADIUS per pixel of
-# radius. Chosen on the development set (bench/out/stereo_dev), not the benchmark.
+# radius. Chosen on the stereo development set, not the benchmark (docs/tuning.md).
 CIRCLE_INLIER_PX: float = 1.0
 # Below this radius the inlier band is too wide to tell a rim from two straight edges.
 MIN_CIRCLE_RADIUS_PX: float = 8.0

@@ -23,12 +23,8 @@ inference needs only ``onnxruntime`` (the ``deep`` extra), not torch or ultralyt
    the box edges exactly. A detection whose mask comes out empty is dropped. ``mask_threshold``
    moves the cut from probability 0.5 (the calyx stage uses 0.6).
 
-Checked against ultralytics 8.4.190 on the same YOLO11n-seg export (random weights, a 1000 x 750
-image, 100 detections): boxes within 5e-4 px, scores within 2e-5, same classes, mask IoU median
-0.991, min 0.967 (LOGIT; 0.894 / 0.49 with PROBABILITY, noisy random prototypes).
-
-Speed (that YOLO11n-seg export, 640 x 640 image, onnxruntime 1.32 CPU, 2 threads, 2-core Xeon,
-median of 20): ``session.run`` 66 ms; the whole call 88 ms with 10 detections, 131 ms with 100.
+Checked against ultralytics 8.4.190 on one YOLO11n-seg export (boxes, scores, classes and
+masks with either interpolation), and timed on a CPU: the figures are in docs/tuning.md.
 
 A ``.pt`` checkpoint is run with ultralytics itself when it is installed (offline); otherwise
 export it: ``yolo export model=best.pt format=onnx imgsz=640``.
@@ -529,7 +525,7 @@ class YoloOnnxSegmenter:
     input_scale : for a model with a dynamic input: run each image letterboxed to this fraction
         of its long side (rounded up to 32 px) instead of a fixed ``imgsz``, so a model trained
         at some scale sees apples at that scale whatever the image size (the shipped model:
-        0.5, see README's model card)
+        0.65, ``fruitloc.segmentation.DEFAULT_YOLO_INPUT_SCALE``, see docs/model-cards.md)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut

@@ -50,7 +50,8 @@ RANSAC_TRIPLES = 64
 INLIER_PX = 1.0
 # Fewer edge points than this in a view cannot pin a cone down robustly.
 MIN_EDGE_POINTS = 12
-# An outline whose least-squares fit explains this share of its points skips RANSAC.
+# An outline whose least-squares fit explains this share of its points skips RANSAC (a speed-up
+# that leaves the development set's figures as they were, docs/tuning.md).
 CLEAN_OUTLINE_FRACTION = 0.9
 RANSAC_SCORE_POINTS = 200
 # Joint fit (``fit_centre(joint=True)``): with one view's cone as the anchor, the other view's
@@ -68,12 +69,8 @@ MAX_RADIUS_DISAGREEMENT = 0.25
 # Views that disagree (_rescue): apple-sized spheres on the cone of the view that explains
 # more of its outline are tried in steps of RESCUE_STEP_PX of disparity. That view must explain
 # MIN_ANCHOR_INLIERS of its own outline, and the sphere kept must have an inlier in
-# MIN_RESCUE_COVERAGE of COVERAGE_SECTORS equal angles around its outline in both views. Chosen
-# on the development set (bench/out/stereo_dev, colour masks): of 17 rescues with no floors, 13
-# landed within 10 mm of an apple and 4 were 33-432 mm off, each with an anchor explaining
-# under 0.25 of its outline or a coverage under 0.15 (the good ones: >= 0.275 and >= 0.167);
-# with the floors recall went 87.2 -> 89.9 %, precision stayed 98.1 %. Searching only within
-# 8 px of the template match's disparity instead of every apple-sized sphere lost one apple.
+# MIN_RESCUE_COVERAGE of COVERAGE_SECTORS equal angles around its outline in both views. The
+# floors: chosen on the stereo development set, colour masks (docs/tuning.md).
 RESCUE_STEP_PX = 0.5
 COVERAGE_SECTORS = 36
 MIN_RESCUE_COVERAGE = 0.15
@@ -192,7 +189,7 @@ def fit_view(mask: np.ndarray, rect, *, model: str = "sphere",
     Robust to a partly hidden outline: RANSAC on point triples scores each hypothesis by its
     inliers (within :data:`INLIER_PX`), then least squares on the inliers, twice. An outline
     whose least-squares fit already explains :data:`CLEAN_OUTLINE_FRACTION` of it skips the
-    RANSAC (same development-set figures; the fits of 18 unoccluded apples 12.9 -> 8.7 ms).
+    RANSAC (faster, same development-set figures: docs/tuning.md).
     ``points``: the mask's :func:`edge_points`, when the caller has them already (and
     ``rays``, their rays, for ``sphere``).
     """
@@ -288,9 +285,9 @@ def _joint_refine(centre_m: np.ndarray, radius_m: float, views, f_px: float
     """Gauss-Newton on (centre, radius) over both views' rays that are inliers of the start
     (``views``: (rays, camera origin) pairs), then once more over the inliers of the result if
     they changed; the start itself if the steps leave a sphere in front of both cameras. Each
-    round stops once a step moves the sphere by under 0.1 mm. (The second round took the
-    development set's median from 0.80 to 0.73 mm and its p95 from 7.20 to 7.02 mm.) The loop
-    is :func:`fruitloc.stereo._fit_kernels.joint_refine`."""
+    round stops once a step moves the sphere by under 0.1 mm. (The second round: chosen on the
+    development set, docs/tuning.md.) The loop is
+    :func:`fruitloc.stereo._fit_kernels.joint_refine`."""
     rays = np.ascontiguousarray(np.concatenate([v[0] for v in views]), np.float64)
     origins = np.ascontiguousarray(np.concatenate([np.broadcast_to(o, v.shape) for v, o in views]),
                                    np.float64)
@@ -388,8 +385,8 @@ def fit_centre(left_mask: np.ndarray, right_mask: np.ndarray, rect, *, model: st
         most of that view's outline; the start with the most inliers in both views is refined
         by least squares on them. A view whose outline is shrunk on one side (a dark rim, a
         leaf along the edge) then cannot pull the depth on its own: its points off the common
-        sphere are outliers. False:
-        each view's cone alone, the centre triangulated from the two axes (the earlier method).
+        sphere are outliers. False: each view's cone alone, the centre triangulated from the
+        two axes.
         When the views' own radii disagree, ``joint`` also tries :func:`_rescue` before
         refusing the pair.
 

@@ -1,9 +1,11 @@
-"""Matched apples from masks to 3D positions: feature points, triangulation, spread, fits.
+"""Matched apples from masks to 3D positions: silhouette fits, feature points, spread.
 
-For each left/right mask pair: the feature points (:mod:`fruitloc.stereo._points`), their
-:func:`triangulate`, :func:`rect_to_left` and :func:`fruitloc.metrics.depth_spread`, and the
-silhouette fits (:mod:`fruitloc.stereo._centre`), giving every value a
-:class:`fruitloc.types.Fruit` needs from the stereo stages.
+For each left/right mask pair: the silhouette fits (:mod:`fruitloc.stereo._centre`; ``sphere``
+is the pipeline's default centre method) or the feature points of the papers' methods
+(:mod:`fruitloc.stereo._points`: ``four``, papers 000/002, and ``two``, paper 001, still
+selectable) with their :func:`triangulate`; :func:`rect_to_left`; and the feature points'
+depth spread (:func:`fruitloc.metrics.depth_spread`; the four extreme points' for a silhouette
+fit), giving every value a :class:`fruitloc.types.Fruit` needs from the stereo stages.
 """
 
 from __future__ import annotations
@@ -28,11 +30,9 @@ from fruitloc.stereo._threads import run_split
 from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulate
 from fruitloc.types import Fruit
 
-#: ``sphere+texture`` takes the texture's depth only where it moves the apple's disparity by more
-#: than this from the outlines' (within it the outline fit is the more precise; beyond it the
-#: outline is ragged). Chosen on the 60-pair development set bench/out/stereo_dev (apples within
-#: 30 mm, colour masks; 0 / 0.5 / 1 / 1.5 px: median 1.21 / 0.91 / 0.73 / 0.79 mm, p95 12.5 /
-#: 12.5 / 12.7 / 12.7 mm; the outlines alone 0.93 and 17.7), not on the reported benchmark set.
+#: ``sphere+texture`` takes the texture's depth only where it moves the disparity by more than
+#: this from the outlines' (within it the outline fit is the more precise; beyond it the
+#: outline is ragged). Chosen on the stereo development set, not the benchmark (docs/tuning.md).
 TEXTURE_OVERRIDE_PX = 1.0
 
 
@@ -216,8 +216,8 @@ def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
               n_points: int, sphere: bool, rect) -> tuple:
     """:func:`fruitloc.stereo._fit_kernels.locate_pairs` of every pair, in pair order, on two
     threads from :data:`~fruitloc.stereo._threads.THREADED_ITEMS` pairs up: the outline's
-    length (the boxes' width plus height in both views) taken as each pair's work (every other
-    pair instead gave halves of 1.8 and 0.9 ms for 18 apples; this 1.4 and 1.3)."""
+    length (the boxes' width plus height in both views) taken as each pair's work, which
+    balances the two halves (docs/tuning.md)."""
     def run(rows: np.ndarray) -> tuple:
         return _fit_kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
                                      right_boxes, hints, rows, n_points, sphere,

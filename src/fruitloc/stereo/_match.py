@@ -29,21 +29,11 @@ from fruitloc.errors import expect
 from fruitloc.stereo import _match_kernels
 from fruitloc.stereo._threads import both, run_split
 
-#: Default cost above which a template match is refused. TM_SQDIFF_NORMED is
-#: ``sum (T - I)^2 / sqrt(sum T^2 * sum I^2)`` (0 is identical; with a mask it can exceed 1). On
-#: the apple itself a true match differs by sensor noise and the cameras' gain difference:
-#: noise sigma 5 grey levels and a 10 % gain change on a mean level of 100 cost
-#: ``(2 * 5**2 + 10**2) / 100**2 = 0.015``; an unrelated patch of the same colour costs about
-#: ``2 sigma^2 / (mu^2 + sigma^2)``, 0.2-0.3 for foliage (mu 100, sigma 45). Measured on the
-#: development set (bench/out/stereo_dev, its 15 rectified pairs, true masks, the default
-#: coarse search): apples visible in both views cost 0.004 / 0.026 / 0.45 (5th / 50th / 95th
-#: percentile), apples hidden in the right view 0.12 / 1.2 / 4.1. On the whole development set
-#: 0.25 / 0.3 / 0.35 gave recall 0.843 / 0.858 / 0.866 and precision 0.969 / 0.969 / 0.962;
-#: 0.3 keeps the precision. Tighten it where apples look alike.
+#: Default cost above which a template match is refused (0 is a perfect match; with a mask the
+#: cost can exceed 1); chosen on the stereo development set (docs/tuning.md).
 DEFAULT_MAX_COST = 0.3
-# The second chance (match_apples' relaxed_*): chosen on the development set
-# (bench/out/stereo_dev, colour masks, sphere): cost 0.6 / 0.8 with IoU 0.6 / 0.7 all gave
-# recall 86.0 -> 86.8 %, precision 98.0 -> 98.1 %.
+# The second chance (match_apples' relaxed_*): chosen on the stereo development set, colour
+# masks, ``sphere`` (docs/tuning.md).
 DEFAULT_RELAXED_MAX_COST = 0.6
 DEFAULT_RELAXED_MIN_IOU = 0.7
 #: Default IoU below which a matched box is not the same apple as a right detection (paper 000
@@ -52,35 +42,16 @@ DEFAULT_MIN_IOU = 0.3
 #: Default rows of slack above and below the left box's rows: a good rectification leaves
 #: under 1 px of row error, so 2 px covers it while keeping the band narrow.
 DEFAULT_BAND_SLACK_PX = 2
-#: Default shrink factor of the band search: the pair is searched at a quarter of its size (the
-#: position is then known to 4 px, plenty for the IoU association). Refining it at full
-#: resolution, as earlier versions did, cost more than the search (a masked 150 px template:
-#: 1.9 ms there); without it the pipeline's matching went from 16 to 8 ms a pair, and on the
-#: development set recall went from 0.851 to 0.843 at the old 0.25 cost threshold (0.858 at
-#: the new 0.3). Matching grey copies instead lost 3-17 of 160 apples on 8 earlier test
-#: pairs, so colour stays.
+#: Default shrink factor of the band search, unrefined (the 4 px position only has to find the
+#: right detection by IoU); chosen on the stereo development set (docs/tuning.md).
 DEFAULT_DOWNSCALE = 4
 #: Templates narrower or shorter than this many coarse pixels skip the coarse level (a few
 #: pixels carry too little texture to find the apple); small templates are cheap anyway.
-#: Templates of twice that are searched on the coarse pair halved once more first, then at the
-#: coarse level only within 2 px of the best two places found there (`_match_kernels.coarse_to_fine`,
-#: with direct sums in :func:`fruitloc.stereo._match_kernels.sqdiff_normed`), at about a quarter of
-#: the time (OpenCV's masked matchTemplate takes about 0.2 ms a template whatever its size, for
-#: the transforms it sets up). A masked template's mask at the coarse scale is the majority
-#: of the block each coarse pixel is the mean of (`_match_kernels.block_mask`). It used to be the
-#: mask's box crop resized to the template's size by OpenCV (INTER_AREA), blocks lined up
-#: with the box instead of the image; on the development set (colour masks, ``sphere``) the
-#: change kept recall 92.6 % and precision 98.9 % (p95 7.0 -> 7.1 mm; truth masks: recall
-#: 97.7 -> 98.1 %, ``four``'s precision 72.6 -> 71.9 %), and in the kernel it saves a resize
-#: per template.
+#: Masked templates of twice that are searched coarse-to-fine (:func:`_masked_coarse`), each
+#: with the block-majority mask of :func:`~fruitloc.stereo._match_kernels.block_mask`.
 _MIN_COARSE_TEMPLATE_PX = 8
-# The coarse-to-fine search's candidates and their half-width in coarse pixels. Its minimum is
-# the whole band's for every paired apple of the colour masks on the 60 benchmark and 60
-# development pairs (measured with the earlier, resized masks); 3 of the benchmark's 409
-# templates found a higher one (none paired either way). With other segmenters' ragged masks
-# 13-21 of 570-651 templates did (hue; one pairing in a scene changed), which moved hue's
-# precision by -0.1 to +0.2 points on the benchmark. 3 candidates +-4 px missed 1 of 651 but
-# made matching 20 apples 3.1 -> 3.85 ms.
+# The coarse-to-fine search's candidates and their half-width in coarse pixels: checked against
+# the whole band's search on the benchmark's and development set's pairs (docs/tuning.md).
 _C2F_CANDIDATES = 2
 _C2F_WINDOW_PX = 2
 
@@ -90,9 +61,10 @@ class StereoPair:
     """One left apple matched to one right detection.
 
     ``matched_box_xyxy`` is where the left template matched in the right image (pixels), ``cost``
-    its TM_SQDIFF_NORMED cost in [0, 1], ``iou`` its IoU with the right detection's box,
-    ``disparity_px`` the shift of the match (left box ``x1`` minus matched box ``x1``, known to
-    the coarse search's ``downscale`` pixels): about the apple's disparity.
+    its TM_SQDIFF_NORMED cost (0 is a perfect match; in [0, 1] for a whole-box template, and
+    with a mask it can exceed 1: see the module docstring), ``iou`` its IoU with the right
+    detection's box, ``disparity_px`` the shift of the match (left box ``x1`` minus matched box
+    ``x1``, known to the coarse search's ``downscale`` pixels): about the apple's disparity.
     """
 
     left: int
@@ -524,9 +496,15 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         nobody took by IoU >= ``relaxed_min_iou`` (beyond the paper; ``relaxed_max_cost <=
         max_cost`` turns it off).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
-    downscale : search the band first on the pair shrunk by this integer factor, then refine
-        at full resolution (:data:`DEFAULT_DOWNSCALE`; 1 searches at full resolution only).
-        Templates under ``8 * downscale`` px are searched at full resolution only.
+    downscale : integer factor by which both views are shrunk (area averaging,
+        :func:`shrink`) for the band search (:data:`DEFAULT_DOWNSCALE`). A template whose box
+        is ``8 * downscale`` px or more on both sides is searched on the shrunk pair only,
+        with no full-resolution refinement: its position is known to ``downscale`` px and its
+        cost is the shrunk pair's. Of those, a masked template whose shrunk crop is 16 px or
+        more on both sides is searched coarse-to-fine: on the shrunk pair halved once more,
+        then on the shrunk pair within 2 px of the best 2 columns found there. Smaller
+        templates, and every template when ``downscale`` is 1, are searched at full
+        resolution.
 
     Returns
     -------

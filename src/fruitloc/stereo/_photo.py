@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-#: Disparity scanned about the silhouette fit's, pixels: outline errors are below 1-2 px
-#: (a +-6 px scan did worse on the development set, bench/out/stereo_dev: false peaks).
+#: Disparity scanned about the silhouette fit's, pixels: outline errors are below 1-2 px, and a
+#: wider scan finds false peaks; chosen on the stereo development set (docs/tuning.md).
 SCAN_HALF_WIDTH_PX = 3.0
 COARSE_STEP_PX = 0.5
 FINE_STEP_PX = 0.125

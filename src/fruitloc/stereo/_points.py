@@ -1,6 +1,8 @@
 """Feature points on an apple mask, paired between the two views of a stereo match.
 
-Two methods, chosen by name (:data:`POINT_METHODS`):
+The papers' two methods, still selectable by name (in :data:`POINT_METHODS`). fruitloc's default
+centre method is ``sphere``, a silhouette fit (:mod:`fruitloc.stereo._centre`); it still takes
+the four points for the depth spread, and for the position where an outline is too small to fit.
 
 ``"two"`` (paper 001 s2.6, Fig. 8)
     Traverse the mask inside the box column by column from the top-left corner (columns from
