@@ -125,15 +125,9 @@ DEFAULT_YOLO_INPUT_SCALE = 0.65
 #: model finds (src/fruitloc/train/yolo_calyx_crops.yaml).
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
 DEFAULT_CALYX_CROP_PX = 128
-# Its score threshold, chosen on rendered views (out/synth_dev, seed 2000; the reported
-# out/synth_test is seed 1000; version-2 labels, the stage-2 apple model): 0.25 / 0.1 / 0.03
-# gave calyx mask AP50 0.585 / 0.590 / 0.594; on the exact labels with the settings below
-# 0.631 / 0.654 / 0.662 (0.1 kept: the gain below it is within noise and costs more false
-# calyxes).
+# Its score threshold, chosen on rendered development views, seed 2000 (docs/tuning.md).
 DEFAULT_CALYX_CONF = 0.1
-# Its mask probability threshold, chosen on out/synth_dev as well (``--ap-conf``, on-apple
-# fraction 0.25): 0.5 / 0.6 / 0.7 gave calyx mask AP50 0.656 / 0.675 / 0.678 and AP 0.418 /
-# 0.423 / 0.421 (0.6: the best AP, its AP50 within a calyx of the best).
+# Its mask probability threshold, chosen on the same views (docs/tuning.md).
 DEFAULT_CALYX_MASK_THRESHOLD = 0.6
 _UNSET: Any = object()
 
@@ -230,9 +224,8 @@ def _make_boxes_color(**params: Any) -> Segmenter:
     return BoxesColorSegmenter(**_with_detector(params, PARAMS, "boxes+color"))
 
 
-#: ``yolo+color``'s ``nested_fraction``, chosen on the stereo development set (bench/out/
-#: stereo_dev, ``sphere``): None / 0.9 / 0.8 / 0.65 / 0.5 gave recall 96.1 / 96.1 / 96.1 / 94.2 /
-#: 92.2 % and precision 90.5 / 91.6 / 92.4 / 92.6 / 93.0 %.
+#: ``yolo+color``'s ``nested_fraction``, chosen on the stereo development set, seed 1
+#: (docs/tuning.md).
 YOLO_COLOR_NESTED_FRACTION = 0.8
 
 

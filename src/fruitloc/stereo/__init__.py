@@ -1,9 +1,10 @@
-"""Binocular localization (papers 000, 001, 002 s2.4-2.8): match, feature points, triangulate.
+"""Binocular localization (papers 000, 001, 002 s2.4-2.8): match, locate, triangulate.
 
 ``match_apples`` (template matching on the epipolar band, then IoU association) ->
-``feature_point_pairs`` (``"two"`` or ``"four"`` points per mask) -> ``triangulate`` (rectified,
-``Z = f B / d``) -> ``rect_to_left``; ``localize_pair`` composes the last three for one apple,
-``localize_pairs`` for every matched apple of a pair.
+``localize_pairs`` (per matched apple: by default ``"sphere"``, a sphere fitted to both views'
+outlines, :mod:`._centre`; or the papers' ``"two"`` / ``"four"`` feature points per mask,
+``feature_point_pairs``, triangulated with ``Z = f B / d``) -> ``rect_to_left`` (the physical
+left camera's frame); ``localize_pair`` does one apple.
 """
 
 from fruitloc.stereo._localize import PairLocation, localize_pair, localize_pairs, warm_up
