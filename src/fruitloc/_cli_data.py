@@ -42,6 +42,7 @@ class SegmentJob:
     segmenter: str
     annotate: bool = False  # also NAME.png: the instances drawn on the image
     conf: float | None = None  # score threshold of a learned segmenter (None: its own)
+    resume: bool = False  # a folder: skip images whose outputs are complete and newer
 
 
 @dataclass(frozen=True)
@@ -98,9 +99,16 @@ def run_show(job: ShowJob) -> int:
     dataset = read_dataset(job.format, job.input)
     _report_skipped(dataset)
     images = dataset.images[: job.limit] if job.limit else dataset.images
+    sources: dict[str, set[Path]] = {}  # NAME.png -> the images that would be drawn into it
+    for labelled in images:
+        sources.setdefault(labelled.name, set()).add(labelled.image_path.resolve())
     written, failed = 0, 0
     for labelled in _bar(images, "show", "image"):
         try:
+            if len(sources[labelled.name]) > 1:
+                raise InputError(f"expected one image per output name, got "
+                                 f"{len(sources[labelled.name])} images all drawn into "
+                                 f"{labelled.name}.png")
             picture = draw_labels(read_image(labelled.image_path), labelled, dataset.class_names)
             write_image(job.out / f"{labelled.name}.png", picture)
             written += 1
@@ -145,31 +153,65 @@ def _segment_one(segmenter, path: Path, job: SegmentJob):
 
 
 def run_segment(job: SegmentJob) -> int:
+    from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
+    from fruitloc.schema import batch_summary
     from fruitloc.segmentation import make_segmenter
 
     segmenter = make_segmenter(job.segmenter, **threshold_params(job.segmenter, job.conf))
     images = _images_of(job.image)
+    if job.out.exists() and not job.out.is_dir():
+        raise InputError(f"expected --out to be a folder, got a file at {job.out}")
     if job.image.is_file():  # one image: an error is the command's error (exit 2)
+        expect(not job.resume, "--resume with a folder of images", f"one image {job.image}")
+        if job.annotate and (job.out / f"{job.image.stem}.png").resolve() == job.image.resolve():
+            raise InputError(f"expected --out apart from the image's folder with --annotate, got "
+                             f"{job.out}, where NAME.png would overwrite {job.image}")
         instances = _segment_one(segmenter, job.image, job)
         print(f"{len(instances)} instances in {job.image}; wrote {job.out / job.image.stem}.json"
               + (" and .png" if job.annotate else ""))
         return 0
-    done, failures, n_instances = 0, [], 0
-    for path in _bar(images, f"segment {job.segmenter}", "image"):
+    items = [Item(path.stem, str(path), (path,),
+                  (job.out / f"{path.stem}.json",) + ((job.out / f"{path.stem}.png",)
+                                                      if job.annotate else ()), payload=path)
+             for path in images]
+
+    def process(item: Item) -> dict:
+        return {"instances": len(_segment_one(segmenter, item.payload, job))}
+
+    def complete(item: Item) -> dict | None:
+        import json
+
         try:
-            instances = _segment_one(segmenter, path, job)
-            done += 1
-            n_instances += len(instances)
-        except FruitlocError as exc:
-            failures.append({"image": str(path), "error": str(exc)})
-            _warn(f"fruitloc: skipped {path}: {exc}")
-    write_json(job.out / "summary.json", {"images": len(images), "segmented": done,
-                                          "failed": len(failures), "instances": n_instances,
-                                          "segmenter": job.segmenter, "failures": failures})
-    print(f"segmented {done} of {len(images)} images, {n_instances} instances, "
-          f"{len(failures)} failed; results in {job.out}")
-    return 0 if done or not failures else 1
+            doc = json.loads(item.outputs[0].read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeError):
+            return None
+        if (not isinstance(doc, dict) or "schema_version" not in doc
+                or doc.get("segmenter") != job.segmenter or doc.get("image") != item.label
+                or not isinstance(doc.get("instances"), list)):
+            return None
+        return {"instances": len(doc["instances"])}
+
+    options = {"segmenter": job.segmenter, "conf": job.conf, "annotate": job.annotate}
+
+    def write_summary(result) -> None:
+        write_json(job.out / "summary.json", batch_summary(
+            "segment", result.records, item_key="image", total_key="images",
+            done_outcome="segmented", count_key="instances", interrupted=result.interrupted,
+            removed_temp_files=result.removed_temp_files, options=options,
+            extra={"segmenter": job.segmenter}))
+
+    result = run_batch(items, job.out, done_outcome="segmented", options=options,
+                       process=process, complete=complete, resume=job.resume,
+                       desc=f"segment {job.segmenter}", unit="image",
+                       write_summary=write_summary)
+    done, failed, resumed = (result.count(k) for k in ("segmented", "failed",
+                                                       "skipped-resumed"))
+    n_instances = sum(r.get("instances", 0) for r in result.records
+                      if r["outcome"] == "segmented")
+    print(f"segmented {done} of {len(images)} images, {n_instances} instances, {failed} failed"
+          + (f", {resumed} resumed" if job.resume else "") + f"; results in {job.out}")
+    return 0 if done or resumed or not failed else 1
 
 
 def _split_path(data: Path, split: Path) -> Path:

@@ -8,15 +8,19 @@ and exit code 2, never a traceback; in batch mode a bad pair is reported, skippe
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+import warnings
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from fruitloc import __version__
-from fruitloc.errors import FruitlocError, InputError
+from fruitloc.errors import FruitlocError, FruitlocWarning, InputError
 
 EXIT_BAD_INPUT = 2
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -35,13 +39,15 @@ class LocateJob:
     pairs: Path | None
     out: Path | None
     annotate_batch: bool
+    resume: bool = False  # --pairs: skip pairs whose outputs are complete and newer
 
 
 def _size_wh(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x960, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT such as 1280x960, got {text!r}") from None
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive size, got {text!r}")
     return w, h
@@ -102,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "files, or sub-folders holding left.EXT, right.EXT (and rig.yaml)")
     loc.add_argument("--out", type=Path, help="output folder for --pairs (NAME.json each, "
                      "summary.json)")
+    loc.add_argument("--resume", action="store_true", help="--pairs: skip the pairs whose "
+                     "NAME.json (and NAME.png) is complete and newer than their images and rig "
+                     "(counted as resumed in summary.json)")
     stereo_options(loc)
 
     synth = sub.add_parser("synth", help="render synthetic scenes with exact ground truth")
@@ -181,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     seg.add_argument("--annotate", action="store_true",
                      help="also write NAME.png: each instance's mask, box and label drawn")
     seg.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
+    seg.add_argument("--resume", action="store_true", help="a folder: skip the images whose "
+                     "NAME.json (and NAME.png) is complete and newer than the image (counted "
+                     "as resumed in summary.json)")
 
     from fruitloc.train._yolo import TrainBackend
     tr = sub.add_parser("train", help="train a segmentation model (needs the train extra)",
@@ -214,14 +226,33 @@ def _locate_job(args: argparse.Namespace) -> LocateJob:
             raise InputError("expected --out DIR with --pairs, got none")
         if not args.pairs.is_dir():
             raise InputError(f"expected a folder of pairs, got no folder at {args.pairs}")
+        if args.out.exists() and not args.out.is_dir():
+            raise InputError(f"expected --out to be a folder, got a file at {args.out}")
     else:
         missing = [f for f, v in (("--left", args.left), ("--right", args.right),
                                   ("--rig", args.rig), ("--json", args.json_out)) if v is None]
         if missing:
             raise InputError(f"expected {', '.join(missing)} (or --pairs DIR --out DIR), got none")
+        if getattr(args, "resume", False):
+            raise InputError("expected --resume with --pairs DIR --out DIR, got a single pair")
     annotate = Path(args.annotate) if (args.annotate and not batch) else None
+    if not batch:  # every output checked now, not after the JSON is already written
+        from fruitloc._io import check_image_suffix
+
+        if annotate is not None:
+            check_image_suffix(annotate, "--annotate PNG")
+        inputs = {p.resolve() for p in (args.left, args.right, args.rig)}
+        for option, path in (("--json", args.json_out), ("--annotate", annotate)):
+            if path is not None and path.is_dir():
+                raise InputError(f"expected {option} to be a file path, got a folder: {path}")
+            if path is not None and path.resolve() in inputs:
+                raise InputError(f"expected {option} apart from the inputs, got {path}, "
+                                 "which it would overwrite")
+        if annotate is not None and annotate.resolve() == args.json_out.resolve():
+            raise InputError(f"expected --json and --annotate to differ, got {annotate} twice")
     return LocateJob(args.rig, args.left, args.right, args.json_out, annotate, args.pairs,
-                     args.out, batch and args.annotate is not None)
+                     args.out, batch and args.annotate is not None,
+                     bool(getattr(args, "resume", False)))
 
 
 def _min_depth_m(text: str) -> float | None:
@@ -288,41 +319,77 @@ def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:
 
 
 def _locate_batch(job: LocateJob, config) -> int:
-    from tqdm import tqdm
-
+    from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.camera import load_rig
     from fruitloc.pipeline import StereoLocator
+    from fruitloc.schema import batch_summary
 
     pairs = find_pairs(job.pairs)
     if not pairs:
         raise InputError(f"expected pairs (NAME_left/NAME_right images or folders with left/right "
                          f"images) in {job.pairs}, got none")
     shared_rig = load_rig(job.rig) if job.rig else None
+    items = []
+    for name, left, right, rig_path in pairs:
+        rig_used = rig_path if rig_path is not None else job.rig
+        items.append(Item(
+            name, name, (left, right) + ((rig_used,) if rig_used is not None else ()),
+            (job.out / f"{name}.json",) + ((job.out / f"{name}.png",) if job.annotate_batch
+                                           else ()),
+            payload=(left, right, rig_path)))
     locators: dict[Path | None, object] = {}
-    done, failures, n_fruits = [], [], 0
-    bar = tqdm(pairs, desc="locate", unit="pair", disable=not sys.stderr.isatty())
-    for name, left, right, rig_path in bar:
-        try:
-            if rig_path is None and shared_rig is None:
-                raise InputError("expected --rig or a rig.yaml beside the pair, got neither")
-            key = rig_path if rig_path is not None else None
-            if key not in locators:
-                rig = load_rig(rig_path) if rig_path is not None else shared_rig
-                locators[key] = StereoLocator(rig, config)
-            doc = _locate_one(locators[key], config, left, right, job.out / f"{name}.json",
-                              job.out / f"{name}.png" if job.annotate_batch else None)
-            done.append(name)
-            n_fruits += len(doc["fruits"])
-        except FruitlocError as exc:
-            failures.append({"pair": name, "error": str(exc)})
-            tqdm.write(f"fruitloc: skipped {name}: {exc}", file=sys.stderr)
-    summary = {"pairs": len(pairs), "located": len(done), "failed": len(failures),
-               "fruits": n_fruits, "failures": failures}
-    write_json(job.out / "summary.json", summary)
-    print(f"located {len(done)} of {len(pairs)} pairs, {n_fruits} apples, {len(failures)} "
-          f"failed; results in {job.out}")
-    return 0 if done or not failures else 1
+
+    def process(item: Item) -> dict:
+        left, right, rig_path = item.payload
+        if rig_path is None and shared_rig is None:
+            raise InputError("expected --rig or a rig.yaml beside the pair, got neither")
+        if rig_path not in locators:
+            rig = load_rig(rig_path) if rig_path is not None else shared_rig
+            locators[rig_path] = StereoLocator(rig, config)
+        doc = _locate_one(locators[rig_path], config, left, right, item.outputs[0],
+                          item.outputs[1] if job.annotate_batch else None)
+        return {"fruits": len(doc["fruits"])}
+
+    def complete(item: Item) -> dict | None:
+        left, right, _ = item.payload
+        doc = _read_result(item.outputs[0])
+        if (doc is None or doc.get("segmenter") != config.segmenter
+                or doc.get("points") != config.points or doc.get("left") != str(left)
+                or doc.get("right") != str(right) or not isinstance(doc.get("fruits"), list)):
+            return None
+        return {"fruits": len(doc["fruits"])}
+
+    options = {"segmenter": config.segmenter, "points": config.points,
+               "min_depth_m": config.min_depth_m, "annotate": job.annotate_batch,
+               "rig": str(job.rig) if job.rig else None}
+
+    def write_summary(result) -> None:
+        write_json(job.out / "summary.json", batch_summary(
+            "locate", result.records, item_key="pair", total_key="pairs",
+            done_outcome="located", count_key="fruits", interrupted=result.interrupted,
+            removed_temp_files=result.removed_temp_files, options=options))
+
+    result = run_batch(items, job.out, done_outcome="located", options=options,
+                       process=process, complete=complete, resume=job.resume, desc="locate",
+                       unit="pair", write_summary=write_summary)
+    located, failed, resumed = (result.count(k) for k in ("located", "failed",
+                                                          "skipped-resumed"))
+    n_fruits = sum(r.get("fruits", 0) for r in result.records if r["outcome"] == "located")
+    print(f"located {located} of {len(pairs)} pairs, {n_fruits} apples, {failed} failed"
+          + (f", {resumed} resumed" if job.resume else "") + f"; results in {job.out}")
+    return 0 if located or resumed or not failed else 1
+
+
+def _read_result(path: Path) -> dict | None:
+    """A result JSON written by an earlier run (with a schema version), or None."""
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeError):
+        return None
+    return doc if isinstance(doc, dict) and "schema_version" in doc else None
 
 
 def cmd_locate(args: argparse.Namespace) -> int:
@@ -447,7 +514,8 @@ def cmd_data(args: argparse.Namespace) -> int:
 
 def cmd_segment(args: argparse.Namespace) -> int:
     from fruitloc._cli_data import SegmentJob, run_segment
-    return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate, args.conf))
+    return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate, args.conf,
+                                  args.resume))
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -479,17 +547,62 @@ COMMANDS = {"calibrate": cmd_calibrate, "locate": cmd_locate, "synth": cmd_synth
             "data": cmd_data, "segment": cmd_segment, "train": cmd_train}
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that it unwinds as after Ctrl-C: temporary
+    files removed, a batch's summary.json written."""
+
+
+EXIT_INTERRUPTED = 130   # 128 + SIGINT
+EXIT_TERMINATED = 143    # 128 + SIGTERM
+
+
+@contextmanager
+def _cli_signals_and_warnings(sigterm: bool = True) -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` (with ``sigterm``); a
+    :class:`~fruitloc.errors.FruitlocWarning` prints as one line ``fruitloc: warning: ...``.
+    Both undone on the way out (main is called in tests, and by programs that embed the CLI)."""
+    def on_sigterm(signum, frame):
+        raise Terminated()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, FruitlocWarning):
+            print(f"fruitloc: warning: {message}", file=sys.stderr)
+        else:
+            default_show(message, category, filename, lineno, file, line)
+
+    old_handler = None
+    main_thread = sigterm and threading.current_thread() is threading.main_thread()
+    if main_thread:
+        old_handler = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        with warnings.catch_warnings():
+            default_show = warnings.showwarning
+            warnings.showwarning = show
+            warnings.simplefilter("always", FruitlocWarning)
+            yield
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_handler if old_handler is not None
+                          else signal.SIG_DFL)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fruitloc`` command; returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        # training keeps SIGTERM's default: its checkpoints are its own resume points, and
+        # its data-loading workers must not inherit a handler
+        with _cli_signals_and_warnings(sigterm=args.command != "train"):
+            return COMMANDS[args.command](args)
     except FruitlocError as exc:
         print(f"fruitloc: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except Terminated:
+        print("fruitloc: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("fruitloc: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except OSError as exc:  # unwritable output folder, disk full, ...
         print(f"fruitloc: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)

@@ -30,3 +30,9 @@ def expect(condition: bool, what: str, got: object, error: type[FruitlocError] =
     """
     if not condition:
         raise error(f"expected {what}, got {got}")
+
+
+class FruitlocWarning(UserWarning):
+    """Input fruitloc accepts but the user should hear about (a greyscale image, a corrupt
+    but decodable file). The CLI prints one as one line ``fruitloc: warning: ...`` and records
+    it with the item in a batch's ``summary.json``."""

@@ -205,7 +205,7 @@ class StereoLocator:
         # started now, so that its imports overlap with whatever the caller does next
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)
-        self.rig.rectification  # compute remap tables once, not on the first pair
+        _ = self.rig.rectification  # compute remap tables once, not on the first pair
         warm_up()  # load the compiled stages, likewise (once per process)
 
     def wait_ready(self, timeout_s: float | None = None) -> bool:

@@ -135,3 +135,66 @@ def instances_from_segment_json(doc: dict[str, Any]):
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"expected a segment JSON document (schema {SEGMENT_SCHEMA_VERSION}), "
                          f"got {type(exc).__name__}: {exc}") from None
+
+
+# ----------------------------------------------------------------------------- batch summary
+BATCH_SUMMARY_VERSION = "1.0"
+"""Version of the ``summary.json`` that ``locate --pairs`` and ``segment DIR`` write::
+
+    {"schema_version": "1.0", "command": "locate" | "segment",
+     "pairs" | "images": N,                  # items found
+     "located" | "segmented": n,             # done in this run
+     "failed": n, "resumed": n, "not_run": n,
+     "fruits" | "instances": n,              # in the results of the done and resumed items
+     "failures": [{"pair" | "image": str, "error": str}],
+     "segmenter": str,                       # segment only
+     "interrupted": bool,                    # Ctrl-C or SIGTERM: the rest are "not-run"
+     "removed_temp_files": n,                # left in the output folder by a killed run
+     "options": {...},                       # what --resume compares with the next run's
+     "items": [{"pair" | "image": str, "name": str, "outputs": [str],
+                "outcome": "located" | "segmented" | "failed" | "skipped-resumed" | "not-run",
+                "fruits" | "instances": n,   # done and resumed items
+                "error": str,                # failed items
+                "removed_stale": [str],      # a failed item's outputs from an earlier run
+                "warnings": [str]}]}         # e.g. a greyscale image
+
+Every item found has one entry in ``items``, in the order they were found. The counts before
+``resumed`` were written before this version too (without ``schema_version``).
+Fields may be added in later versions; none is renamed or removed.
+"""
+
+
+def batch_summary(command: str, records: list[dict], *, item_key: str, total_key: str,
+                  done_outcome: str, count_key: str, interrupted: bool,
+                  removed_temp_files: int, options: dict,
+                  extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``summary.json`` document of a batch from its item records (each with ``name``,
+    ``label``, ``outcome`` and the outcome's fields); see :data:`BATCH_SUMMARY_VERSION`."""
+    def n(outcome: str) -> int:
+        return sum(r["outcome"] == outcome for r in records)
+
+    items = []
+    for r in records:
+        item = {item_key: r["label"], "name": r["name"], "outcome": r["outcome"],
+                "outputs": r.get("outputs", [])}
+        item.update({k: v for k, v in r.items()
+                     if k not in ("label", "name", "outcome", "outputs")})
+        items.append(item)
+    return {
+        "schema_version": BATCH_SUMMARY_VERSION,
+        "command": command,
+        total_key: len(records),
+        done_outcome: n(done_outcome),
+        "failed": n("failed"),
+        count_key: int(sum(r.get(count_key, 0) for r in records
+                           if r["outcome"] in (done_outcome, "skipped-resumed"))),
+        "failures": [{item_key: r["label"], "error": r["error"]} for r in records
+                     if r["outcome"] == "failed"],
+        **(extra or {}),
+        "resumed": n("skipped-resumed"),
+        "not_run": n("not-run"),
+        "interrupted": bool(interrupted),
+        "removed_temp_files": int(removed_temp_files),
+        "options": options,
+        "items": items,
+    }

@@ -44,7 +44,7 @@ def test_bad_arguments(tmp_path):
         calibrate_stereo([], [])
     with pytest.raises(InputError, match="square_m > 0"):
         calibrate_stereo(["a.png"], ["b.png"], square_m=0)
-    with pytest.raises(InputError, match="readable image"):
+    with pytest.raises(InputError, match="no file at"):  # the one image reader's message
         calibrate_stereo([tmp_path / "a.png"], [tmp_path / "b.png"])
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fruitloc._io import write_json
+from fruitloc._readers import check_image_size
 from fruitloc.datasets._types import (Annotation, Dataset, LabelledImage, SkippedFile,
                                       DegenerateBox, box_from_xywh, file_error, files_in, get_field, load_json,
                                       new_dataset, numbers, relative, type_name)
@@ -43,12 +44,89 @@ def rle_encode(mask: np.ndarray) -> dict:
     return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
 
 
+_RLE_MAX_COUNT = (1 << 32) - 1  # pycocotools keeps counts as uint32
+
+
+def _rle_string_counts(counts: bytes) -> list[int]:
+    """The run lengths of a compressed COCO RLE string, decoded as pycocotools'
+    ``rleFrString`` does (6-bit groups from ``chr(48)``, runs after the second stored as a
+    difference from the run two back), so that they can be checked before its C code runs."""
+    runs: list[int] = []
+    p = 0
+    while p < len(counts):
+        x, k, more = 0, 0, True
+        while more:
+            if p >= len(counts):
+                raise InputError("expected a COCO RLE string, got one cut off inside a count")
+            c = counts[p] - 48
+            if not 0 <= c < 64:
+                raise InputError(f"expected a COCO RLE string of characters '0' to 'o', got "
+                                 f"{chr(counts[p])!r} at {p}")
+            if k >= 7:
+                raise InputError(f"expected a COCO RLE string of 32-bit counts, got a count "
+                                 f"longer than 7 characters at {p}")
+            x |= (c & 0x1F) << (5 * k)
+            more = bool(c & 0x20)
+            p += 1
+            k += 1
+            if not more and c & 0x10:
+                x -= 1 << (5 * k)
+        if len(runs) > 2:
+            x += runs[-2]
+        runs.append(x)
+    return runs
+
+
+def _check_rle(h: object, w: object, counts: object) -> None:
+    """Raise :class:`InputError` unless ``counts`` are run lengths pycocotools can decode
+    into an ``h x w`` mask: whole numbers from 0 to 2**32 - 1 that add up to ``h * w``
+    (pycocotools' decoder writes as many pixels as the runs add up to, whatever the size)."""
+    if (not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (h, w))
+            or h < 0 or w < 0):
+        raise InputError(f"expected an RLE 'size' of two whole numbers >= 0, got {[h, w]}")
+    if h * w:
+        check_image_size(w, h, "the RLE 'size'")
+    if isinstance(counts, list):
+        if not all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in counts):
+            raise InputError("expected RLE 'counts' of whole numbers, got "
+                             f"{[type(v).__name__ for v in counts][:5]}")
+        runs = [int(v) for v in counts]
+    elif isinstance(counts, (str, bytes)):
+        try:
+            runs = _rle_string_counts(counts.encode("ascii") if isinstance(counts, str)
+                                      else counts)
+        except UnicodeEncodeError:
+            raise InputError("expected an ASCII COCO RLE string, got other characters") from None
+    else:
+        raise InputError(f"expected RLE 'counts' as a string or a list, got "
+                         f"{type(counts).__name__}")
+    bad = next((v for v in runs if not 0 <= v <= _RLE_MAX_COUNT), None)
+    if bad is not None:
+        raise InputError(f"expected RLE counts from 0 to {_RLE_MAX_COUNT}, got {bad}")
+    if sum(runs) != h * w:
+        raise InputError(f"expected RLE counts adding up to the mask's {h} x {w} = {h * w} "
+                         f"pixels, got {sum(runs)}")
+
+
 def rle_decode(rle: dict) -> np.ndarray:
-    """A bool (H, W) mask from a COCO RLE (compressed ``counts`` str or uncompressed list)."""
+    """A bool (H, W) mask from a COCO RLE (compressed ``counts`` str or uncompressed list).
+
+    The size and counts are checked first (:class:`InputError` for negative, oversized or
+    non-integer runs, or runs that do not add up to ``H * W``): pycocotools' C decoder does
+    not check them.
+    """
     api = _mask_api()
-    h, w = rle["size"]
+    if not isinstance(rle, dict) or "size" not in rle or "counts" not in rle:
+        raise InputError(f"expected a COCO RLE object with 'size' and 'counts', got "
+                         f"{type_name(rle)}")
+    size = rle["size"]
+    if not isinstance(size, (list, tuple)) or len(size) != 2:
+        raise InputError(f"expected an RLE 'size' [h, w], got {size!r}"[:120])
+    h, w = size
+    _check_rle(h, w, rle["counts"])
+    h, w = int(h), int(w)
     if isinstance(rle["counts"], list):
-        rle = api.frPyObjects(rle, h, w)
+        rle = api.frPyObjects({"size": [h, w], "counts": [int(v) for v in rle["counts"]]}, h, w)
     else:
         counts = rle["counts"]
         rle = {"size": [h, w], "counts": counts if isinstance(counts, bytes)
@@ -66,6 +144,13 @@ def _segmentation(seg: object, size_wh: tuple[int, int], path: Path, where: str)
         if not parts or any(len(p) < 6 or len(p) % 2 for p in parts):
             raise file_error(path, f"'segmentation' of {where} to be polygons of >= 3 [x, y] "
                              "pairs", [len(p) for p in parts])
+        # pycocotools rasterises a polygon edge by edge, in time and memory that grow with its
+        # length: a point far outside the image is an error, not a polygon to draw
+        far = [p for p in parts if not (np.all((p[0::2] >= -w) & (p[0::2] <= 2 * w))
+                                        and np.all((p[1::2] >= -h) & (p[1::2] <= 2 * h)))]
+        if far:
+            raise file_error(path, f"'segmentation' of {where} with points within one image "
+                             f"size of the {w}x{h} image", "points far outside it")
         if len(parts) == 1:
             return parts[0].reshape(-1, 2), None
         api = _mask_api()
@@ -81,7 +166,7 @@ def _segmentation(seg: object, size_wh: tuple[int, int], path: Path, where: str)
                              type_name(counts))
         try:
             return None, rle_decode({"size": [h, w], "counts": counts})
-        except (ValueError, TypeError, UnicodeError) as exc:
+        except (ValueError, TypeError, UnicodeError, OverflowError) as exc:
             raise file_error(path, f"a valid RLE in {where}", exc) from None
     raise file_error(path, f"'segmentation' of {where} to be a list or an RLE object",
                      type_name(seg))
@@ -108,7 +193,12 @@ def _read_file(path: Path, image_root: Path | None, check_images: bool, images: 
             get_field(c, "name", str, path, f"categories[{i}]")
     by_image: dict[int, list[tuple[int, dict]]] = {}
     for i, a in enumerate(anns):
-        by_image.setdefault(a.get("image_id") if isinstance(a, dict) else None, []).append((i, a))
+        image_id = a.get("image_id") if isinstance(a, dict) else None
+        if not isinstance(image_id, int) or isinstance(image_id, bool):
+            skipped.append(SkippedFile(f"{path}:annotations[{i}]", str(file_error(
+                path, f"'image_id' of annotations[{i}] to be an integer", type_name(image_id)))))
+            continue
+        by_image.setdefault(image_id, []).append((i, a))
     image_ids = set()
     for k, entry in enumerate(entries):
         where = f"images[{k}]"
@@ -121,6 +211,7 @@ def _read_file(path: Path, image_root: Path | None, check_images: bool, images: 
             h = get_field(entry, "height", int, path, where)
             if w <= 0 or h <= 0:
                 raise file_error(path, f"positive 'width' and 'height' in {where}", f"{w}x{h}")
+            check_image_size(w, h, f"{path} ({where})")
             if check_images and not image_path.is_file():
                 raise InputError(f"expected the image {image_path} named in {path} ({where}), "
                                  "got no file")
