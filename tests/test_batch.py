@@ -174,7 +174,7 @@ def test_resume_skips_complete_and_newer_outputs(scene, tmp_path, capsys):
 
 def test_interrupt_writes_the_summary_and_leaves_no_temporary_file(scene, tmp_path,
                                                                    monkeypatch, capsys):
-    import fruitloc.cli as cli
+    import fruitloc.cli._locate as cli
 
     pairs = tmp_path / "pairs"
     for name in ("p0", "p1", "p2", "p3"):
@@ -205,7 +205,7 @@ def test_interrupt_writes_the_summary_and_leaves_no_temporary_file(scene, tmp_pa
 
 
 def test_a_bug_on_one_item_does_not_stop_the_batch(scene, tmp_path, monkeypatch, capsys):
-    import fruitloc.cli as cli
+    import fruitloc.cli._locate as cli
 
     pairs = tmp_path / "pairs"
     for name in ("p0", "p1", "p2"):

@@ -220,7 +220,7 @@ def test_eval_detect_bad_data(tmp_path, capsys):
 
 
 def test_eval_detect_ap_conf(tmp_path, disc_yolo, capsys):
-    from fruitloc._cli_data import AP_NMS_IOU, threshold_params
+    from fruitloc.cli._common import AP_NMS_IOU, threshold_params
 
     # the colour rules have no score threshold to lower
     for option in ("--ap-conf", "--conf"):

@@ -36,3 +36,25 @@ def test_import_fruitloc_is_light_and_reexports_lazily():
             "load_rig, make_segmenter, Instances, Fruit; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["[]", "ok"]
+
+
+def test_cli_help_and_version_load_no_heavy_module():
+    code = ("import sys, fruitloc.cli as cli; cli.build_parser().format_help(); "
+            "print([m for m in ('numpy', 'cv2', 'numba', 'torch') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    version = subprocess.run([sys.executable, "-m", "fruitloc", "--version"],
+                             capture_output=True, text=True, check=True)
+    assert version.stdout.startswith("fruitloc ")
+
+
+def test_cli_choices_match_their_registries():
+    from fruitloc.cli._common import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS, DEFAULT_SEGMENTER
+    from fruitloc.cli._train import BACKENDS
+    from fruitloc.pipeline import StereoConfig
+    from fruitloc.train._yolo import TrainBackend
+
+    assert BACKENDS == tuple(b.value for b in TrainBackend)
+    config = StereoConfig()
+    assert (config.segmenter, config.points, config.min_depth_m) == (
+        DEFAULT_SEGMENTER, DEFAULT_POINTS, DEFAULT_MIN_DEPTH_M)

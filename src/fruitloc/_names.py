@@ -17,5 +17,12 @@ SEGMENTER_NAMES: tuple[str, ...] = ("color", "hue", "otsu-r", "otsu-a", "chromat
 #: Those with a learned model and a score threshold (``--conf``, ``--ap-conf``).
 LEARNED_SEGMENTERS: tuple[str, ...] = ("yolo", "boxes+color", "yolo+color", "yolo+refine",
                                        "maskrcnn")
+#: The segmenter ``locate``, ``segment`` and ``eval`` use unless told otherwise.
+DEFAULT_SEGMENTER: str = "color"
+#: The stereo centre method by default: the silhouette sphere fit, one sphere for both views,
+#: measured best on the development set (docs/how-it-works.md, *Centre estimation*).
+DEFAULT_POINTS: str = "sphere"
+#: Nearest apple searched for by default, metres (``StereoConfig.min_depth_m``).
+DEFAULT_MIN_DEPTH_M: float = 0.3
 #: The stereo centre / feature-point methods (:data:`fruitloc.stereo.POINT_METHODS`).
 POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture")

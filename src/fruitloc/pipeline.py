@@ -24,23 +24,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS  # noqa: F401 - re-exported
 from fruitloc._view_process import view_process
 from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
-from fruitloc.stereo import (DEFAULT_MAX_COST, DEFAULT_MIN_IOU, DEFAULT_RELAXED_MAX_COST,
-                             StereoMatches, localize_pair, localize_pairs, match_apples,
-                             warm_up)
+from fruitloc.stereo import (
+    DEFAULT_MAX_COST,
+    DEFAULT_MIN_IOU,
+    DEFAULT_RELAXED_MAX_COST,
+    StereoMatches,
+    localize_pair,
+    localize_pairs,
+    match_apples,
+    warm_up,
+)
 from fruitloc.stereo import point_method as _point_method
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
-# The silhouette sphere fit, one sphere for both views: measured best on the development set
-# (README "Centre estimation"; with the dark-rim colour rule the texture check no longer helps);
-# the papers' two- and four-point methods and sphere+texture stay selectable.
-DEFAULT_POINTS = "sphere"
-# Nearest apple searched for, metres (StereoConfig.min_depth_m).
-DEFAULT_MIN_DEPTH_M = 0.3
 # The window_fallback's window: the matched box grown by this fraction of its size each side.
 # Chosen on the development set (bench/out/stereo_dev, colour masks; unmatched apples only):
 # 0.1 / 0.25 / 0.5 gave recall 90.3 -> 91.8 / 91.8 / 92.2 %, precision 98.9 / 98.6 / 98.6 %.

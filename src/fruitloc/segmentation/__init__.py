@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from fruitloc import _names
 from fruitloc.errors import InputError, ModelError
 from fruitloc.segmentation._color import (
     check_image_bgr,
@@ -57,7 +58,7 @@ from fruitloc.types import Instances
 Segmenter = Callable[[np.ndarray], Instances]
 """A callable ``(image_bgr: ndarray (H, W, 3) uint8 BGR) -> Instances``."""
 
-DEFAULT_SEGMENTER: str = "color"
+DEFAULT_SEGMENTER: str = _names.DEFAULT_SEGMENTER
 # Cleaning and splitting run at this long side at most (the 640 px applebbch81 tiles the split
 # parameters were tuned on); edges stay at full resolution. 4x faster on 1280x960 pairs.
 WORK_SIDE_PX: int = 640

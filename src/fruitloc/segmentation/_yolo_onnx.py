@@ -576,7 +576,7 @@ class YoloOnnxSegmenter:
             options.inter_op_num_threads = 1
         # no busy-waiting after a run: it takes the cores from the numpy post-processing
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        options.log_severity_level = 3  # errors only; nothing below cli.py prints
+        options.log_severity_level = 3  # errors only; nothing below cli/ prints
         try:
             session = ort.InferenceSession(str(path), sess_options=options,
                                            providers=list(providers))

@@ -1,0 +1,132 @@
+"""What the command modules share: argument types, the shared stereo options, report output.
+
+Light on purpose (no NumPy, OpenCV or numba at import): ``fruitloc --help`` and ``--version``
+build every parser, so the parsers take their choices from :mod:`fruitloc._names`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from fruitloc import _names
+from fruitloc.errors import InputError, expect
+
+EXIT_BAD_INPUT = 2
+DEFAULT_SEGMENTER = _names.DEFAULT_SEGMENTER
+SEGMENTER_HELP = (f"segmentation backend: {', '.join(_names.SEGMENTER_NAMES)}; yolo:MODEL.onnx "
+                  f"or maskrcnn:WEIGHTS.pth for your own model (default {DEFAULT_SEGMENTER})")
+CONF_HELP = ("learned segmenters keep detections scoring above C (default: their operating "
+             "threshold, 0.25 for the YOLO models)")
+DEFAULT_POINTS = _names.DEFAULT_POINTS
+DEFAULT_MIN_DEPTH_M = _names.DEFAULT_MIN_DEPTH_M
+
+
+def size_wh(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected WIDTHxHEIGHT such as 1280x960, got {text!r}") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive size, got {text!r}")
+    return w, h
+
+
+
+def segmenter_name(text: str) -> str:
+    """``NAME`` or ``NAME:MODEL_FILE`` with NAME registered (argparse ``type``)."""
+    if text.partition(":")[0] not in _names.SEGMENTER_NAMES:
+        raise argparse.ArgumentTypeError(f"expected one of {sorted(_names.SEGMENTER_NAMES)} "
+                                         f"(yolo may be yolo:MODEL.onnx), got {text!r}")
+    return text
+
+
+def min_depth_m(text: str) -> float | None:
+    """``--min-depth``: metres > 0, or 0 for no bound (None)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected metres >= 0, got {text!r}")
+    return value or None
+
+
+
+def stereo_options(p: argparse.ArgumentParser) -> None:
+    """``--segmenter``, ``--points``, ``--min-depth`` (``locate``, ``demo``, ``eval stereo``)."""
+    p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
+                   help=SEGMENTER_HELP)
+    p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(_names.POINT_METHOD_NAMES),
+                   help=f"centre method: the papers' feature points or a silhouette fit "
+                   f"(default {DEFAULT_POINTS})")
+    p.add_argument("--min-depth", type=min_depth_m, default=DEFAULT_MIN_DEPTH_M,
+                   metavar="M", help="nearest apple searched for, metres: bounds the "
+                   f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
+                   "row, as the papers do)")
+
+
+def stereo_config(args: argparse.Namespace):
+    """The :class:`~fruitloc.pipeline.StereoConfig` of :func:`stereo_options`' arguments."""
+    from fruitloc.pipeline import StereoConfig
+    return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth)
+
+
+def report_skipped(dataset) -> None:
+    """A dataset reader's skipped files and left-out boxes, one line each on stderr."""
+    for s in dataset.skipped:
+        print(f"fruitloc: skipped {s.path}: {s.error}", file=sys.stderr)
+    for s in dataset.dropped_boxes:
+        print(f"fruitloc: warning: left out a box of {s.path}: {s.error}", file=sys.stderr)
+
+
+
+def bar(items, desc: str, unit: str):
+    """A progress bar on a terminal (stderr), nothing otherwise."""
+    from tqdm import tqdm
+    return tqdm(items, desc=desc, unit=unit, disable=not sys.stderr.isatty())
+
+
+def warn(text: str) -> None:
+    """One line on stderr that does not break a progress bar."""
+    from tqdm import tqdm
+    tqdm.write(text, file=sys.stderr)
+
+
+def finish_report(report: dict, item: str, n_key: str, paths: dict, text: str) -> int:
+    """Report the skipped items on stderr, print the summary and the files written; the exit
+    code is 1 only when every item failed (a batch with some failures still succeeds)."""
+    for failure in report["failures"]:
+        print(f"fruitloc: skipped {failure[item]}: {failure['error']}", file=sys.stderr)
+    print(text)
+    print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return 0 if report[n_key] or not report["n_failed"] else 1
+
+
+#: NMS IoU of the YOLO models in ``--ap-conf`` runs: Ultralytics' validation default (its
+#: ``cfg/default.yaml``, with conf 0.001), so that AP is measured as Ultralytics measures it.
+#: The operating point keeps its 0.5. (Runs before this constant kept 0.5 for AP too: on the
+#: rendered development views 0.5 / 0.6 / 0.7 gave apple box AP 0.735 / 0.739 / 0.742, mask
+#: AP50 0.911 / 0.909 / 0.910.)
+AP_NMS_IOU = 0.7
+
+
+def threshold_params(segmenter: str, conf: float | None, nms_iou: float | None = None,
+                     option: str = "--conf") -> dict:
+    """The segmenter parameters that make a learned segmenter keep detections scoring above
+    ``conf`` (the ``yolo`` entry's calyx stage too), with NMS at ``nms_iou`` (None: the
+    segmenter's own); ``{}`` for ``conf`` None."""
+    if conf is None:
+        return {}
+    name = segmenter.partition(":")[0]
+    if name not in _names.LEARNED_SEGMENTERS:
+        raise InputError(f"expected {option} with a learned segmenter {_names.LEARNED_SEGMENTERS}, got "
+                         f"{name!r} (the colour rules have no score threshold)")
+    expect(0 <= conf < 1, f"{option} in [0, 1)", conf)
+    yolo = {"conf": conf, **({"iou": nms_iou} if nms_iou is not None else {})}
+    return {"yolo": {**yolo, "calyx_conf": conf},
+            "boxes+color": {"detector_params": yolo},
+            "yolo+color": {"detector_params": yolo},
+            "yolo+refine": {"detector_params": yolo},
+            "maskrcnn": {"score_threshold": conf}}[name]

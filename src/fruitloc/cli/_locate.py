@@ -1,0 +1,224 @@
+"""``fruitloc locate``: 3D apples of one stereo pair, or of a folder of pairs (a batch)."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from fruitloc._names import IMAGE_SUFFIXES
+from fruitloc.cli._common import stereo_config, stereo_options
+from fruitloc.errors import InputError
+
+
+@dataclass(frozen=True)
+class LocateJob:
+    """One ``fruitloc locate`` invocation (single pair or a folder of pairs)."""
+
+    rig: Path | None
+    left: Path | None
+    right: Path | None
+    json_out: Path | None
+    annotate: Path | None
+    pairs: Path | None
+    out: Path | None
+    annotate_batch: bool
+    resume: bool = False  # --pairs: skip pairs whose outputs are complete and newer
+
+
+def add_parser(sub) -> None:
+    loc = sub.add_parser("locate", help="3D apple positions from a stereo pair or a folder of pairs",
+                         description="Locate apples in a rectified or calibrated stereo pair. "
+                         "Positions are metres in the physical left camera's optical frame.")
+    loc.add_argument("--rig", type=Path, help="stereo rig file (OpenCV YAML/XML); in --pairs "
+                     "mode a pair folder's own rig.yaml is used where there is one")
+    loc.add_argument("--left", type=Path, help="left image")
+    loc.add_argument("--right", type=Path, help="right image")
+    loc.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
+    loc.add_argument("--annotate", nargs="?", const="", default=None, metavar="PNG",
+                     help="write the annotated picture (single pair: to PNG; --pairs: as "
+                     "NAME.png beside each NAME.json)")
+    loc.add_argument("--pairs", type=Path, help="folder of pairs: NAME_left.EXT + NAME_right.EXT "
+                     "files, or sub-folders holding left.EXT, right.EXT (and rig.yaml)")
+    loc.add_argument("--out", type=Path, help="output folder for --pairs (NAME.json each, "
+                     "summary.json)")
+    loc.add_argument("--resume", action="store_true", help="--pairs: skip the pairs whose "
+                     "NAME.json (and NAME.png) is complete and newer than their images and rig "
+                     "(counted as resumed in summary.json)")
+    stereo_options(loc)
+
+
+def _locate_job(args: argparse.Namespace) -> LocateJob:
+    batch = args.pairs is not None
+    if batch:
+        if args.left or args.right or args.json_out:
+            raise InputError("expected either --pairs DIR --out DIR or --left/--right/--json, got both")
+        if args.out is None:
+            raise InputError("expected --out DIR with --pairs, got none")
+        if not args.pairs.is_dir():
+            raise InputError(f"expected a folder of pairs, got no folder at {args.pairs}")
+        if args.out.exists() and not args.out.is_dir():
+            raise InputError(f"expected --out to be a folder, got a file at {args.out}")
+    else:
+        missing = [f for f, v in (("--left", args.left), ("--right", args.right),
+                                  ("--rig", args.rig), ("--json", args.json_out)) if v is None]
+        if missing:
+            raise InputError(f"expected {', '.join(missing)} (or --pairs DIR --out DIR), got none")
+        if getattr(args, "resume", False):
+            raise InputError("expected --resume with --pairs DIR --out DIR, got a single pair")
+    annotate = Path(args.annotate) if (args.annotate and not batch) else None
+    if not batch:  # every output checked now, not after the JSON is already written
+        from fruitloc._io import check_image_suffix
+
+        if annotate is not None:
+            check_image_suffix(annotate, "--annotate PNG")
+        inputs = {p.resolve() for p in (args.left, args.right, args.rig)}
+        for option, path in (("--json", args.json_out), ("--annotate", annotate)):
+            if path is not None and path.is_dir():
+                raise InputError(f"expected {option} to be a file path, got a folder: {path}")
+            if path is not None and path.resolve() in inputs:
+                raise InputError(f"expected {option} apart from the inputs, got {path}, "
+                                 "which it would overwrite")
+        if annotate is not None and annotate.resolve() == args.json_out.resolve():
+            raise InputError(f"expected --json and --annotate to differ, got {annotate} twice")
+    return LocateJob(args.rig, args.left, args.right, args.json_out, annotate, args.pairs,
+                     args.out, batch and args.annotate is not None,
+                     bool(getattr(args, "resume", False)))
+
+
+def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Path,
+                annotate: Path | None) -> dict:
+    from fruitloc._io import read_image, write_image, write_json
+    from fruitloc.schema import stereo_result_to_json
+
+    result = locator.locate(read_image(left_path), read_image(right_path))
+    doc = stereo_result_to_json(result, segmenter=config.segmenter, points=config.points)
+    doc["left"], doc["right"] = str(left_path), str(right_path)
+    write_json(json_out, doc)
+    if annotate is not None:
+        write_image(annotate, annotated(result))
+    return doc
+
+
+def annotated(result):
+    """The annotated picture of a stereo result (both rectified views)."""
+    from fruitloc.viz import annotate_stereo
+    return annotate_stereo(result.left_rect, result.right_rect, result.left, result.right,
+                           result.fruits, left_only=result.left_only,
+                           right_only=result.matches.right_only, unmatched=result.unmatched,
+                           unlocalized=result.failed)
+
+
+def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:
+    """``(name, left, right, rig or None)`` for every pair in ``folder``, sorted by name.
+
+    Two layouts: files ``NAME_left.EXT`` + ``NAME_right.EXT``, and sub-folders ``NAME/`` with
+    ``left.EXT``, ``right.EXT`` and optionally ``rig.yaml`` (what ``fruitloc synth`` writes).
+    A left image whose right one is missing is still listed (with right None-like path) so
+    the batch reports it instead of silently skipping it.
+    """
+    pairs = []
+    for path in sorted(folder.iterdir()):
+        if path.is_dir():
+            lefts = [p for p in sorted(path.glob("left.*")) if p.suffix.lower() in IMAGE_SUFFIXES]
+            if lefts:
+                right = next((p for p in sorted(path.glob("right.*"))
+                              if p.suffix.lower() in IMAGE_SUFFIXES), path / "right.png")
+                rig = path / "rig.yaml"
+                pairs.append((path.name, lefts[0], right, rig if rig.is_file() else None))
+        elif path.suffix.lower() in IMAGE_SUFFIXES and path.stem.endswith("_left"):
+            name = path.stem[: -len("_left")]
+            right = next((p for p in sorted(folder.glob(f"{name}_right.*"))
+                          if p.suffix.lower() in IMAGE_SUFFIXES), folder / f"{name}_right{path.suffix}")
+            pairs.append((name, path, right, None))
+    return pairs
+
+
+def _locate_batch(job: LocateJob, config) -> int:
+    from fruitloc._batch import Item, run_batch
+    from fruitloc._io import write_json
+    from fruitloc.camera import load_rig
+    from fruitloc.pipeline import StereoLocator
+    from fruitloc.schema import batch_summary
+
+    pairs = find_pairs(job.pairs)
+    if not pairs:
+        raise InputError(f"expected pairs (NAME_left/NAME_right images or folders with left/right "
+                         f"images) in {job.pairs}, got none")
+    shared_rig = load_rig(job.rig) if job.rig else None
+    items = []
+    for name, left, right, rig_path in pairs:
+        rig_used = rig_path if rig_path is not None else job.rig
+        items.append(Item(
+            name, name, (left, right) + ((rig_used,) if rig_used is not None else ()),
+            (job.out / f"{name}.json",) + ((job.out / f"{name}.png",) if job.annotate_batch
+                                           else ()),
+            payload=(left, right, rig_path)))
+    locators: dict[Path | None, object] = {}
+
+    def process(item: Item) -> dict:
+        left, right, rig_path = item.payload
+        if rig_path is None and shared_rig is None:
+            raise InputError("expected --rig or a rig.yaml beside the pair, got neither")
+        if rig_path not in locators:
+            rig = load_rig(rig_path) if rig_path is not None else shared_rig
+            locators[rig_path] = StereoLocator(rig, config)
+        doc = _locate_one(locators[rig_path], config, left, right, item.outputs[0],
+                          item.outputs[1] if job.annotate_batch else None)
+        return {"fruits": len(doc["fruits"])}
+
+    def complete(item: Item) -> dict | None:
+        left, right, _ = item.payload
+        doc = _read_result(item.outputs[0])
+        if (doc is None or doc.get("segmenter") != config.segmenter
+                or doc.get("points") != config.points or doc.get("left") != str(left)
+                or doc.get("right") != str(right) or not isinstance(doc.get("fruits"), list)):
+            return None
+        return {"fruits": len(doc["fruits"])}
+
+    options = {"segmenter": config.segmenter, "points": config.points,
+               "min_depth_m": config.min_depth_m, "annotate": job.annotate_batch,
+               "rig": str(job.rig) if job.rig else None}
+
+    def write_summary(result) -> None:
+        write_json(job.out / "summary.json", batch_summary(
+            "locate", result.records, item_key="pair", total_key="pairs",
+            done_outcome="located", count_key="fruits", interrupted=result.interrupted,
+            removed_temp_files=result.removed_temp_files, options=options))
+
+    result = run_batch(items, job.out, done_outcome="located", options=options,
+                       process=process, complete=complete, resume=job.resume, desc="locate",
+                       unit="pair", write_summary=write_summary)
+    located, failed, resumed = (result.count(k) for k in ("located", "failed",
+                                                          "skipped-resumed"))
+    n_fruits = sum(r.get("fruits", 0) for r in result.records if r["outcome"] == "located")
+    print(f"located {located} of {len(pairs)} pairs, {n_fruits} apples, {failed} failed"
+          + (f", {resumed} resumed" if job.resume else "") + f"; results in {job.out}")
+    return 0 if located or resumed or not failed else 1
+
+
+def _read_result(path: Path) -> dict | None:
+    """A result JSON written by an earlier run (with a schema version), or None."""
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeError):
+        return None
+    return doc if isinstance(doc, dict) and "schema_version" in doc else None
+
+
+def run(args: argparse.Namespace) -> int:
+    from fruitloc.camera import load_rig
+    from fruitloc.pipeline import StereoLocator
+
+    job = _locate_job(args)
+    config = stereo_config(args)
+    if job.pairs is not None:
+        return _locate_batch(job, config)
+    doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,
+                      job.json_out, job.annotate)
+    r = doc["rejected"]
+    print(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, {r['right_only']} "
+          f"right only, {r['unmatched']} unmatched); wrote {job.json_out}")
+    return 0

@@ -1,0 +1,27 @@
+"""``fruitloc synth stereo``: rendered stereo scenes with exact truth."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from fruitloc.cli._common import size_wh
+
+
+def add_parser(sub) -> None:
+    synth = sub.add_parser("synth", help="render synthetic scenes with exact ground truth")
+    synth_sub = synth.add_subparsers(dest="synth_kind", required=True)
+    st = synth_sub.add_parser("stereo", help="stereo orchard scenes (left/right, rig, truth, masks)")
+    st.add_argument("--out", type=Path, required=True, help="output folder (scene_0000, ...)")
+    st.add_argument("--count", type=int, default=1, help="number of scenes (default 1)")
+    st.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    st.add_argument("--size", type=size_wh, default=(1280, 960), metavar="WxH",
+                    help="image size (default 1280x960)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from fruitloc.synth import synth_stereo
+
+    paths = synth_stereo(args.out, args.count, args.seed, image_wh=args.size)
+    print(f"wrote {len(paths)} scenes to {args.out}")
+    return 0
