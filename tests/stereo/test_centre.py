@@ -194,13 +194,13 @@ def test_the_template_matchs_disparity_finds_the_apple_behind_a_merged_outline(o
 
 @pytest.mark.parametrize("points", ["sphere", "sphere+texture"])
 def test_an_unmatched_apple_is_located_in_its_matched_window(points):
-    # StereoLocator's window fallback (pipeline.py), here for the silhouettes it needs
+    # StereoLocator's window fallback (stereo/_window.py), here for the silhouettes it needs
     # the right view's mask merges the apple with a larger neighbour, so the matched box
     # overlaps that detection too little and the apple is `unmatched`; the window fallback
     # fits the apple's outline inside the matched box instead.
     from fruitloc.camera import StereoRig
-    from fruitloc.pipeline import StereoConfig, StereoLocator
     from fruitloc.stereo import StereoMatches
+    from fruitloc.stereo._window import located_in_window
     from fruitloc.types import Instances
 
     rig = StereoRig.rectified((640, 480), FX, CX, CY, BASELINE_M)
@@ -212,9 +212,8 @@ def test_an_unmatched_apple_is_located_in_its_matched_window(points):
     d_px = FX * BASELINE_M / centre_m[2]
     matched = left.boxes_xyxy - [d_px - 2, 0, d_px - 2, 0]  # the coarse match is 2 px off
     matches = StereoMatches((), (), (0,), (0,), matched, np.array([0.02]))
-    locator = StereoLocator(rig, StereoConfig(points=points), segmenter=lambda image: left)
     image = np.zeros((480, 640, 3), np.uint8)  # textureless: sphere+texture keeps the outline
-    fruits = locator._located_in_window(left, right, matches, rig.rectification, 0, image, image)
+    fruits = located_in_window(left, right, matches, rig.rectification, 0, image, image, points)
     assert len(fruits) == 1 and fruits[0].method == "sphere (window)"
     assert fruits[0].right_index == -1
     # within 0.25 px of disparity (1.4 mm at 0.7 m)

@@ -1,9 +1,7 @@
-"""Pipelines: the stages composed for the common jobs.
+""":class:`StereoLocator`: the papers' binocular pipeline on one stereo pair::
 
-:class:`StereoLocator` runs the papers' binocular pipeline on one stereo pair::
-
-    rectify -> segment both views -> template match + IoU association -> feature points ->
-    triangulate -> Fruit records (positions in the physical left camera's optical frame)
+    rectify -> segment both views -> template match + IoU association -> centres (sphere fits
+    or feature points) -> Fruit records (positions in the physical left camera's optical frame)
 
 >>> from fruitloc.camera import load_rig
 >>> locator = StereoLocator(load_rig("rig.yaml"))                        # doctest: +SKIP
@@ -13,7 +11,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
 import warnings
@@ -24,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS  # noqa: F401 - re-exported
-from fruitloc._view_process import view_process
+from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
+from fruitloc.pipeline._view_process import view_process
 from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
@@ -34,21 +31,15 @@ from fruitloc.stereo import (
     DEFAULT_MIN_IOU,
     DEFAULT_RELAXED_MAX_COST,
     StereoMatches,
-    localize_pair,
     localize_pairs,
     match_apples,
     warm_up,
 )
 from fruitloc.stereo import point_method as _point_method
+from fruitloc.stereo._window import drop_duplicates, located_in_window
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
-# The window_fallback's window: the matched box grown by this fraction of its size each side.
-# Chosen on the development set (bench/out/stereo_dev, colour masks; unmatched apples only):
-# 0.1 / 0.25 / 0.5 gave recall 90.3 -> 91.8 / 91.8 / 92.2 %, precision 98.9 / 98.6 / 98.6 %.
-# Adding the left_only apples refused at a cost up to 0.6: recall 92.6 %, precision 98.9 %;
-# every left_only apple: 93.0 % and 98.0 %; retrying pairs whose fit failed: 92.6 % and 98.2 %.
-WINDOW_MARGIN = 0.1
 _VIEW_POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitloc-right-view")
 
 
@@ -79,7 +70,7 @@ class StereoConfig:
         its box overlaps an untaken right detection by IoU >= ``DEFAULT_RELAXED_MIN_IOU``
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
     parallel_views : segment the right view in a second process while the left one runs
-        here (:mod:`fruitloc._view_process`: the two views then take the time of one on two
+        here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one on two
         cores); a segmenter passed to :class:`StereoLocator` as an object runs on a second
         thread instead, which saves time only where it releases Python's lock (onnxruntime
         does; the colour rules mostly do not).
@@ -149,31 +140,6 @@ class StereoResult:
         return {"left_only": len(self.left_only), "right_only": self.matches.n_right_only,
                 "unmatched": len(self.unmatched), "unlocalized": len(self.failed),
                 "duplicates": len(self.duplicates)}
-
-
-#: Two reported apples whose centres are closer than this fraction of the sum of their radii
-#: are one apple reported twice (split into two instances in both views: both halves' outlines
-#: fit the same sphere, a few mm apart). Any fraction under 1 is physical (solid apples cannot
-#: interpenetrate); 0.5 also merged, on the development set, a good fit with a blob of two
-#: apples 43 mm away (and kept the wrong one), so a quarter: about 20 mm for two 80 mm apples.
-DUPLICATE_FRACTION = 0.25
-
-
-def drop_duplicates(fruits: list[Fruit]) -> tuple[list[Fruit], list[Fruit]]:
-    """``(kept, dropped)``: of two fruits closer than :data:`DUPLICATE_FRACTION` x the sum of
-    their radii, the one with the smaller left box (less of the apple seen) is dropped; kept
-    fruits are renumbered ``0..``."""
-    def area(f: Fruit) -> float:
-        return (f.box_left[2] - f.box_left[0]) * (f.box_left[3] - f.box_left[1])
-
-    kept: list[Fruit] = []
-    dropped: list[Fruit] = []
-    for f in sorted(fruits, key=area, reverse=True):
-        near = any(np.linalg.norm(f.position_m - k.position_m)
-                   < DUPLICATE_FRACTION * 0.5 * (f.diameter_m + k.diameter_m) for k in kept)
-        (dropped if near else kept).append(f)
-    kept.sort(key=lambda f: f.id)
-    return [dataclasses.replace(f, id=i) for i, f in enumerate(kept)], dropped
 
 
 class _Stopwatch:
@@ -250,50 +216,6 @@ class StereoLocator:
                           stacklevel=3)
             return left, self._apples(right_rect)
 
-    def _located_in_window(self, left: Instances, right: Instances, matches: StereoMatches,
-                           rect, first_id: int, left_rect: np.ndarray,
-                           right_rect: np.ndarray) -> list[Fruit]:
-        """Fruits for left apples matched in the right image but not paired: ``unmatched`` ones
-        (no right detection overlaps the matched box enough) and ``left_only`` ones refused by
-        a cost up to ``DEFAULT_RELAXED_MAX_COST``. Each is fitted (silhouette methods only) to
-        the outline of the right detections inside its matched box grown by
-        :data:`WINDOW_MARGIN`: a right mask that merges the apple with a neighbour, or splits
-        it, still shows the apple's outline there. ``right_index`` is -1, ``box_right`` the
-        window, and ``method`` ends in ``(window)``."""
-        candidates = set(matches.unmatched) | {
-            i for i in matches.left_only if matches.costs[i] <= DEFAULT_RELAXED_MAX_COST}
-        fruits: list[Fruit] = []
-        if not len(right):
-            return fruits
-        h, w = right.image_hw
-        silhouettes = {m.value for m in SILHOUETTE_METHODS}
-        for i in sorted(candidates):
-            box = matches.matched_boxes_xyxy[i]
-            if not np.isfinite(box).all():
-                continue
-            size = np.tile(box[2:] - box[:2], 2)
-            window = np.clip(box + WINDOW_MARGIN * size * [-1, -1, 1, 1], 0, [w, h, w, h])
-            # the detections' union a little beyond the window, so that its edge is no outline
-            x0, y0 = np.floor(window[:2]).astype(int) - 2
-            x1, y1 = np.ceil(window[2:]).astype(int) + 2
-            x0, y0 = max(x0, 0), max(y0, 0)
-            right_any = np.zeros((h, w), bool)
-            right_any[y0:y1, x0:x1] = right.masks[:, y0:y1, x0:x1].any(axis=0)
-            if not right_any[y0 + 2:y1 - 2, x0 + 2:x1 - 2].any():
-                continue
-            loc = localize_pair(left.masks[i], right_any, rect, method=self.config.points,
-                                left_box_xyxy=left.boxes_xyxy[i], right_box_xyxy=window,
-                                match_cost=float(matches.costs[i]), left_image=left_rect,
-                                right_image=right_rect,
-                                disparity_hint_px=float(left.boxes_xyxy[i, 0] - box[0]))
-            if not loc or loc.method not in silhouettes:  # no four-point fallback on a window
-                continue
-            fruit = loc.to_fruit(first_id + len(fruits), score=float(left.scores[i]),
-                                 box_left=left.boxes_xyxy[i], box_right=window, left_index=i,
-                                 right_index=-1)
-            fruits.append(dataclasses.replace(fruit, method=f"{loc.method} (window)"))
-        return fruits
-
     def locate(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoResult:
         """Localize every apple seen in both views of one (unrectified) pair.
 
@@ -337,8 +259,8 @@ class StereoLocator:
                     left_index=pair.left, right_index=pair.right))
             windowed = []
             if self.config.window_fallback and _point_method(self.config.points) in SILHOUETTE_METHODS:
-                windowed = self._located_in_window(left, right, matches, rect, len(fruits),
-                                                   left_rect, right_rect)
+                windowed = located_in_window(left, right, matches, rect, len(fruits),
+                                             left_rect, right_rect, self.config.points)
             fruits, duplicates = drop_duplicates(fruits + windowed)
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,

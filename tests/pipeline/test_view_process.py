@@ -1,4 +1,4 @@
-"""The second process that segments the right view (fruitloc._view_process)."""
+"""The second process that segments the right view (fruitloc.pipeline._view_process)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from fruitloc._view_process import ViewProcess, _pack, _unpack, view_process
+from fruitloc.pipeline._view_process import ViewProcess, _pack, _unpack, view_process
 from fruitloc.errors import InputError
 from fruitloc.pipeline import StereoConfig, StereoLocator, shared_apple_segmenter
 from fruitloc.synth import render_stereo, sample_stereo_scene

@@ -1,10 +1,10 @@
-"""StereoLocator's own rules (the stages are tested in tests/stereo)."""
+"""The stereo stage's second looks (stereo/_window.py): duplicates, windowed apples."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from fruitloc.pipeline import drop_duplicates
+from fruitloc.stereo._window import drop_duplicates
 from fruitloc.types import Fruit
 
 

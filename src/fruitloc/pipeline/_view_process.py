@@ -10,7 +10,7 @@ mask cut to its box and bit-packed; a reader thread here turns each reply into t
 the request's :class:`~concurrent.futures.Future`, so requests never get out of step with their
 replies, whether or not anyone waits for them.
 
-The child is ``python -m fruitloc._view_process READ_FD WRITE_FD``: a fresh interpreter that
+The child is ``python -m fruitloc.pipeline._view_process READ_FD WRITE_FD``: a fresh interpreter that
 imports fruitloc only (no fork of this process and its threads, and the user's ``__main__`` is
 not run again, as multiprocessing's spawn would). It exits when its request pipe closes, so
 it cannot outlive this process.
@@ -79,12 +79,13 @@ class ViewProcess:
         self.name = name
         req_read, req_write = os.pipe()
         res_read, res_write = os.pipe()
-        package_root = str(Path(__file__).resolve().parent.parent)
+        package_root = str(Path(__file__).resolve().parents[2])   # the folder holding fruitloc/
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
         try:
             self._child = subprocess.Popen(
-                [sys.executable, "-m", "fruitloc._view_process", str(req_read), str(res_write)],
+                [sys.executable, "-m", "fruitloc.pipeline._view_process", str(req_read),
+                 str(res_write)],
                 pass_fds=(req_read, res_write), stdin=subprocess.DEVNULL, env=env)
         finally:
             os.close(req_read)
