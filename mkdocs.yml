@@ -19,6 +19,10 @@ nav:
   - Tuning: tuning.md
   - Development: development.md
   - Data and licences: licences.md
+exclude_docs: |
+  hooks/
+hooks:
+  - docs/hooks/bench_results.py
 validation:
   omitted_files: warn
   absolute_links: warn
