@@ -171,6 +171,16 @@ def test_synth_command_is_reproducible(tmp_path):
         assert (tmp_path / "x/scene_0000" / name).read_bytes() == (tmp_path / "y/scene_0000" / name).read_bytes()
 
 
+def test_synth_command_renders_a_variety_and_light(tmp_path):
+    args = ["synth", "stereo", "--count", "1", "--seed", "4", "--size", "160x120", "--variety",
+            "green", "--lighting", "backlight", "--camera-effects", "--out", str(tmp_path)]
+    assert main(args) == 0
+    truth = json.loads((tmp_path / "scene_0000" / "truth.json").read_text())
+    assert (truth["variety"], truth["lighting"]) == ("green", "backlight")
+    with pytest.raises(SystemExit):
+        main(["synth", "stereo", "--variety", "purple", "--out", str(tmp_path)])
+
+
 def test_demo_prints_the_table_and_writes_the_picture(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

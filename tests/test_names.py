@@ -58,3 +58,10 @@ def test_cli_choices_match_their_registries():
     config = StereoConfig()
     assert (config.segmenter, config.points, config.min_depth_m) == (
         DEFAULT_SEGMENTER, DEFAULT_POINTS, DEFAULT_MIN_DEPTH_M)
+
+
+def test_synth_names_match_the_renderer():
+    from fruitloc.synth import Lighting, Variety
+
+    assert _names.VARIETIES == tuple(v.value for v in Variety)
+    assert _names.LIGHTINGS == tuple(m.value for m in Lighting)

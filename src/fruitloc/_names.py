@@ -24,5 +24,9 @@ DEFAULT_SEGMENTER: str = "color"
 DEFAULT_POINTS: str = "sphere"
 #: Nearest apple searched for by default, metres (``StereoConfig.min_depth_m``).
 DEFAULT_MIN_DEPTH_M: float = 0.3
+#: Apple skins and light modes of the synthetic scenes (:class:`fruitloc.synth.Variety`,
+#: :class:`fruitloc.synth.Lighting`).
+VARIETIES: tuple[str, ...] = ("red", "bicolour", "yellow", "green")
+LIGHTINGS: tuple[str, ...] = ("day", "overcast", "night", "sun", "backlight")
 #: The stereo centre / feature-point methods (:data:`fruitloc.stereo.POINT_METHODS`).
 POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fruitloc import _names
 from fruitloc.cli._common import size_wh
 
 
@@ -17,11 +18,20 @@ def add_parser(sub) -> None:
     st.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     st.add_argument("--size", type=size_wh, default=(1280, 960), metavar="WxH",
                     help="image size (default 1280x960)")
+    st.add_argument("--variety", choices=_names.VARIETIES, help="every apple's skin "
+                    "(default red)")
+    st.add_argument("--lighting", choices=_names.LIGHTINGS, help="the light (default: day, "
+                    "overcast or night at random)")
+    st.add_argument("--camera-effects", action="store_true", help="white balance, "
+                    "vignetting, motion blur and JPEG drawn per scene")
 
 
 def run(args: argparse.Namespace) -> int:
     from fruitloc.synth import synth_stereo
 
-    paths = synth_stereo(args.out, args.count, args.seed, image_wh=args.size)
+    options = {k: v for k, v in (("variety", args.variety), ("lighting", args.lighting))
+               if v is not None}
+    paths = synth_stereo(args.out, args.count, args.seed, image_wh=args.size,
+                         camera_effects=args.camera_effects, **options)
     print(f"wrote {len(paths)} scenes to {args.out}")
     return 0
