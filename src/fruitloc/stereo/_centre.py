@@ -61,10 +61,10 @@ ANCHOR_RANGE_PX = 4.0
 ANCHOR_STEP_PX = 0.25
 COARSE_STEP_PX = 1.0  # the searches are first made at this spacing, then refined around the best
 JOINT_ITERATIONS = 3
-# Plausibility of a fit: apples are 40-140 mm across (small cider apples to the largest dessert
-# varieties), and the two views of one sphere give radii within 25 % of each other (exact
-# silhouettes agree to < 1 %; the margin is for segmentation noise).
-APPLE_RADIUS_RANGE_M = (0.020, 0.070)
+# Plausibility of a fit: apples are 40-110 mm across (fruitlets and small cider apples to the
+# largest dessert apples, about 100 mm), and the two views of one sphere give radii within 25 %
+# of each other (exact silhouettes agree to < 1 %; the margin is for segmentation noise).
+APPLE_RADIUS_RANGE_M = (0.020, 0.055)
 MAX_RADIUS_DISAGREEMENT = 0.25
 # Views that disagree (_rescue): apple-sized spheres on the cone of the view that explains
 # more of its outline are tried in steps of RESCUE_STEP_PX of disparity. That view must explain
