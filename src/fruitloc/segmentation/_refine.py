@@ -51,9 +51,9 @@ MASK_PRIOR = (0.6, 0.4)
 MIN_KEPT_FRACTION = 0.5
 # One iteration: the same outline IoU as three on perturbed truth masks (docs/tuning.md), 1.5x faster.
 GRABCUT_ITERATIONS = 1
-# Refine windows at most this long (pixels), larger apples scaled down and back: 5x faster
-# than full resolution for outline IoU 0.96-0.98 instead of 0.97-0.99 (docs/tuning.md).
-DEFAULT_MAX_SIDE_PX = 96
+# Refine windows at most this long (pixels), larger apples scaled down and back: chosen on the
+# stereo development set against 96 px and full resolution (docs/tuning.md).
+DEFAULT_MAX_SIDE_PX = 160
 
 
 class RefineMethod(enum.Enum):
