@@ -97,3 +97,14 @@ def test_bad_input():
         make_segmenter("yolo+refine", colour="green")
     with pytest.raises(InputError, match="BGR"):
         RefinedSegmenter(lambda im: None)(np.zeros((4, 4), np.uint8))
+
+
+def test_grabcut_gives_one_outline_whatever_ran_before(views):
+    import cv2
+
+    image, truth = views[Variety.GREEN]
+    coarse = np.array([_coarse(m, np.random.default_rng(1)) for m in truth])
+    first = refine_masks(image, coarse)
+    cv2.setRNGSeed(12345)
+    cv2.randu(np.zeros((4, 4)), 0, 1)          # other OpenCV work moves the random state
+    assert np.array_equal(refine_masks(image, coarse), first)

@@ -51,6 +51,7 @@ MASK_PRIOR = (0.6, 0.4)
 MIN_KEPT_FRACTION = 0.5
 # One iteration: the same outline IoU as three on perturbed truth masks (docs/tuning.md), 1.5x faster.
 GRABCUT_ITERATIONS = 1
+GRABCUT_SEED = 0
 # Refine windows at most this long (pixels), larger apples scaled down and back: chosen on the
 # stereo development set against 96 px and full resolution (docs/tuning.md).
 DEFAULT_MAX_SIDE_PX = 160
@@ -117,6 +118,9 @@ def refine_grabcut(crop_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
     gc[uncertain & mask] = cv2.GC_PR_FGD
     gc[core] = cv2.GC_FGD
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    # GrabCut starts its colour models with k-means from OpenCV's (thread-local) random state:
+    # seeded, so that one image gives one outline whatever ran before (the view process too).
+    cv2.setRNGSeed(GRABCUT_SEED)
     cv2.grabCut(crop_bgr, gc, None, bgd, fgd, GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
     apple = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     return ndimage.binary_fill_holes(largest_component(apple))
