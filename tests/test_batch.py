@@ -273,7 +273,8 @@ def test_segment_batch_with_a_bad_image_of_each_kind(scene, tmp_path, capsys):
     (images / "h_tail.png").write_bytes(data + b"bytes after IEND")
     cv2.imwrite(str(images / "z_good.png"), good)
     out = tmp_path / "out"
-    assert main(["segment", "--image", str(images), "--out", str(out), "--annotate"]) == 0
+    assert main(["segment", "--image", str(images), "--out", str(out), "--annotate",
+                 "--segmenter", "color"]) == 0
     err = capsys.readouterr().err
     assert "Traceback" not in err
     summary = _summary(out)

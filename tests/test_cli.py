@@ -48,8 +48,10 @@ def _error_line(capsys) -> str:
 @pytest.mark.parametrize("points", ["four", "two", "sphere", "sphere+texture"])
 def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
     for scene_dir in scenes:
+        # the colour rule: the papers' point methods need its exact outlines (the default is
+        # tested in test_regression_default.py)
         code, out = _locate(scene_dir, tmp_path, "--points", points, "--annotate",
-                            str(tmp_path / "a.png"))
+                            str(tmp_path / "a.png"), "--segmenter", "color")
         assert code == 0
         doc = json.loads(out.read_text())
         assert doc["schema_version"] == "1.0" and doc["frame"] == "left_camera_optical"

@@ -172,7 +172,7 @@ def test_segment_folder_skips_bad_image(tmp_path, capsys):
 
 def test_eval_detect_known_answer(tmp_path, disc_yolo, capsys):
     rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo",
-               "--report", str(tmp_path / "rep")])
+               "--report", str(tmp_path / "rep"), "--segmenter", "color"])
     assert rc == 0
     for suffix in (".json", ".md", ".png"):
         assert (tmp_path / f"rep{suffix}").is_file()
@@ -225,9 +225,10 @@ def test_eval_detect_ap_conf(tmp_path, disc_yolo, capsys):
     # the colour rules have no score threshold to lower
     for option in ("--ap-conf", "--conf"):
         rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo", option,
-                   "0.001", "--report", str(tmp_path / "rep")])
+                   "0.001", "--report", str(tmp_path / "rep"), "--segmenter", "color"])
         assert rc == 2 and "learned segmenter" in capsys.readouterr().err
-    rc = main(["segment", "--image", str(disc_yolo), "--out", str(tmp_path / "s"), "--conf", "0.1"])
+    rc = main(["segment", "--image", str(disc_yolo), "--out", str(tmp_path / "s"), "--conf", "0.1",
+               "--segmenter", "color"])
     assert rc == 2 and "learned segmenter" in capsys.readouterr().err
     # each learned backend's own name for its threshold, the calyx stage's too, and the YOLO
     # models' NMS IoU as Ultralytics validates (--ap-conf) or their own (--conf)

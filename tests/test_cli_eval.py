@@ -24,7 +24,8 @@ def scenes(tmp_path_factory):
 
 
 def test_eval_stereo_writes_report(scenes, tmp_path, capsys):
-    rc = main(["eval", "stereo", "--data", str(scenes), "--report", str(tmp_path / "rep.json")])
+    rc = main(["eval", "stereo", "--data", str(scenes), "--report", str(tmp_path / "rep.json"),
+               "--segmenter", "color"])
     out = capsys.readouterr().out
     assert rc == 0
     for suffix in (".json", ".md", ".png"):

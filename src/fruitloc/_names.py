@@ -17,8 +17,10 @@ SEGMENTER_NAMES: tuple[str, ...] = ("color", "hue", "otsu-r", "otsu-a", "chromat
 #: Those with a learned model and a score threshold (``--conf``, ``--ap-conf``).
 LEARNED_SEGMENTERS: tuple[str, ...] = ("yolo", "boxes+color", "yolo+color", "yolo+refine",
                                        "maskrcnn")
-#: The segmenter ``locate``, ``segment`` and ``eval`` use unless told otherwise.
-DEFAULT_SEGMENTER: str = "color"
+#: The segmenter ``locate``, ``segment`` and ``eval`` use unless told otherwise: the learned
+#: model's apples with GrabCut outlines, the best of every variety x light stratum of the
+#: stereo development set (docs/tuning.md, *Outline refinement*).
+DEFAULT_SEGMENTER: str = "yolo+refine"
 #: The stereo centre method by default: the silhouette sphere fit, one sphere for both views,
 #: measured best on the development set (docs/how-it-works.md, *Centre estimation*).
 DEFAULT_POINTS: str = "sphere"

@@ -27,7 +27,7 @@ def red_disc_on_leaves(shape_hw=(80, 100), centre_uv=(50, 40), radius_px=20):
 
 def test_registry_names_and_default():
     assert set(NAMES) <= set(SEGMENTERS)
-    assert DEFAULT_SEGMENTER == "color"
+    assert DEFAULT_SEGMENTER == "yolo+refine"
 
 
 def test_unknown_name_lists_valid_names():
