@@ -50,7 +50,7 @@ from stamp import stamp_line
 import fruitloc
 from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bin_label
 from fruitloc.pipeline import StereoConfig, StereoLocator
-from fruitloc.segmentation import SEGMENTERS, apple_segmenter, split_instances
+from fruitloc.segmentation import SEGMENTERS, split_instances, stereo_segmenter
 from fruitloc.stereo import POINT_METHODS
 from fruitloc.synth import (SCHEMA_VERSION, Lighting, LoadedScene, Variety, load_scene,
                             render_stereo, sample_stereo_scene, scene_seed, write_scene)
@@ -190,7 +190,7 @@ def segment_scene(name: str, scene: LoadedScene, segmenter: Callable | None) -> 
 def run(scene_dirs: list[Path], segmenters: list[str], points: list[str]) -> tuple[dict, list]:
     """``{(segmenter, points): report}`` and the failures ``[{scene, segmenter, error}]``."""
     evals = {(s, p): LocalizationEval() for s in segmenters for p in points}
-    built = {s: (None if s == ORACLE else apple_segmenter(s)) for s in segmenters}
+    built = {s: (None if s == ORACLE else stereo_segmenter(s)) for s in segmenters}
     failures: list[dict] = []
     for scene_dir in _bar(scene_dirs, "bench stereo"):
         try:

@@ -118,3 +118,15 @@ def test_cli_refuses_an_unknown_segmenter_name(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["segment", "--image", "x.png", "--out", "o", "--segmenter", "nope:model.onnx"])
     assert exc.value.code == 2 and "expected one of" in capsys.readouterr().err
+
+
+def test_stereo_segmenter_runs_the_shipped_model_at_the_stereo_scale():
+    from fruitloc.segmentation import (DEFAULT_YOLO_INPUT_SCALE, STEREO_INPUT_SCALE,
+                                       stereo_segmenter)
+
+    pytest.importorskip("onnxruntime")
+    assert stereo_segmenter("yolo").input_scale == STEREO_INPUT_SCALE
+    assert stereo_segmenter("yolo+refine").detector.input_scale == STEREO_INPUT_SCALE
+    assert stereo_segmenter("yolo+color").detector.input_scale == STEREO_INPUT_SCALE
+    assert make_segmenter("yolo").apples.input_scale == DEFAULT_YOLO_INPUT_SCALE  # tiles
+    assert stereo_segmenter("yolo", input_scale=0.5).input_scale == 0.5

@@ -25,7 +25,7 @@ from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
 from fruitloc.pipeline._view_process import view_process
 from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, expect
-from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, apple_segmenter, check_image_bgr
+from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
     DEFAULT_MIN_IOU,
@@ -51,7 +51,7 @@ def _apples_of(instances: Instances) -> Instances:
 @functools.lru_cache(maxsize=8)
 def shared_apple_segmenter(name: str) -> Segmenter:
     """One segmenter per registry name, shared by every locator (a model is loaded once)."""
-    return apple_segmenter(name)
+    return stereo_segmenter(name)
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,7 @@ def _error(kind: str, message: str) -> Exception:
 
 class ViewProcess:
     """A child process running the registered segmenter ``name`` (apples only, as
-    :func:`fruitloc.segmentation.apple_segmenter` builds it); :meth:`submit` is
+    :func:`fruitloc.segmentation.stereo_segmenter` builds it); :meth:`submit` is
     thread-safe."""
 
     def __init__(self, name: str) -> None:
@@ -229,9 +229,9 @@ def _serve(read_fd: int, write_fd: int) -> None:
 
     cv2.setNumThreads(1)
     try:
-        from fruitloc.segmentation import apple_segmenter
+        from fruitloc.segmentation import stereo_segmenter
 
-        segmenter = apple_segmenter(name)
+        segmenter = stereo_segmenter(name)
     except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
         reply("error", type(exc).__name__, str(exc))
         return

@@ -178,6 +178,29 @@ def apple_segmenter(name: str, **params: Any) -> Segmenter:
     return make_segmenter(name, **params)
 
 
+#: The shipped apple model's input scale on stereo views (1280x960, fx 1000-1400 px, apples
+#: 0.5-1.5 m away: 50-220 px across), so that their apples reach the network at about the size
+#: it was trained on (30-90 px tiles at 0.65); chosen on the stereo development set against
+#: 0.65 / 0.5 / 0.33 / 0.27 (docs/tuning.md). Another camera or range: pass ``input_scale``.
+STEREO_INPUT_SCALE = 0.4
+#: The detector-based entries whose detector is the shipped model unless told otherwise.
+_SHIPPED_DETECTOR_ENTRIES = ("yolo+refine", "yolo+color", "boxes+color")
+
+
+def stereo_segmenter(name: str, **params: Any) -> Segmenter:
+    """:func:`apple_segmenter` for rectified stereo views (:mod:`fruitloc.pipeline`): the
+    shipped YOLO model runs at :data:`STEREO_INPUT_SCALE` unless a model file, another
+    detector or an ``input_scale`` is given."""
+    base, _, model = name.partition(":")
+    if not model and "model_path" not in params:
+        if base == "yolo":
+            params.setdefault("input_scale", STEREO_INPUT_SCALE)
+        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+            params["detector_params"] = {"input_scale": STEREO_INPUT_SCALE,
+                                         **(params.get("detector_params") or {})}
+    return apple_segmenter(name, **params)
+
+
 #: The box detector of the registry's detector-based segmenters (the shipped YOLO model).
 DEFAULT_DETECTOR: str = "yolo"
 
@@ -312,4 +335,5 @@ __all__ = [
     "otsu_threshold",
     "split_instances",
     "split_instances_scaled",
+    "stereo_segmenter",
 ]
