@@ -12,7 +12,7 @@ name                    rule (then :func:`split_instances`)
 ``otsu-a``              :func:`otsu_a_mask`, paper 001 s2.3
 ``chromatic``           :func:`chromatic_mask`, paper 001 Eqs. 2, 3
 ``yolo``                YOLO-seg with onnxruntime (:mod:`._yolo_onnx`), the shipped
-                        model or ``yolo:PATH.onnx`` (``pip install 'fruitloc[deep]'``)
+                        model or ``yolo:PATH.onnx`` (onnxruntime, a core dependency)
 ``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
                         inside each box (``rule="chromatic"``), paper 001 s2.2-2.3
                         (:mod:`._boxes_color`); ``boxes+color:PATH.onnx``
