@@ -12,17 +12,13 @@ from fruitloc.stereo._match import DEFAULT_RELAXED_MAX_COST, StereoMatches
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
-# The window_fallback's window: the matched box grown by this fraction of its size each side.
-# Chosen on the development set (colour masks; unmatched apples only):
-# 0.1 / 0.25 / 0.5 gave recall 90.3 -> 91.8 / 91.8 / 92.2 %, precision 98.9 / 98.6 / 98.6 %.
-# Adding the left_only apples refused at a cost up to 0.6: recall 92.6 %, precision 98.9 %;
-# every left_only apple: 93.0 % and 98.0 %; retrying pairs whose fit failed: 92.6 % and 98.2 %.
+# The window_fallback's window: the matched box grown by this fraction of its size each side,
+# chosen on the stereo development set (docs/tuning.md).
 WINDOW_MARGIN = 0.1
 #: Two reported apples whose centres are closer than this fraction of the sum of their radii
 #: are one apple reported twice (split into two instances in both views: both halves' outlines
 #: fit the same sphere, a few mm apart). Any fraction under 1 is physical (solid apples cannot
-#: interpenetrate); 0.5 also merged, on the development set, a good fit with a blob of two
-#: apples 43 mm away (and kept the wrong one), so a quarter: about 20 mm for two 80 mm apples.
+#: interpenetrate); a quarter, about 20 mm for two 80 mm apples (docs/tuning.md).
 DUPLICATE_FRACTION = 0.25
 
 
