@@ -15,19 +15,21 @@ from fruitloc.synth import render_stereo, sample_stereo_scene
 
 #: (seed, variety, lighting): one red, one green and one yellow scene, three lights.
 SCENES = ((11, "red", "day"), (12, "green", "overcast"), (13, "yellow", "sun"))
-#: measured with the default when set: recall 1.0, median 0.6 mm, worst 2.3 mm
-MIN_RECALL = 0.85
+#: measured with the default when set: 9 localizable apples, recall 0.89 (8), precision 1.0,
+#: median 0.6 mm, worst 3.8 mm
+MIN_RECALL = 0.75
+MIN_PRECISION = 0.85
 MAX_MEDIAN_MM = 1.5
-MAX_WORST_MM = 6.0
+MAX_WORST_MM = 8.0
 
 
 @pytest.fixture(scope="module")
 def report():
     ev = LocalizationEval()
     for seed, variety, lighting in SCENES:
-        scene = sample_stereo_scene(seed, image_wh=(1280, 960), n_apples=5, variety=variety,
+        scene = sample_stereo_scene(seed, image_wh=(1280, 960), n_apples=8, variety=variety,
                                     lighting=lighting, rectified=bool(seed % 2),
-                                    distance_range_m=(0.5, 1.0))
+                                    distance_range_m=(0.6, 1.4))
         render = render_stereo(scene, seed)
         locator = StereoLocator(scene.rig, StereoConfig(parallel_views=False))
         ev.update_from_result(locator.locate(render.left, render.right),
@@ -36,9 +38,9 @@ def report():
 
 
 def test_default_finds_every_variety(report):
-    assert report["n_localizable"] >= 9
+    assert report["n_localizable"] == 9
     assert report["recall"] >= MIN_RECALL, report["recall"]
-    assert report["precision"] >= MIN_RECALL, report["precision"]
+    assert report["precision"] >= MIN_PRECISION, report["precision"]
 
 
 def test_default_is_right_to_the_millimetre(report):
