@@ -41,6 +41,9 @@ def test_default_finds_every_variety(report):
     assert report["n_localizable"] == 9
     assert report["recall"] >= MIN_RECALL, report["recall"]
     assert report["precision"] >= MIN_PRECISION, report["precision"]
+    for seed, variety, _ in SCENES:   # the green scene too: recall does not hang on colour
+        scene = next(s for s in report["scenes"] if s["scene"] == f"scene_{seed}")
+        assert scene["n_matched_localizable"] >= 1, variety
 
 
 def test_default_is_right_to_the_millimetre(report):
