@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
-from fruitloc.pipeline._view_process import view_process
 from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
@@ -171,6 +170,10 @@ class StereoLocator:
         self.segmenter = (segmenter if segmenter is not None
                           else shared_apple_segmenter(config.segmenter))
         # started now, so that its imports overlap with whatever the caller does next
+        # (imported here: the child runs that module as __main__, which must not be imported
+        # before it by this package's __init__)
+        from fruitloc.pipeline._view_process import view_process
+
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)
         _ = self.rig.rectification  # compute remap tables once, not on the first pair
@@ -201,6 +204,8 @@ class StereoLocator:
         does not wait for it)."""
         process = self._view_process
         if process is not None and not process.alive:  # it died: start another one
+            from fruitloc.pipeline._view_process import view_process
+
             process = self._view_process = view_process(self.config.segmenter)
         elsewhere = process is not None and process.ready
         right_job = (process.submit(right_rect) if elsewhere
