@@ -99,10 +99,12 @@ def test_localize_pair_with_the_sphere_method_and_its_fallback():
     assert loc.diameter_m == pytest.approx(0.07, abs=0.003)
     assert np.isfinite(loc.sd_m)  # the spread still comes from the four extreme points
     tiny = np.zeros((480, 640), bool)
-    tiny[100:102, 300:302] = True
-    tiny_right = np.roll(tiny, -5, axis=1)
-    fallback = localize_pair(tiny, tiny_right, RECT, method="sphere")
+    tiny[100:102, 300:302] = True      # too few edge points to fit; 2 px at 29 m: 53 mm
+    fallback = localize_pair(tiny, np.roll(tiny, -3, axis=1), RECT, method="sphere")
     assert fallback.method == "four (fallback)" and fallback
+    # at 88 m (1 px of disparity) the same blob is a 160 mm "apple": not located
+    refused = localize_pair(tiny, np.roll(tiny, -1, axis=1), RECT, method="sphere")
+    assert not refused and "larger than an apple's" in refused.reason
 
 
 def test_implausible_fits_are_refused():

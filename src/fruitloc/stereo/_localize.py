@@ -72,10 +72,21 @@ class PairLocation:
     method: str = ""
 
     def __bool__(self) -> bool:
-        return bool(self.triangulation)
+        return bool(self.triangulation) and self.apple_sized
+
+    @property
+    def apple_sized(self) -> bool:
+        """Whether the diameter is at most an apple's (:data:`~._centre.APPLE_RADIUS_RANGE_M`,
+        which the sphere fits check both ways; the point methods' width can only shrink under
+        occlusion, so only the upper bound applies to them): a pair whose points give a 0.5 m
+        apple 18 m away (two views cut by the image border) is not one."""
+        return not self.diameter_m > 2 * _centre.APPLE_RADIUS_RANGE_M[1]
 
     @property
     def reason(self) -> str:
+        if self.triangulation and not self.apple_sized:
+            return (f"a diameter of {self.diameter_m * 1e3:.0f} mm is larger than an apple's "
+                    f"({2e3 * _centre.APPLE_RADIUS_RANGE_M[1]:.0f} mm at most)")
         return self.triangulation.reason
 
     def to_fruit(self, fruit_id: int, *, score: float, box_left: np.ndarray,
