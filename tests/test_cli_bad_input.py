@@ -15,16 +15,12 @@ import numpy as np
 import pytest
 
 from fruitloc.cli import main
-from fruitloc.synth import synth_stereo
-
-SIZE = (320, 240)
+from scene_helpers import SIZE, small_scene
 
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    out = tmp_path_factory.mktemp("scene")
-    return synth_stereo(out, 1, 11, image_wh=SIZE, progress=False, n_apples=3, rectified=False,
-                        occluders=False, lighting="overcast", distance_range_m=(0.5, 0.7))[0]
+    return small_scene(tmp_path_factory.mktemp("scene"), rectified=False)
 
 
 def _error_line(capsys) -> str:

@@ -73,9 +73,10 @@ def stereo_config(args: argparse.Namespace):
     return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth)
 
 
-def report_skipped(dataset) -> None:
-    """A dataset reader's skipped files and left-out boxes, one line each on stderr."""
-    for s in dataset.skipped:
+def report_skipped(dataset, *, files: bool = True) -> None:
+    """A dataset reader's skipped files (``files``) and left-out boxes, one line each on
+    stderr."""
+    for s in dataset.skipped if files else ():
         print(f"fruitloc: skipped {s.path}: {s.error}", file=sys.stderr)
     for s in dataset.dropped_boxes:
         print(f"fruitloc: warning: left out a box of {s.path}: {s.error}", file=sys.stderr)

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc import _names
 from fruitloc.cli._common import (AP_NMS_IOU, CONF_HELP, DEFAULT_SEGMENTER, SEGMENTER_HELP,
-                                  finish_report, segmenter_name, stereo_config, stereo_options,
-                                  threshold_params)
+                                  finish_report, report_skipped, segmenter_name, stereo_config,
+                                  stereo_options, threshold_params)
 from fruitloc.errors import InputError, expect
 
 
@@ -103,8 +102,7 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     if not dataset.images:
         raise InputError(f"expected labelled images in {split or job.data} ({job.format}), got "
                          f"none ({len(dataset.skipped)} skipped)")
-    for s in dataset.dropped_boxes:    # skipped images are reported with the failures
-        print(f"fruitloc: warning: left out a box of {s.path}: {s.error}", file=sys.stderr)
+    report_skipped(dataset, files=False)   # skipped images are reported with the failures
     t0 = time.perf_counter()
     report = evaluate_detection(dataset, segmenter, segmenter_name=job.segmenter)
     report["config"].update({"data": str(job.data), "format": job.format,
