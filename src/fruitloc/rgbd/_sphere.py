@@ -57,7 +57,7 @@ REFINE_TOL_M = 1e-7
 # of 256 points ranks hypotheses as all of an apple's 500-3000 do; a speed bound, not tuned).
 SCORE_POINTS = 256
 # Hypotheses scored against the points at once, to bound memory (chunk x N floats).
-_SCORE_CHUNK = 64
+_SCORE_CHUNK = 1024
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,15 @@ def _failed(n_points: int, method: str, reason: str) -> SphereFit:
     return SphereFit(np.full(3, np.nan), math.nan, math.nan, 0, n_points, method, reason)
 
 
+def _distances_m(points: np.ndarray, centre_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(p - c, |p - c|)`` for every point: (N, 3) and (N,), metres."""
+    d = points - centre_m
+    return d, np.sqrt(np.einsum("ij,ij->i", d, d))
+
+
 def _residuals_m(points: np.ndarray, centre_m: np.ndarray, radius_m: float) -> np.ndarray:
     """Signed geometric residuals ``|p - c| - r`` (N,), metres (positive: outside)."""
-    return np.linalg.norm(points - centre_m, axis=1) - radius_m
+    return _distances_m(points, centre_m)[1] - radius_m
 
 
 def _rms(points: np.ndarray, centre_m: np.ndarray, radius_m: float) -> float:
@@ -192,14 +198,22 @@ def _best_hypothesis(points: np.ndarray, spheres: np.ndarray, inlier_m: float) -
     :data:`SCORE_POINTS` evenly spread points are scored."""
     if len(points) > SCORE_POINTS:
         points = points[np.linspace(0, len(points) - 1, SCORE_POINTS).astype(np.int64)]
+    # |p - c|^2 = |p|^2 - 2 p.c + |c|^2 for every (sphere, point) at once, from the points'
+    # mean (cancels most of the rounding of the expansion: a 1e-16 relative error of a
+    # 0.1 m^2 term is 1e-8 mm in the residual)
+    mean = points.mean(axis=0)
+    p = points - mean
+    p2 = (p * p).sum(axis=1)[None]
     counts = np.empty(len(spheres), np.int64)
     cost = np.empty(len(spheres))
     for start in range(0, len(spheres), _SCORE_CHUNK):
         s = spheres[start:start + _SCORE_CHUNK]
-        res = np.abs(np.linalg.norm(points[None] - s[:, None, :3], axis=2) - s[:, 3:4])
+        c = s[:, :3] - mean
+        d2 = p2 - 2.0 * (c @ p.T) + (c * c).sum(axis=1)[:, None]
+        res = np.abs(np.sqrt(np.maximum(d2, 0.0)) - s[:, 3:4])
         inlier = res <= inlier_m
         counts[start:start + len(s)] = inlier.sum(axis=1)
-        cost[start:start + len(s)] = np.where(inlier, res**2, 0.0).sum(axis=1)
+        cost[start:start + len(s)] = np.where(inlier, res * res, 0.0).sum(axis=1)
     best = np.flatnonzero(counts == counts.max())
     return int(best[np.argmin(cost[best])])
 
@@ -207,14 +221,18 @@ def _best_hypothesis(points: np.ndarray, spheres: np.ndarray, inlier_m: float) -
 def _gauss_newton(points: np.ndarray, x: np.ndarray, free: slice) -> np.ndarray:
     """Gauss-Newton steps on ``sum (|p - c| - r)^2`` over the parameters ``x[free]`` of
     ``x = (cx, cy, cz, r)`` (the rest held), at most :data:`REFINE_STEPS`."""
-    for _ in range(REFINE_STEPS):
-        d = points - x[:3]
-        dist = np.linalg.norm(d, axis=1)
-        jac = np.column_stack([-d / np.maximum(dist, 1e-12)[:, None], -np.ones(len(d))])[:, free]
-        normal = jac.T @ jac
-        if np.linalg.cond(normal) > 1e12:        # a degenerate cloud: no step to trust
+    jac = np.empty((len(points), 4))
+    jac[:, 3] = -1.0
+    for step_index in range(REFINE_STEPS):
+        d, dist = _distances_m(points, x[:3])
+        np.divide(d, -np.maximum(dist, 1e-12)[:, None], out=jac[:, :3])
+        j = jac[:, free]
+        normal = j.T @ j
+        # a degenerate cloud gives no step to trust; the points do not change between steps
+        # and the centre little, so conditioning is judged on the first step
+        if step_index == 0 and np.linalg.cond(normal) > 1e12:
             break
-        step = np.linalg.solve(normal, jac.T @ (x[3] - dist))
+        step = np.linalg.solve(normal, j.T @ (x[3] - dist))
         x = x.copy()
         x[free] += step
         if np.abs(step).max() < REFINE_TOL_M:
