@@ -168,6 +168,16 @@ def test_too_few_collinear_coplanar_or_empty_points_give_a_falsy_fit():
     assert "need 4" in fit_sphere_lsq(cases["3 points"]).reason
 
 
+def test_the_geometric_refit_takes_no_step_on_a_degenerate_cloud():
+    # every point at one place: the Jacobian's rows are equal (rank 1), or zero at the centre
+    from fruitloc.rgbd._sphere import _gauss_newton
+
+    start = np.r_[CENTRE_M, RADIUS_M]
+    for points in (np.tile(CENTRE_M + [RADIUS_M, 0, 0], (20, 1)), np.tile(CENTRE_M, (20, 1))):
+        for free in (slice(0, 4), slice(0, 3)):
+            assert np.array_equal(_gauss_newton(points, start, free), start)
+
+
 def test_ransac_refuses_a_sphere_outside_the_prior():
     melon = cap_points(N_POINTS, 60, radius_m=0.08)
     fit = fit_sphere_ransac(melon)

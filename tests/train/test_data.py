@@ -151,6 +151,23 @@ def test_synthetic_crops_centre_an_apple_and_label_calyxes_only(tmp_path):
     assert n_labels(path.parent) > 0 and n_labels(high.parent) == 0
 
 
+def test_carved_scenes_are_spread_evenly_and_render_the_rgbd_colour():
+    carved = [data_mod.is_carved(k, 0.5) for k in range(6)]
+    assert carved == [False, True] * 3
+    assert not any(data_mod.is_carved(k, 0.0) for k in range(5))
+    assert all(data_mod.is_carved(k, 1.0) for k in range(5))
+    assert sum(data_mod.is_carved(k, 0.25) for k in range(100)) == 25
+    from fruitloc.synth import render_rgbd, sample_rgbd_scene
+
+    image, apples, calyxes = data_mod.synthetic_view(4, 96, "day", carved=True, n_apples=2)
+    scene = sample_rgbd_scene(4, image_wh=(96, 96), lighting="day", n_apples=2)
+    render = render_rgbd(scene, np.random.default_rng([4, 1]), depth_model=None)
+    assert np.array_equal(image, render.color)
+    assert [m.sum() for m in calyxes] == [(render.calyx_visible == i).sum() for i in (1, 2)]
+    with pytest.raises(InputError, match="carved_fraction"):
+        YoloSegDataConfig(synthetic_count=1, carved_fraction=1.5)
+
+
 def test_polygon_helpers():
     mask = np.zeros((50, 60), bool)
     cv2.circle(mask.view(np.uint8), (30, 25), 12, 1, -1)

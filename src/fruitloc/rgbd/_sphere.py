@@ -223,14 +223,15 @@ def _gauss_newton(points: np.ndarray, x: np.ndarray, free: slice) -> np.ndarray:
     ``x = (cx, cy, cz, r)`` (the rest held), at most :data:`REFINE_STEPS`."""
     jac = np.empty((len(points), 4))
     jac[:, 3] = -1.0
-    for step_index in range(REFINE_STEPS):
+    for _ in range(REFINE_STEPS):
         d, dist = _distances_m(points, x[:3])
         np.divide(d, -np.maximum(dist, 1e-12)[:, None], out=jac[:, :3])
         j = jac[:, free]
         normal = j.T @ j
-        # a degenerate cloud gives no step to trust; the points do not change between steps
-        # and the centre little, so conditioning is judged on the first step
-        if step_index == 0 and np.linalg.cond(normal) > 1e12:
+        # a degenerate cloud gives no step to trust: condition number (of the symmetric
+        # normal matrix, its eigenvalues' ratio) above 1e12
+        eig = np.linalg.eigvalsh(normal)
+        if not eig[0] > 1e-12 * eig[-1]:
             break
         step = np.linalg.solve(normal, j.T @ (x[3] - dist))
         x = x.copy()

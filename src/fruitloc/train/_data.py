@@ -33,6 +33,11 @@ Sources:
   ``CROP_JITTER`` of the crop side in position and scale, as a detector's box would be), with
   the ``calyx`` polygons of every calyx in the crop. Real tiles cannot be used (their calyxes
   are unlabelled), so ``real_root`` must be None.
+- **carved scenes** (``carved_fraction`` of the synthetic scenes, spread evenly): the colour
+  image of :func:`fruitloc.synth.render_rgbd` (exact depth, not used) of
+  :func:`fruitloc.synth.sample_rgbd_scene` at ``tile_px`` square instead, whose apples have a
+  real calyx basin and a stalk cavity cut into them: basins seen obliquely and partly, and
+  stalk cavities that are not calyxes, which the stereo renderer's shaded spheres never show.
 
 Real tiles are read with :func:`fruitloc.datasets.read_yolo`. Polygons: the largest outer
 outline of each mask on its pixel edges (:func:`fruitloc.datasets.mask_polygon`),
@@ -105,6 +110,8 @@ class YoloSegDataConfig:
     crop_min_apple_px, crop_min_calyx_px : with ``crop_px``, an apple gets a crop from this
         many visible pixels in the view, and a calyx a label from this many pixels in the crop
         (defaults :data:`MIN_CROP_APPLE_PIXELS`, :data:`MIN_CROP_CALYX_PIXELS`).
+    carved_fraction : share (0..1) of the synthetic scenes rendered with carved apples
+        (:func:`is_carved`).
     """
 
     real_root: str | None = None
@@ -123,6 +130,7 @@ class YoloSegDataConfig:
     crop_px: int | None = None
     crop_min_apple_px: int = MIN_CROP_APPLE_PIXELS
     crop_min_calyx_px: int = MIN_CROP_CALYX_PIXELS
+    carved_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("synthetic_count", "synthetic_val_count", "synthetic_seed", "tile_px",
@@ -135,6 +143,9 @@ class YoloSegDataConfig:
             expect(v is None or (isinstance(v, int) and v >= 0), f"{name} as None or an "
                    "integer >= 0", repr(v))
         expect(self.tile_px >= 32, "tile_px >= 32", self.tile_px)
+        expect(isinstance(self.carved_fraction, (int, float)) and not isinstance(
+            self.carved_fraction, bool) and 0 <= self.carved_fraction <= 1,
+            "carved_fraction as a number in [0, 1]", repr(self.carved_fraction))
         expect(self.crop_px is None or (isinstance(self.crop_px, int) and self.crop_px >= 32),
                "crop_px as None or an integer >= 32", repr(self.crop_px))
         expect(self.crop_px is None or self.real_root is None, "real_root None with crop_px "
@@ -251,41 +262,57 @@ def _write_real(images: list, split: str, out: Path, method: str, progress: bool
     return n_lines
 
 
-def _render_left(seed: int, tile_px: int, lighting: str, **sampling_options):
-    from fruitloc.synth import render_stereo, sample_stereo_scene
+def is_carved(k: int, carved_fraction: float) -> bool:
+    """Whether synthetic scene ``k`` is rendered with carved apples: every scene where
+    ``floor(k * carved_fraction)`` steps up, so the carved ones are spread evenly."""
+    return int((k + 1) * carved_fraction) > int(k * carved_fraction)
 
+
+def _render_left(seed: int, tile_px: int, lighting: str, carved: bool = False,
+                 **sampling_options):
+    """(number of apples, BGR view, apple label map, calyx label map) of one scene."""
+    from fruitloc.synth import (render_rgbd, render_stereo, sample_rgbd_scene,
+                                sample_stereo_scene)
+
+    rng = np.random.default_rng([seed, 1])
+    if carved:
+        scene = sample_rgbd_scene(seed, image_wh=(tile_px, tile_px), lighting=lighting,
+                                  **sampling_options)
+        render = render_rgbd(scene, rng, depth_model=None)
+        return len(scene.apples), render.color, render.apple_visible, render.calyx_visible
     scene = sample_stereo_scene(seed, image_wh=(tile_px, tile_px), lighting=lighting,
                                 **sampling_options)
-    return scene, render_stereo(scene, np.random.default_rng([seed, 1]))
+    render = render_stereo(scene, rng)
+    return len(scene.apples), render.left, render.left_visible, render.left_calyx
 
 
-def synthetic_view(seed: int, tile_px: int, lighting: str, **sampling_options):
+def synthetic_view(seed: int, tile_px: int, lighting: str, carved: bool = False,
+                   **sampling_options):
     """Render one synthetic scene; returns (left image BGR, apple masks list, calyx masks list)."""
-    scene, render = _render_left(seed, tile_px, lighting, **sampling_options)
-    ids = range(1, len(scene.apples) + 1)
-    return (render.left, [render.left_visible == i for i in ids],
-            [render.left_calyx == i for i in ids])
+    n, image, apples, calyxes = _render_left(seed, tile_px, lighting, carved, **sampling_options)
+    ids = range(1, n + 1)
+    return image, [apples == i for i in ids], [calyxes == i for i in ids]
 
 
 def synthetic_crops(seed: int, tile_px: int, crop_px: int, lighting: str,
-                    min_apple_px: int = MIN_CROP_APPLE_PIXELS, **sampling_options):
+                    min_apple_px: int = MIN_CROP_APPLE_PIXELS, carved: bool = False,
+                    **sampling_options):
     """Render one synthetic scene and cut a jittered crop around each apple with at least
     ``min_apple_px`` visible; returns a list of (crop BGR, calyx masks in the crop)."""
     from fruitloc.segmentation._calyx import CROP_SCALE, crop_affine, cut_crop
     from fruitloc.types import boxes_from_masks
 
-    scene, render = _render_left(seed, tile_px, lighting, **sampling_options)
+    n, image, apples, calyxes = _render_left(seed, tile_px, lighting, carved, **sampling_options)
     rng = np.random.default_rng([seed, 2])
-    ids = np.arange(1, len(scene.apples) + 1)
-    visible = np.array([render.left_visible == i for i in ids]).reshape(-1, tile_px, tile_px)
+    visible = np.array([apples == i for i in range(1, n + 1)]).reshape(-1, tile_px, tile_px)
     crops = []
     for box, mask in zip(boxes_from_masks(visible), visible):
         if mask.sum() < min_apple_px:
             continue
         jitter = rng.uniform(-CROP_JITTER, CROP_JITTER, 3)
         affine = crop_affine(box, crop_px, CROP_SCALE * (1 + jitter[0]), tuple(jitter[1:]))
-        calyx = cut_crop(render.left_calyx, affine, crop_px, nearest=True, pad_value=0)
-        crops.append((cut_crop(render.left, affine, crop_px),
+        calyx = cut_crop(calyxes, affine, crop_px, nearest=True, pad_value=0)
+        crops.append((cut_crop(image, affine, crop_px),
                       [calyx == i for i in np.unique(calyx[calyx > 0])]))
     return crops
 
@@ -299,7 +326,8 @@ def _write_synthetic(indices: range, split: str, out: Path, config: YoloSegDataC
         s = scene_seed(config.synthetic_seed, k)
         lighting = config.lightings[k % len(config.lightings)]
         options = {**config.sampling_options, "camera_effects": config.camera_effects,
-                   "variety": config.varieties[(k // len(config.lightings)) % len(config.varieties)]}
+                   "variety": config.varieties[(k // len(config.lightings)) % len(config.varieties)],
+                   "carved": is_carved(k, config.carved_fraction)}
         if config.crop_px is None:
             size = (config.tile_px, config.tile_px)
             image, apples, calyxes = synthetic_view(s, config.tile_px, lighting, **options)
