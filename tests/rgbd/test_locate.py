@@ -17,20 +17,20 @@ AXIS = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])  # toward
 BASIN_RAD = 0.38  # the calyx patch: surface points within this angle of the axis
 
 
-def _sphere_frame(noise_m: float = 0.0, seed: int = 0):
+def _sphere_frame(noise_m: float = 0.0, seed: int = 0, radius_m: float = RADIUS_M):
     """Depth of the sphere's visible cap (NaN elsewhere), its mask and its calyx patch."""
     v, u = np.mgrid[0:CAM.height, 0:CAM.width].astype(float)
     d = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], -1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     b = d @ CENTRE_M
-    disc = b ** 2 - (CENTRE_M @ CENTRE_M - RADIUS_M ** 2)
+    disc = b ** 2 - (CENTRE_M @ CENTRE_M - radius_m ** 2)
     hit = disc > 0
     t = np.where(hit, b - np.sqrt(np.where(hit, disc, 0)), np.nan)
     p = d * t[..., None]
     depth = p[..., 2].copy()
     if noise_m:
         depth += np.random.default_rng(seed).normal(0, noise_m, depth.shape) * hit
-    normal = (p - CENTRE_M) / RADIUS_M
+    normal = (p - CENTRE_M) / radius_m
     calyx = hit & (np.arccos(np.clip(normal @ AXIS, -1, 1)) < BASIN_RAD)
     return depth.astype(np.float32), hit, calyx
 
@@ -82,6 +82,25 @@ def test_no_calyx_means_no_pose_and_no_depth_is_rejected():
     result = PoseLocator(CAM, segmenter=_segmenter(apple, none)).locate(
         np.zeros((240, 320, 3), np.uint8), empty)
     assert result.apples == [] and result.rejected["no_depth"] == 1
+
+
+def test_a_surface_flatter_than_any_apple_is_rejected_by_robust_only():
+    """A 0.3 m sphere's cap, seen over an apple-sized disc: the bounded refit holds the radius
+    at the prior's 55 mm, which ``robust`` reports as ``flat`` (a leaf), not as an apple."""
+    depth, hit, _ = _sphere_frame(noise_m=0.001, radius_m=0.3)
+    v, u = np.mgrid[0:CAM.height, 0:CAM.width]
+    disc = hit & ((u - 175) ** 2 + (v - 112) ** 2 < 25 ** 2)
+    none = np.zeros_like(disc)
+    robust = PoseLocator(CAM, segmenter=_segmenter(disc, none)).locate(
+        np.zeros((240, 320, 3), np.uint8), depth)
+    assert robust.apples == [] and robust.rejected == {"no_depth": 0, "unfitted": 0, "flat": 1}
+    paper = PoseLocator(CAM, PoseConfig(method="paper004"), segmenter=_segmenter(disc, none)
+                        ).locate(np.zeros((240, 320, 3), np.uint8), depth)
+    assert len(paper.apples) == 1 and paper.rejected["flat"] == 0
+    # an apple-sized sphere seen the same way is kept
+    depth, hit, _ = _sphere_frame(noise_m=0.001)
+    assert len(PoseLocator(CAM, segmenter=_segmenter(hit, none)).locate(
+        np.zeros((240, 320, 3), np.uint8), depth).apples) == 1
 
 
 def test_bad_input_is_refused():

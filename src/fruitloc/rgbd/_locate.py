@@ -35,7 +35,8 @@ from fruitloc.errors import expect
 from fruitloc.rgbd._cloud import backproject, remove_statistical_outliers, voxel_downsample
 from fruitloc.rgbd._intrinsics import CameraIntrinsics
 from fruitloc.rgbd._pose import calyx_axis_from_rim, calyx_centre, pose_vector
-from fruitloc.rgbd._sphere import SphereFit, fit_sphere_lsq, fit_sphere_ransac
+from fruitloc.rgbd._sphere import (APPLE_RADIUS_PRIOR_M, SphereFit, fit_sphere_lsq,
+                                   fit_sphere_ransac)
 from fruitloc.segmentation._calyx import assign_calyxes
 from fruitloc.types import Instances
 
@@ -137,7 +138,8 @@ class ApplePose:
 @dataclass(frozen=True, eq=False)
 class PoseResult:
     """The apples of one frame; ``rejected`` counts apples left out by reason
-    (``no_depth``: too few points with depth; ``unfitted``: no plausible sphere);
+    (``no_depth``: too few points with depth; ``unfitted``: no plausible sphere; ``flat``:
+    ``robust`` only, a sphere at the radius prior's upper bound);
     ``timing_ms`` the stages' times; ``instances`` the segmenter's output."""
 
     apples: list[ApplePose]
@@ -260,7 +262,7 @@ class PoseLocator:
         calyxes = found.of_label("calyx") if "calyx" in names else Instances.empty((h, w), names)
         calyx_of = assign_calyxes(apples.masks, calyxes.masks, calyxes.scores)
         robust = self.config.method is PoseMethod.ROBUST
-        out, rejected = [], {"no_depth": 0, "unfitted": 0}
+        out, rejected = [], {"no_depth": 0, "unfitted": 0, "flat": 0}
         for i in range(len(apples)):
             if apples.scores[i] < self.config.min_score:
                 continue
@@ -277,6 +279,13 @@ class PoseLocator:
             fit = self._fit(points)
             if not fit:
                 rejected["unfitted"] += 1
+                continue
+            # the refit held the radius at the prior's upper bound: the free optimum is a larger
+            # sphere, a surface flatter than any apple's (a leaf). On rendered development
+            # frames 8 of the 14 reports 3 cm or more from any apple, none of the 121 apples
+            # (docs/tuning.md)
+            if robust and fit.radius_m >= APPLE_RADIUS_PRIOR_M[1] * (1 - 1e-9):
+                rejected["flat"] += 1
                 continue
             calyx_points = pose = centre_c = None
             if j >= 0 and calyxes.scores[j] >= self.config.min_calyx_score:
