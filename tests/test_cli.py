@@ -68,6 +68,25 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         assert {"rectify", "segment", "match", "localize", "total"} <= set(doc["timing_ms"])
 
 
+def test_locate_pose_and_its_method_reach_the_json(scenes, tmp_path, capsys):
+    from fruitloc.segmentation import DEFAULT_CALYX_MODEL
+
+    if not DEFAULT_CALYX_MODEL.is_file():
+        pytest.skip("the shipped calyx model is not in this source tree")
+    poses = {}
+    for method in ("robust", "paper004"):
+        code, out = _locate(scenes[0], tmp_path, "--segmenter", "color", "--pose",
+                            "--pose-method", method)
+        assert code == 0
+        poses[method] = [f.get("pose") for f in json.loads(out.read_text())["fruits"]]
+    # the same apples get a pose (the calyx found in both views), by different rules
+    assert [p is None for p in poses["robust"]] == [p is None for p in poses["paper004"]]
+    assert all(abs(np.linalg.norm(p) - 1) < 1e-6 for p in poses["robust"] if p is not None)
+    with pytest.raises(SystemExit) as exc:  # argparse's own usage error, exit 2
+        main(["locate", "--pose-method", "guess"])
+    assert exc.value.code == 2 and "--pose-method" in capsys.readouterr().err
+
+
 def test_min_depth_bounds_the_band_and_is_checked(scenes, tmp_path, capsys):
     # Apples at 0.5-0.7 m: a nearest depth of 0.3 m (the default) or none finds them; a
     # nearest depth of 2 m puts every apple out of the band (no match).

@@ -251,3 +251,24 @@ def test_stereo_pose_angle_errors_by_calyx_visibility():
     assert p["angle_error_deg_calyx_in_both"]["mean"] == pytest.approx(10.0, abs=1e-3)
     assert p["angle_error_deg"]["max"] == pytest.approx(90.0, abs=1e-3)
     assert p["false_poses"] == 1 and p["pose_rate_calyx_in_both"] == 1.0
+    # without the truth's calyx_visibility nothing is split
+    assert all(g["n_matched"] == 0 for g in p["by_calyx_visibility"].values())
+
+
+def test_stereo_pose_split_by_both_views_calyx_visibility():
+    vis = [{"left": "full", "right": "full"}, {"left": "full", "right": "partial"},
+           {"left": "partial", "right": "none"}]
+    truth = [{**apple(k, (0.2 * k, 0.0, 1.0)), "calyx_axis": [0.0, 0.0, -1.0],
+              "calyx_visibility": v} for k, v in enumerate(vis)]
+    ev = LocalizationEval()
+    ev.update([[0.2 * k, 0.0, 1.0] for k in range(3)], truth,
+              poses=[[0.0, 0.0, -1.0], [0.0, np.sin(np.radians(20)), -np.cos(np.radians(20))],
+                     None])
+    report = ev.compute()
+    by = report["pose"]["by_calyx_visibility"]
+    assert [by[c]["n_matched"] for c in ("full", "partial", "none")] == [1, 1, 1]
+    assert [by[c]["n_with_pose"] for c in ("full", "partial", "none")] == [1, 1, 0]
+    assert by["partial"]["angle_error_deg"]["mean"] == pytest.approx(20.0, abs=1e-3)
+    assert by["full"]["angle_error_deg"]["mean"] == pytest.approx(0.0, abs=1e-3)
+    text = markdown(report)
+    assert "## Pose" in text and "| partial | 1 | 1 | 20.0 |" in text

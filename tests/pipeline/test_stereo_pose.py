@@ -1,5 +1,6 @@
-"""Stereo pose (StereoConfig.pose): the calyx found in both views, triangulated, gives the
-apple's direction centre -> calyx, checked against a rendered scene's exact calyx axes."""
+"""Stereo pose (StereoConfig.pose): the calyx found in both views gives the apple's direction
+centre -> calyx (its rim on the fitted sphere, or its triangulated centroid), checked against a
+rendered scene's exact calyx axes."""
 
 from __future__ import annotations
 
@@ -41,3 +42,26 @@ def test_poses_point_at_the_calyx(scene):
     p = ev.compute()["pose"]
     assert p["angle_error_deg_calyx_in_both"]["n"] >= 1, p
     assert p["angle_error_deg_calyx_in_both"]["median"] < 15.0, p
+
+
+def test_both_stereo_pose_methods_point_at_the_calyx(scene):
+    # which is better is measured on the stereo benchmark (bench/pose.py), not on two apples
+    medians = {}
+    for method in ("robust", "paper004"):
+        result = StereoLocator(scene.rig, StereoConfig(parallel_views=False, pose=True,
+                                                       pose_method=method)).locate(
+            scene.left, scene.right)
+        ev = LocalizationEval()
+        ev.update_from_result(result, with_calyx_pixels(scene))
+        p = ev.compute()["pose"]
+        assert p["by_calyx_visibility"]["full"]["n_matched"] + p["by_calyx_visibility"][
+            "partial"]["n_matched"] >= 1, p
+        medians[method] = p["angle_error_deg_calyx_in_both"]["median"]
+    assert medians["robust"] < 10.0 and medians["paper004"] < 10.0, medians
+
+
+def test_an_unknown_pose_method_is_refused():
+    from fruitloc.errors import InputError
+
+    with pytest.raises(InputError, match="pose_method"):
+        StereoConfig(pose=True, pose_method="guess")

@@ -403,3 +403,23 @@ def test_loading_something_else_fails(tmp_path):
         load_rgbd_frame(tmp_path)
     with pytest.raises(InputError, match="RgbdRender"):
         write_rgbd_frame("render", _base(), tmp_path / "x")
+
+
+def test_stereo_truth_gives_each_views_calyx_visibility():
+    """The stereo renderer's truth: the same definition per view, from each camera; the right
+    camera sits at +x, so a calyx turned towards +x shows it more of the basin than the left."""
+    from fruitloc.synth import render_stereo
+
+    classes = {"left": [], "right": []}
+    for angle in range(0, 124, 4):
+        a = np.radians(angle)
+        apple = render_stereo(_apple_scene([np.sin(a), 0.0, -np.cos(a)]), 0).truth["apples"][0]
+        area = apple["calyx_area_visible_fraction"]
+        assert area["right"] >= area["left"] - 1e-9, (angle, area)
+        for view in classes:
+            classes[view].append(apple["calyx_visibility"][view])
+    order = ("full", "partial", "none")
+    for view, seen in classes.items():
+        assert seen[0] == "full" and seen[-1] == "none", (view, seen)
+        assert [order.index(c) for c in seen] == sorted(order.index(c) for c in seen), seen
+    assert classes["left"] != classes["right"]

@@ -56,8 +56,8 @@ def min_depth_m(text: str) -> float | None:
 
 
 def stereo_options(p: argparse.ArgumentParser) -> None:
-    """``--segmenter``, ``--points``, ``--min-depth``, ``--pose`` (``locate``, ``demo``,
-    ``eval stereo``)."""
+    """``--segmenter``, ``--points``, ``--min-depth``, ``--pose``, ``--pose-method``
+    (``locate``, ``demo``, ``eval stereo``)."""
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
                    help=SEGMENTER_HELP)
     p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(_names.POINT_METHOD_NAMES),
@@ -70,13 +70,18 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pose", action="store_true", help="also each apple's pose (unit vector "
                    "centre -> calyx basin, \"pose\" in the JSON) where the calyx stage finds "
                    "the basin in both views")
+    p.add_argument("--pose-method", default=_names.POSE_METHOD_NAMES[0],
+                   choices=_names.POSE_METHOD_NAMES, help="with --pose: robust (default), the "
+                   "plane of the basin's rim on the fitted sphere; paper004, its triangulated "
+                   "centroid")
 
 
 def stereo_config(args: argparse.Namespace):
     """The :class:`~fruitloc.pipeline.StereoConfig` of :func:`stereo_options`' arguments."""
     from fruitloc.pipeline import StereoConfig
     return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth,
-                        pose=bool(getattr(args, "pose", False)))
+                        pose=bool(getattr(args, "pose", False)),
+                        pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))
 
 
 def report_skipped(dataset, *, files: bool = True) -> None:

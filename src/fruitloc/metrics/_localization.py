@@ -141,12 +141,24 @@ def _truth_apples(truth_apples: object) -> list[dict]:
         expect(occ in OCCLUSION_CLASSES, f"truth apple {k} occlusion_class in {OCCLUSION_CLASSES}",
                repr(occ))
         calyx_px = apple.get("calyx_pixels") or {}
+        classes = apple.get("calyx_visibility")
         out.append({"id": int(apple.get("id", k)), "center_m": center,
                     "visible_left": vis_left, "visible_right": vis_right, "occlusion_class": occ,
                     "calyx_axis": apple.get("calyx_axis"),
                     "calyx_in_both": (min(calyx_px.get("left", 0), calyx_px.get("right", 0))
-                                      >= MIN_CALYX_PIXELS if calyx_px else None)})
+                                      >= MIN_CALYX_PIXELS if calyx_px else None),
+                    "calyx_visibility": _both_views_class(classes) if classes else None})
     return out
+
+
+def _both_views_class(classes: Mapping) -> str:
+    """One calyx visibility class from the two views' (truth.json ``calyx_visibility``):
+    ``full`` where both see the whole basin, ``none`` where either sees none of it, else
+    ``partial``."""
+    left, right = classes.get("left"), classes.get("right")
+    if left == right == "full":
+        return "full"
+    return "none" if "none" in (left, right) or None in (left, right) else "partial"
 
 
 def _counts(mapping: object, what: str, integer: bool) -> dict[str, float]:
@@ -283,6 +295,7 @@ class LocalizationEval:
                    "localizable": bool(localizable), "matched": j in matched,
                    "reported_index": None, "error_3d_mm": None, "depth_error_pct": None,
                    "distance_bin": self._bin(distance), "calyx_in_both": apple["calyx_in_both"],
+                   "calyx_visibility": apple["calyx_visibility"],
                    "has_pose": False, "angle_error_deg": None}
             if j in matched:
                 p = reported[matched[j]]
@@ -331,8 +344,10 @@ class LocalizationEval:
 
     @staticmethod
     def _pose(rows: list[dict]) -> dict[str, Any]:
-        """Stereo pose figures: angle errors of the matched apples with a pose, all of them
-        and those whose calyx the truth shows in both views (``calyx_in_both``)."""
+        """Stereo pose figures: angle errors of the matched apples with a pose, all of them,
+        those whose calyx the truth shows in both views (``calyx_in_both``), and by the
+        truth's calyx visibility in both views (``by_calyx_visibility``, where the truth has
+        it: ``full`` in both, ``partial``, ``none`` in either)."""
         posed = [r for r in rows if r["matched"] and r["angle_error_deg"] is not None]
         both = [r for r in rows if r["matched"] and r["calyx_in_both"]]
         angles = [r["angle_error_deg"] for r in posed]
@@ -344,7 +359,14 @@ class LocalizationEval:
                 "angle_error_deg_calyx_in_both": angle_stats(angles_both),
                 "pose_rate_calyx_in_both": _ratio(sum(r["has_pose"] for r in both), len(both)),
                 "false_poses": sum(r["matched"] and r["has_pose"] and r["calyx_in_both"] is False
-                                   for r in rows)}
+                                   for r in rows),
+                "by_calyx_visibility": {
+                    c: {"n_matched": sum(r["matched"] and r["calyx_visibility"] == c
+                                         for r in rows),
+                        "n_with_pose": sum(r["calyx_visibility"] == c for r in posed),
+                        "angle_error_deg": angle_stats([r["angle_error_deg"] for r in posed
+                                                        if r["calyx_visibility"] == c])}
+                    for c in ("full", "partial", "none")}}
 
     def compute(self) -> dict[str, Any]:
         """The report: a JSON-ready dict (see :func:`fruitloc.evaluation.evaluate_stereo` for the
@@ -451,6 +473,21 @@ def markdown(report: Mapping[str, Any]) -> str:
               "Dropped: " + ", ".join(f"{k} {v}" for k, v in drops.items()) + "  ",
               "Mean spread of reported apples: " + ", ".join(
                   f"{k} {_f(report['spread'][k], '.4f')}" for k in SPREAD_KEYS), ""]
+    pose = report.get("pose")
+    if pose and pose["n_with_pose"]:
+        both = pose["angle_error_deg_calyx_in_both"]
+        lines += ["## Pose (angle error, degrees)", "",
+                  f"{pose['n_with_pose']} matched apples with a pose; of the "
+                  f"{pose['n_matched_calyx_in_both']} whose calyx the truth shows in both views, "
+                  f"{both['n']} posed: mean {_f(both['mean'])}, median {_f(both['median'])}; "
+                  f"false poses {pose['false_poses']}.", "",
+                  "| calyx in both views | matched | with a pose | mean | median | p95 |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for name, g in pose["by_calyx_visibility"].items():
+            a = g["angle_error_deg"]
+            lines.append(f"| {name} | {g['n_matched']} | {g['n_with_pose']} | {_f(a['mean'])} | "
+                         f"{_f(a['median'])} | {_f(a.get('p95'))} |")
+        lines.append("")
     if report["timing_ms"]:
         lines += ["## Time per pair (ms)", "", "| stage | median | mean |", "|---|---:|---:|"]
         lines += [f"| {k} | {_f(t['median'])} | {_f(t['mean'])} |"

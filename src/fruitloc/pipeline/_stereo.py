@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
+from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS, POSE_METHOD_NAMES
 from fruitloc.camera import StereoRig
 from fruitloc.errors import FruitlocError, ModelError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
@@ -83,6 +83,9 @@ class StereoConfig:
     pose : also each apple's pose, the unit vector from its centre to its calyx basin where
         the shipped calyx stage finds the basin in both views (:mod:`fruitloc.pipeline._pose`;
         ``Fruit.pose``, None elsewhere).
+    pose_method : how (:class:`fruitloc.rgbd.PoseMethod` or its name): ``robust`` (default),
+        the plane of the basin's rim on the fitted sphere; ``paper004``, its triangulated
+        centroid.
     """
 
     segmenter: str = DEFAULT_SEGMENTER
@@ -96,8 +99,11 @@ class StereoConfig:
     min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
     window_fallback: bool = True
     pose: bool = False
+    pose_method: str = "robust"
 
     def __post_init__(self) -> None:
+        expect(getattr(self.pose_method, "value", self.pose_method) in POSE_METHOD_NAMES,
+               f"a pose_method among {list(POSE_METHOD_NAMES)}", repr(self.pose_method))
         _point_method(self.points)  # unknown names fail here, listing the valid ones
         expect(0 <= self.max_match_cost <= 1, "max_match_cost in [0, 1]", self.max_match_cost)
         expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
@@ -283,7 +289,7 @@ class StereoLocator:
 
             with clock.stage("pose"):
                 fruits = with_stereo_poses(fruits, left, right, left_rect, right_rect, rect,
-                                           self._calyx_stage)
+                                           self._calyx_stage, self.config.pose_method)
         clock.ms["total"] = (time.perf_counter() - start) * 1e3
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,
                             {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed),

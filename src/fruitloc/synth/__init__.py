@@ -33,7 +33,10 @@ outside a view; ``in_frame_fraction_<view>`` is the share inside the image), ``o
 ``moderate`` (30-60 %), ``severe`` (60-90 %), ``complete`` (> 90 %), ``box_left``/``box_right``
 (tight visible box ``[x1, y1, x2, y2]``, pixel edges: columns c0..c1 give x1 = c0, x2 = c1 + 1;
 null if invisible), ``amodal_box_left``/``amodal_box_right`` and the pixel counts
-``visible_pixels_<view>``, ``amodal_pixels_<view>``. Scenes written by ``synth_stereo`` also
+``visible_pixels_<view>``, ``amodal_pixels_<view>``, and the calyx basin's visibility in each
+view, ``calyx_visibility`` {"left", "right"} ("full", "partial", "none", as the RGB-D frames'
+definition) with ``calyx_rim_visible_fraction`` and ``calyx_area_visible_fraction`` {"left",
+"right"} (lens distortion is left out of their in-image test). Scenes written by ``synth_stereo`` also
 carry ``batch`` {"seed", "index"}: scene ``index`` of a batch is sampled from
 ``scene_seed(seed, index)`` (that is its ``seed``) and renders the same whatever the count.
 

@@ -18,6 +18,7 @@ import numpy as np
 from scipy import ndimage
 
 from fruitloc.errors import expect
+from fruitloc.synth._basin import CALYX_BASIN_RAD, STEM_CAVITY_RAD, calyx_visibility
 from fruitloc.synth._scene import CameraEffects, Lighting, StereoScene, as_generator
 from fruitloc.synth._truth import build_truth
 
@@ -30,8 +31,6 @@ NOISE_LATTICE = 64
 NEWTON_STEPS = 1
 # Night flash: direct light equals ``light_intensity`` at this distance, falls off as 1/r^2.
 FLASH_REFERENCE_M = 0.8
-CALYX_BASIN_RAD = 0.38
-STEM_CAVITY_RAD = 0.42
 KIND_APPLE, KIND_LEAF, KIND_BRANCH = 0, 1, 2
 # Branches are culled as a chain of bounding spheres over pieces this long.
 BRANCH_PIECE_M = 0.05
@@ -678,6 +677,10 @@ def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = No
     left, left_visible, left_amodal, left_calyx = _render_view(scene, prims, noise, left_view, rng)
     right, right_visible, right_amodal, right_calyx = _render_view(scene, prims, noise,
                                                                    right_view, rng)
-    truth = build_truth(scene, left_visible, right_visible, left_amodal, right_amodal)
+    calyx_seen = {"left": calyx_visibility(scene, prims, _prim_t, False),
+                  "right": calyx_visibility(scene, prims, _prim_t, False,
+                                            (np.asarray(rig.K2, float), rig.R, rig.T))}
+    truth = build_truth(scene, left_visible, right_visible, left_amodal, right_amodal,
+                        calyx_seen)
     return StereoRender(left, right, left_visible, right_visible, left_amodal, right_amodal, truth,
                         left_calyx, right_calyx)

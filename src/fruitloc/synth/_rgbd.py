@@ -97,10 +97,20 @@ from scipy import ndimage
 from fruitloc._io import atomic_dir
 from fruitloc.errors import expect
 from fruitloc.synth._folder import _read, check_batch, scene_seed
+from fruitloc.synth._basin import (
+    CALYX_CUTTER,
+    CALYX_DEPTH_FRACTION,
+    CALYX_RIM_RAD,
+    CALYX_VISIBILITY_CLASSES,
+    STEM_CUTTER,
+    STEM_DEPTH_FRACTION,
+    STEM_RIM_RAD,
+    calyx_visibility,
+    calyx_visibility_class,
+    cutter_sphere,
+)
 from fruitloc.synth._render import (
-    CALYX_BASIN_RAD,
     KIND_APPLE,
-    STEM_CAVITY_RAD,
     _calyx_labels,
     _make_view,
     _Noise,
@@ -122,52 +132,6 @@ from fruitloc.synth._scene import (
 from fruitloc.synth._truth import _box, occlusion_class, silhouette_area_px
 
 SCHEMA_VERSION = 1
-
-# ------------------------------------------------------------------------- basin geometry
-# Chosen (see the module docstring): rims where the stereo shading puts them, depths in
-# apple radii (9.4 mm and 11.3 mm on a 75 mm apple).
-CALYX_RIM_RAD = CALYX_BASIN_RAD
-CALYX_DEPTH_FRACTION = 0.25
-STEM_RIM_RAD = STEM_CAVITY_RAD
-STEM_DEPTH_FRACTION = 0.30
-
-
-def cutter_sphere(rim_rad: float, depth_fraction: float) -> tuple[float, float]:
-    """The sphere that carves a basin into a unit apple: ``(offset, radius)`` in apple radii,
-    the cutter's centre lying ``offset`` from the apple's centre along the basin's axis.
-
-    The cutter meets the apple on the rim circle at ``rim_rad`` from the axis and its surface
-    crosses the axis ``depth_fraction`` below the apple's pole: with ``k = depth_fraction - 1``
-    (the bottom at ``offset - radius = -k``) and the rim on both spheres,
-    ``radius^2 = 1 + offset^2 - 2 offset cos(rim_rad)`` gives
-    ``offset = (1 - k^2) / (2 (k + cos(rim_rad)))``. The basin must be deeper than the flat cut
-    at the rim (``depth_fraction > 1 - cos(rim_rad)``).
-
-    >>> [round(v, 3) for v in cutter_sphere(0.38, 0.25)]
-    [1.224, 0.474]
-    """
-    k = float(depth_fraction) - 1.0
-    c = math.cos(rim_rad)
-    expect(0 < rim_rad < math.pi / 2 and 1.0 - c < depth_fraction < 1.0,
-           "0 < rim_rad < pi/2 and 1 - cos(rim_rad) < depth_fraction < 1",
-           (rim_rad, depth_fraction))
-    offset = (1.0 - k * k) / (2.0 * (k + c))
-    return offset, k + offset
-
-
-CALYX_CUTTER = cutter_sphere(CALYX_RIM_RAD, CALYX_DEPTH_FRACTION)
-STEM_CUTTER = cutter_sphere(STEM_RIM_RAD, STEM_DEPTH_FRACTION)
-
-# --------------------------------------------------------------------- calyx visibility
-RIM_SAMPLES = 64
-AREA_RINGS, AREA_PER_RING = 16, 32          # 512 equal-area samples of the basin's surface
-FULL_RIM_FRACTION = 0.95
-FULL_AREA_FRACTION = 0.90
-NONE_AREA_FRACTION = 0.05
-CALYX_VISIBILITY_CLASSES = ("full", "partial", "none")
-# A sample point is seen when the first hit along its ray lies no nearer than this (metres
-# relative to its distance; the rim is a crease where both spheres meet).
-_SEEN_REL_TOL = 1e-9
 
 # --------------------------------------------------------------------- depth error model
 # Depth noise (Intel's white paper "Tuning depth cameras for best performance", Grunnet-Jepsen,
@@ -390,85 +354,6 @@ def _shade_carved_apples(scene, noise, o, d, t, idx):
     return _shade_apples(scene, noise, o, d, t, idx, normals=_carved_normals(scene, p, idx))
 
 
-# ------------------------------------------------------------------ calyx visibility
-
-def _frame(apple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    R = apple.left_from_apple
-    return R[:, 0], R[:, 1], R[:, 2]
-
-
-def _basin_samples(apple, carve: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Rim points (RIM_SAMPLES, 3) and equal-area points of the basin's surface
-    (AREA_RINGS * AREA_PER_RING, 3), camera frame: the cutter's cap inside the apple, or
-    (uncarved) the sphere's cap within the rim angle."""
-    e1, e2, axis = _frame(apple)
-    c, r = apple.center_m, apple.radius_m
-    phi = 2 * np.pi * (np.arange(RIM_SAMPLES) + 0.5) / RIM_SAMPLES
-    ring = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
-    rim = c + r * (math.cos(CALYX_RIM_RAD) * axis + math.sin(CALYX_RIM_RAD) * ring)
-    i, j = np.meshgrid(np.arange(AREA_RINGS), np.arange(AREA_PER_RING), indexing="ij")
-    phi = (2 * np.pi * (j + 0.5 + 0.5 * (i % 2)) / AREA_PER_RING).ravel()
-    around = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
-    frac = ((i + 0.5) / AREA_RINGS).ravel()
-    if carve:
-        offset, radius = CALYX_CUTTER
-        cos_max = (offset - math.cos(CALYX_RIM_RAD)) / radius    # rim angle seen from the cutter
-        cos_b = 1.0 - frac * (1.0 - cos_max)
-        sin_b = np.sqrt(1.0 - cos_b ** 2)
-        centre = c + offset * r * axis
-        area = centre + radius * r * (-cos_b[:, None] * axis + sin_b[:, None] * around)
-    else:
-        cos_t = 1.0 - frac * (1.0 - math.cos(CALYX_RIM_RAD))
-        sin_t = np.sqrt(1.0 - cos_t ** 2)
-        area = c + r * (cos_t[:, None] * axis + sin_t[:, None] * around)
-    return rim, area
-
-
-def _seen(scene, prims, prim_t, points: np.ndarray, K: np.ndarray, image_wh) -> np.ndarray:
-    """Whether each camera-frame point (M, 3) is the first surface along its pixel ray (no
-    culling: every primitive is tested) and projects into the image."""
-    dist = np.linalg.norm(points, axis=1)
-    dirs = points / dist[:, None]
-    t_near = np.full(len(points), np.inf)
-    origin = np.zeros(3)
-    for k in range(len(prims.kind)):
-        t_near = np.minimum(t_near, prim_t(scene, prims, k, origin, dirs))
-    w, h = image_wh
-    z = points[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * points[:, 0] / z + K[0, 1] * points[:, 1] / z + K[0, 2]
-        v = K[1, 1] * points[:, 1] / z + K[1, 2]
-    inside = (z > 0) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
-    return inside & (t_near >= dist * (1.0 - _SEEN_REL_TOL))
-
-
-def calyx_visibility_class(rim_fraction: float, area_fraction: float) -> str:
-    """``"full"``, ``"partial"`` or ``"none"`` from the seen shares of the calyx basin's rim
-    and area (see :mod:`fruitloc.synth._rgbd`).
-
-    >>> calyx_visibility_class(1.0, 1.0), calyx_visibility_class(1.0, 0.6), calyx_visibility_class(0.0, 0.0)
-    ('full', 'partial', 'none')
-    """
-    if area_fraction < NONE_AREA_FRACTION:
-        return "none"
-    if rim_fraction >= FULL_RIM_FRACTION and area_fraction >= FULL_AREA_FRACTION:
-        return "full"
-    return "partial"
-
-
-def _calyx_visibility(scene, prims, prim_t, K, carve) -> list[tuple[float, float]]:
-    """Seen shares (rim, area) of each apple's calyx basin."""
-    if not scene.apples:
-        return []
-    rims, areas = zip(*(_basin_samples(a, carve) for a in scene.apples))
-    points = np.concatenate(rims + areas)
-    seen = _seen(scene, prims, prim_t, points, K, scene.image_wh)
-    n = len(scene.apples)
-    rim_seen = seen[:n * RIM_SAMPLES].reshape(n, RIM_SAMPLES).mean(axis=1)
-    area_seen = seen[n * RIM_SAMPLES:].reshape(n, -1).mean(axis=1)
-    return [(float(a), float(b)) for a, b in zip(rim_seen, area_seen)]
-
-
 # ------------------------------------------------------------------------ depth errors
 
 def apply_depth_model(depth_true_m: np.ndarray, model: DepthModel, rng, *, fx_px: float,
@@ -607,7 +492,7 @@ def render_rgbd(scene: StereoScene, rng: np.random.Generator | int | None = None
     else:
         depth, missing = apply_depth_model(depth_true, depth_model, rng, fx_px=float(K[0, 0]),
                                            colour_linear=lin.colour)
-    visibility = _calyx_visibility(scene, prims, prim_t, K, carve)
+    visibility = calyx_visibility(scene, prims, prim_t, carve)
     truth = _build_truth(scene, K, visible, calyx, lin.amodal, visibility, depth_model, carve)
     return RgbdRender(color, depth, depth_true.astype(np.float32), missing, visible, calyx,
                       lin.amodal, K, truth)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from fruitloc._names import OCCLUSION_CLASSES
+from fruitloc.synth._basin import calyx_visibility_class
 from fruitloc.synth._scene import StereoScene
 
 SCHEMA_VERSION = 1
@@ -53,8 +54,10 @@ def silhouette_area_px(center_in_cam_m: np.ndarray, radius_m: float, K: np.ndarr
 
 
 def build_truth(scene: StereoScene, left_visible: np.ndarray, right_visible: np.ndarray,
-                left_amodal: np.ndarray, right_amodal: np.ndarray) -> dict:
-    """The ``truth.json`` dictionary of a rendered scene."""
+                left_amodal: np.ndarray, right_amodal: np.ndarray,
+                calyx_seen: dict | None = None) -> dict:
+    """The ``truth.json`` dictionary of a rendered scene; ``calyx_seen`` {view: [(rim, area)
+    seen shares of each apple's calyx basin]} (:func:`._basin.calyx_visibility`)."""
     visible = {"left": left_visible, "right": right_visible}
     amodal = {"left": left_amodal, "right": right_amodal}
     rig = scene.rig
@@ -79,6 +82,11 @@ def build_truth(scene: StereoScene, left_visible: np.ndarray, right_visible: np.
             entry[f"amodal_box_{view}"] = _box(amodal[view][i])
             entry[f"visible_pixels_{view}"] = n_visible
             entry[f"amodal_pixels_{view}"] = n_amodal
+        if calyx_seen is not None:
+            seen = {view: calyx_seen[view][i] for view in VIEWS}
+            entry["calyx_visibility"] = {v: calyx_visibility_class(*seen[v]) for v in VIEWS}
+            entry["calyx_rim_visible_fraction"] = {v: seen[v][0] for v in VIEWS}
+            entry["calyx_area_visible_fraction"] = {v: seen[v][1] for v in VIEWS}
         entry["visible_fraction"] = fractions
         entry["occlusion"] = classes
         entry["occlusion_class"] = max(classes.values(), key=OCCLUSION_CLASSES.index)
