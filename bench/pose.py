@@ -11,7 +11,8 @@ night, sun, backlight) and variety (red, bicolour, yellow, green) frame by frame
 effects on every other block of 20. Then evaluates the ``robust`` and ``paper004`` methods
 with the default segmenter and with the truth's own masks (``oracle``: the geometry alone),
 and writes a Markdown table of paper 004's figures (and the issue's targets) with the
-per-method reports beside it.
+per-method reports beside it; then the speed targets as medians of ``--repeats`` runs, and
+the stereo pose (both methods) on the stereo benchmark's scenes (``bench/stereo.py``'s set).
 """
 
 from __future__ import annotations
@@ -70,29 +71,61 @@ def row(name: str, r: dict) -> str:
 
 
 def stereo_pose_lines(stereo_set: Path) -> list[str]:
-    """The stereo pose (``locate --pose``) on the stereo benchmark's scenes: angle errors of
-    the apples whose calyx the truth shows in both views."""
+    """The stereo pose (``locate --pose``, both methods) on the stereo benchmark's scenes: angle
+    errors by the truth's calyx visibility in both views."""
     from fruitloc.evaluation import evaluate_stereo, find_scene_dirs
     from fruitloc.pipeline import StereoConfig
 
     if not stereo_set.is_dir():
         return ["", f"(no stereo pose: {stereo_set} is absent; bench/stereo.py renders it)"]
     dirs = find_scene_dirs(stereo_set)
-    p = evaluate_stereo(dirs, StereoConfig(pose=True))["pose"]
-    both, every = p["angle_error_deg_calyx_in_both"], p["angle_error_deg"]
 
     def f(v):
         return "-" if v is None else f"{v:.1f}"
 
-    return ["", f"Stereo pose (`locate --pose`, default segmenter, `sphere` centres) on the "
-            f"{len(dirs)} pairs of the stereo benchmark ({stereo_set.name}): of the "
-            f"{p['n_matched_calyx_in_both']} matched apples whose calyx the truth shows in both "
-            f"views (at least 20 px in each), {both['n']} got a pose "
-            f"(rate {f(p['pose_rate_calyx_in_both'] and 100 * p['pose_rate_calyx_in_both'])} %): "
-            f"angle error mean {f(both['mean'])}, median {f(both['median'])}, "
-            f"p95 {f(both['p95'])} degrees. Over every pose given ({every['n']}): mean "
-            f"{f(every['mean'])}, median {f(every['median'])}; {p['false_poses']} where the "
-            "truth sees no calyx in one view or both."]
+    lines = ["", f"Stereo pose (`locate --pose`, default segmenter, `sphere` centres) on the "
+             f"{len(dirs)} pairs of the stereo benchmark ({stereo_set.name}); angle error mean "
+             "(median) in degrees, (apples with a pose / matched apples) by the truth's calyx "
+             "visibility in both views; false poses: a pose where the truth sees no calyx in "
+             "one view or both.", "",
+             "| method | full | partial | false poses | all poses: mean / median |",
+             "|---|---:|---:|---:|---:|"]
+    for method in ("robust", "paper004"):
+        p = evaluate_stereo(dirs, StereoConfig(pose=True, pose_method=method),
+                            progress=False)["pose"]
+        by, every = p["by_calyx_visibility"], p["angle_error_deg"]
+        cells = [f"{f(by[c]['angle_error_deg']['mean'])} ({f(by[c]['angle_error_deg']['median'])}) "
+                 f"({by[c]['n_with_pose']}/{by[c]['n_matched']})" for c in ("full", "partial")]
+        lines.append(f"| {method} | {cells[0]} | {cells[1]} | {by['none']['n_with_pose']} "
+                     f"| {f(every['mean'])} / {f(every['median'])} |")
+    return lines
+
+
+def timing_lines(dirs: list[Path], segmenter, repeats: int) -> list[str]:
+    """The speed targets, as medians of ``repeats`` runs over the frames: the default
+    ``robust`` pose after segmentation (the segmenter's output of each frame computed once and
+    replayed), per apple; and the whole call, segmentation included, per frame."""
+    from fruitloc.rgbd import PoseLocator, load_frame
+
+    frames = [load_frame(d / "color.png", d / "depth.png", d / "intrinsics.yaml") for d in dirs]
+    found = [segmenter(f.color_bgr) for f in frames]
+    per_apple, per_frame = [], []
+    for _ in range(repeats):
+        pose_ms, n = 0.0, 0
+        for frame, inst in zip(frames, found):
+            r = PoseLocator(frame.intrinsics, segmenter=lambda _image, i=inst: i).locate(
+                frame.color_bgr, frame.depth_m)
+            pose_ms += r.timing_ms["pose"]
+            n += len(r.apples)
+        per_apple.append(pose_ms / max(n, 1))
+        per_frame.append(float(np.median([
+            PoseLocator(f.intrinsics, segmenter=segmenter).locate(f.color_bgr, f.depth_m)
+            .timing_ms["total"] for f in frames])))
+    return ["", f"Speed ({repeats} runs over the {len(frames)} frames, median of the runs; "
+            f"`{DEFAULT_SEGMENTER}` / `robust`): {np.median(per_apple):.2f} ms per apple after "
+            f"segmentation (runs {min(per_apple):.2f}-{max(per_apple):.2f}), "
+            f"{np.median(per_frame):.0f} ms per frame, segmentation included (medians over "
+            f"the frames {min(per_frame):.0f}-{max(per_frame):.0f})."]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stereo-set", type=Path, default=REPO / "bench" / "out" / "stereo_set",
                    help="stereo scenes for the stereo pose (bench/stereo.py's set; skipped "
                    "where absent)")
+    p.add_argument("--repeats", type=int, default=5, help="runs of the speed measurement")
     args = p.parse_args(argv)
     name = "pose_set" if args.seed == BENCH_SEED else ("pose_dev" if args.seed == DEV_SEED
                                                        else f"pose_seed{args.seed}")
@@ -141,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", f"True apples: {n_apples}. ms per frame: median over frames of the whole "
               "call, segmentation included, on this machine's 2 cores. Full reports (JSON, "
               "Markdown, plot) beside this file: pose_<segmenter>_<method>.*"]
+    lines += timing_lines(dirs, seg, args.repeats)
     lines += stereo_pose_lines(args.stereo_set)
     args.md.parent.mkdir(parents=True, exist_ok=True)
     args.md.write_text("\n".join(lines) + "\n")
