@@ -6,7 +6,9 @@ Scenes are rendered small (320x240) so the whole file runs in seconds.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -85,6 +87,27 @@ def test_locate_pose_and_its_method_reach_the_json(scenes, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:  # argparse's own usage error, exit 2
         main(["locate", "--pose-method", "guess"])
     assert exc.value.code == 2 and "--pose-method" in capsys.readouterr().err
+
+
+def test_json_dash_is_stdout_and_links_devices_folders_are_refused(scenes, tmp_path, capsys):
+    scene = scenes[0]
+    args = ["locate", "--left", str(scene / "left.png"), "--right", str(scene / "right.png"),
+            "--rig", str(scene / "rig.yaml"), "--segmenter", "color", "--json"]
+    assert main(args + ["-"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["schema_version"] == "1.0"        # stdout holds the JSON alone
+    assert "apples located" in err and not (Path.cwd() / "-").exists()
+    target = tmp_path / "real.json"
+    target.write_text("keep")
+    (tmp_path / "link.json").symlink_to(target)
+    os.mkfifo(tmp_path / "fifo.json")                          # a special file, as a device is
+    for name, kind in (("link.json", "symbolic link"), ("fifo.json", "special file"),
+                       ("folder.json", "folder")):
+        if name == "folder.json":
+            (tmp_path / name).mkdir()
+        assert main(args + [str(tmp_path / name)]) == 2
+        assert kind in _error_line(capsys)
+    assert target.read_text() == "keep" and (tmp_path / "link.json").is_symlink()
 
 
 def test_min_depth_bounds_the_band_and_is_checked(scenes, tmp_path, capsys):

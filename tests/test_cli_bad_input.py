@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fruitloc.cli import main
+from fruitloc.errors import InputError
 from scene_helpers import SIZE, small_scene
 
 
@@ -239,10 +240,9 @@ def test_write_errors_name_the_target_not_the_temporary_file(scene, tmp_path, ca
     from fruitloc._io import write_json
 
     target = tmp_path / "taken"
-    target.mkdir()  # a folder where the file should go: the rename fails
-    with pytest.raises(OSError) as info:
+    target.mkdir()  # a folder where the file should go: refused before anything is written
+    with pytest.raises(InputError, match="got a folder at .*taken"):
         write_json(target, {"a": 1})
-    assert info.value.filename == str(target) and "fruitloc-tmp" not in str(info.value)
     assert [p.name for p in tmp_path.iterdir()] == ["taken"]  # no temporary file left
     (tmp_path / "file").write_text("")
     rc = main(["locate", "--left", str(scene / "left.png"), "--right", str(scene / "right.png"),

@@ -71,10 +71,28 @@ def check_image_suffix(path: str | os.PathLike, option: str = "an image path") -
     return path
 
 
+#: ``--json -``: the document goes to standard output instead of a file.
+STDOUT = "-"
+
+
+def check_regular_target(path: str | os.PathLike, option: str = "an output path") -> Path:
+    """``path``, refused unless it is a regular file or nothing yet: an output is never written
+    through a symbolic link, a device (``/dev/stdout``: replacing it as root would replace the
+    device node) or a folder (use ``-`` for standard output)."""
+    path = Path(path)
+    kind = ("a symbolic link" if path.is_symlink() else "a folder" if path.is_dir()
+            else None if not path.exists() or path.is_file() else "a device or other special file")
+    if kind is not None:
+        raise InputError(f"expected {option} to be a regular file or a new path, got {kind} at "
+                         f"{path} (fruitloc does not write through one; '-' writes to stdout)")
+    return path
+
+
 def write_atomic(path: Path, write) -> None:
     """Call ``write(tmp_path)`` on a temporary sibling of ``path``, then rename it into place
-    with mode ``0666 & ~umask``; the temporary file is removed on any error or interrupt."""
-    path = Path(path)
+    with mode ``0666 & ~umask``; the temporary file is removed on any error or interrupt. A
+    target that is a symbolic link, a device or a folder is refused (:func:`check_regular_target`)."""
+    path = check_regular_target(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMP_MARK}", suffix=path.suffix,
@@ -119,7 +137,16 @@ def remove_stale_temp_files(folder: str | os.PathLike) -> list[Path]:
 
 
 def write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Write ``obj`` as indented JSON, atomically (temporary file, then rename)."""
+    """Write ``obj`` as indented JSON, atomically (temporary file, then rename); ``"-"``
+    (:data:`STDOUT`) writes it to standard output."""
+    if str(path) == STDOUT:
+        import sys
+
+        json.dump(obj, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+        return
+
     def write(tmp: str) -> None:
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(obj, f, indent=2)

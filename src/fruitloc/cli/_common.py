@@ -84,6 +84,12 @@ def stereo_config(args: argparse.Namespace):
                         pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))
 
 
+def summary_line(text: str, json_out) -> None:
+    """A single run's summary: on stdout, or on stderr when the JSON itself goes to stdout
+    (``--json -``), so that stdout holds the JSON alone."""
+    print(text, file=sys.stderr if str(json_out) == "-" else sys.stdout)
+
+
 def report_skipped(dataset, *, files: bool = True) -> None:
     """A dataset reader's skipped files (``files``) and left-out boxes, one line each on
     stderr."""
@@ -146,17 +152,21 @@ def threshold_params(segmenter: str, conf: float | None, nms_iou: float | None =
 
 def check_single_outputs(json_out: Path, annotate: Path | None, inputs: tuple[Path, ...]) -> None:
     """Refuse, before anything is written, outputs of a single-item run (``locate``, ``pose``)
-    that are folders, that would overwrite an input, or that are one file twice."""
-    from fruitloc._io import check_image_suffix
+    that are folders, links or devices, that would overwrite an input, or that are one file
+    twice. ``--json -`` is standard output."""
+    from fruitloc._io import STDOUT, check_image_suffix, check_regular_target
 
     if annotate is not None:
         check_image_suffix(annotate, "--annotate PNG")
     resolved = {p.resolve() for p in inputs}
     for option, path in (("--json", json_out), ("--annotate", annotate)):
-        if path is not None and path.is_dir():
+        if path is None or str(path) == STDOUT:
+            continue
+        if path.is_dir():
             raise InputError(f"expected {option} to be a file path, got a folder: {path}")
-        if path is not None and path.resolve() in resolved:
+        check_regular_target(path, option)
+        if path.resolve() in resolved:
             raise InputError(f"expected {option} apart from the inputs, got {path}, "
                              "which it would overwrite")
-    if annotate is not None and annotate.resolve() == json_out.resolve():
+    if annotate is not None and str(json_out) != STDOUT and annotate.resolve() == json_out.resolve():
         raise InputError(f"expected --json and --annotate to differ, got {annotate} twice")

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._names import IMAGE_SUFFIXES
-from fruitloc.cli._common import check_single_outputs, stereo_config, stereo_options
+from fruitloc.cli._common import check_single_outputs, stereo_config, stereo_options, summary_line
 from fruitloc.errors import InputError
 
 
@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
                      "mode a pair folder's own rig.yaml is used where there is one")
     loc.add_argument("--left", type=Path, help="left image")
     loc.add_argument("--right", type=Path, help="right image")
-    loc.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
+    loc.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here "
+                     "('-': to stdout)")
     loc.add_argument("--annotate", nargs="?", const="", default=None, metavar="PNG",
                      help="write the annotated picture (single pair: to PNG; --pairs: as "
                      "NAME.png beside each NAME.json)")
@@ -207,6 +208,7 @@ def run(args: argparse.Namespace) -> int:
     doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,
                       job.json_out, job.annotate)
     r = doc["rejected"]
-    print(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, {r['right_only']} "
-          f"right only, {r['unmatched']} unmatched); wrote {job.json_out}")
+    summary_line(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, "
+                 f"{r['right_only']} right only, {r['unmatched']} unmatched); wrote "
+                 f"{job.json_out}", job.json_out)
     return 0

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
-from fruitloc.cli._common import check_single_outputs, segmenter_name
+from fruitloc.cli._common import check_single_outputs, segmenter_name, summary_line
 from fruitloc.errors import InputError
 
 #: Points on each fitted sphere in a ``--clouds`` PLY (a Fibonacci lattice).
@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
     p.add_argument("--intrinsics", type=Path, help="YAML/JSON (width, height, fx, fy, cx, cy, "
                    "depth_scale) or a ROS camera_info YAML; in --frames mode a frame's own "
                    "intrinsics file wins")
-    p.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here")
+    p.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here ('-': to stdout)")
     p.add_argument("--annotate", nargs="?", const="", default=None, metavar="PNG",
                    help="write the annotated picture (single frame: to PNG; --frames: as "
                    "NAME.png beside each NAME.json)")
@@ -171,6 +171,6 @@ def run(args: argparse.Namespace) -> int:
     doc = _pose_one(_locator(args, frame.intrinsics), args, frame, args.json_out, annotate,
                     args.clouds)
     with_pose = sum(f["pose"] is not None for f in doc["fruits"])
-    print(f"{len(doc['fruits'])} apples, {with_pose} with a pose (calyx visible); wrote "
-          f"{args.json_out}")
+    summary_line(f"{len(doc['fruits'])} apples, {with_pose} with a pose (calyx visible); wrote "
+                 f"{args.json_out}", args.json_out)
     return 0
