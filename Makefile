@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 # Ultralytics goes in with --no-deps: its opencv-python would replace the headless OpenCV.
 ULTRALYTICS := ultralytics==8.4.190
 
-.PHONY: demo test lint docs bench clean train-venv
+.PHONY: demo test lint docs bench clean train-venv proto
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,12 @@ test: lint
 
 docs: $(VENV)/.docs
 	$(BIN)/mkdocs build --strict --site-dir site
+
+# The service's generated gRPC code, from its published .proto (grpcio-tools, once per change).
+proto: $(VENV)/.dev
+	$(BIN)/pip install --quiet grpcio-tools==1.86.0
+	$(BIN)/python -m grpc_tools.protoc -I src --python_out=src --grpc_python_out=src \
+		src/fruitloc/service/locator.proto
 
 # The benchmarks (long; not run by CI): results go to bench/results/, stamped.
 bench: $(VENV)/.dev

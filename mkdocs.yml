@@ -14,6 +14,7 @@ nav:
   - How it works: how-it-works.md
   - Segmentation: segmentation.md
   - Apple pose (RGB-D, stereo): pose.md
+  - Service (fruitloc serve): service.md
   - Model cards: model-cards.md
   - Results: results.md
   - Datasets: datasets.md

@@ -348,7 +348,21 @@ def read_depth_m(path: str | os.PathLike, depth_scale_m: float | None = None,
     [[nan, 1.5]]
     """
     path = Path(path)
-    data = read_bytes(path, "a depth image file", MAX_IMAGE_FILE_BYTES)
+    depth = decode_depth_m(read_bytes(path, "a depth image file", MAX_IMAGE_FILE_BYTES),
+                           depth_scale_m, path)
+    if expected_wh is not None:
+        w, h = expected_wh
+        if depth.shape != (h, w):
+            raise InputError(f"expected a depth image of {w}x{h} px (aligned to the colour "
+                             f"image), got {depth.shape[1]}x{depth.shape[0]} px: {path}")
+    return depth
+
+
+def decode_depth_m(data: bytes, depth_scale_m: float | None = None,
+                   source: str | os.PathLike = "<bytes>") -> np.ndarray:
+    """:func:`read_depth_m` of a file's bytes (``source`` names it in errors), without the
+    size check."""
+    path = Path(source)
     if data[:6] == _NPY_MAGIC:
         depth, hint = _npy_depth(data, path), "are the depths in millimetres?"
     elif data[:8] == _PNG_SIGNATURE:
@@ -361,12 +375,25 @@ def read_depth_m(path: str | os.PathLike, depth_scale_m: float | None = None,
     else:
         raise InputError(f"expected a depth image as a 16-bit PNG or a float .npy, got "
                          f"{_file_kind(data)}: {path}")
-    if expected_wh is not None:
-        w, h = expected_wh
-        if depth.shape != (h, w):
-            raise InputError(f"expected a depth image of {w}x{h} px (aligned to the colour "
-                             f"image), got {depth.shape[1]}x{depth.shape[0]} px: {path}")
     return _checked_depth_m(depth, path, hint)
+
+
+def depth_from_array(depth: np.ndarray, depth_scale_m: float | None = None,
+                     source: str = "<array>") -> np.ndarray:
+    """A depth array checked as :func:`read_depth_m` checks a file's: uint16 units (times
+    ``depth_scale_m``, default :data:`~fruitloc.rgbd.DEFAULT_DEPTH_SCALE_M`) or float metres,
+    (H, W); returns float32 metres, NaN where there is no measurement."""
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or not (depth.dtype == np.uint16 or np.issubdtype(depth.dtype, np.floating)):
+        raise InputError(f"expected depth as a 2-D uint16 (units) or float (metres) array, got "
+                         f"shape {depth.shape} dtype {depth.dtype}: {source}")
+    if depth.dtype == np.uint16:
+        scale = DEFAULT_DEPTH_SCALE_M if depth_scale_m is None else depth_scale_m
+        check_depth_scale(scale, "depth_scale_m")
+        return _checked_depth_m((depth * float(scale)).astype(np.float32), Path(source),
+                                f"is the depth scale {scale:g} m per unit too large?")
+    return _checked_depth_m(depth.astype(np.float32), Path(source),
+                            "are the depths in millimetres?")
 
 
 def _file_kind(data: bytes) -> str:
