@@ -6,7 +6,7 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from fruitloc._names import IMAGE_SUFFIXES
+from fruitloc._pairs import find_pairs
 from fruitloc.cli._common import check_single_outputs, stereo_config, stereo_options, summary_line
 from fruitloc.errors import InputError
 
@@ -43,13 +43,61 @@ def add_parser(sub) -> None:
                      "files, or sub-folders holding left.EXT, right.EXT (and rig.yaml)")
     loc.add_argument("--out", type=Path, help="output folder for --pairs (NAME.json each, "
                      "summary.json)")
+    loc.add_argument("--source", help="pairs as they come: a folder of pairs, a side-by-side "
+                     "stereo video file, or a UVC side-by-side camera (index or /dev/videoN); "
+                     "one JSON document per pair, as a line, to --json (- for stdout)")
+    loc.add_argument("--max-frames", type=int, metavar="N", help="--source: stop after N pairs")
     loc.add_argument("--resume", action="store_true", help="--pairs: skip the pairs whose "
                      "NAME.json (and NAME.png) is complete and newer than their images and rig "
                      "(counted as resumed in summary.json)")
     stereo_options(loc)
 
 
+def _locate_stream(args: argparse.Namespace, config) -> int:
+    """``--source``: one compact JSON document per pair, a line each, to ``--json`` (``-``:
+    stdout) as soon as it is located; the count on stderr at the end."""
+    import json
+    import sys
+
+    from fruitloc._io import STDOUT, check_regular_target
+    from fruitloc.camera import load_rig
+    from fruitloc.pipeline import StereoLocator
+    from fruitloc.schema import stereo_result_to_json
+
+    if args.rig is None or args.json_out is None:
+        raise InputError("expected --rig and --json (- for stdout) with --source, got "
+                         + ("neither" if args.rig is None and args.json_out is None else
+                            "no --rig" if args.rig is None else "no --json"))
+    if args.left or args.right or args.pairs or args.out or args.annotate is not None:
+        raise InputError("expected --source with --rig and --json only, got --left/--right/"
+                         "--pairs/--out/--annotate too")
+    if args.max_frames is not None and args.max_frames < 0:
+        raise InputError(f"expected --max-frames >= 0, got {args.max_frames}")
+    to_stdout = str(args.json_out) == STDOUT
+    if not to_stdout:
+        check_regular_target(args.json_out, "--json")
+    locator = StereoLocator(load_rig(args.rig), config)
+    n_pairs = n_fruits = 0
+    out = sys.stdout if to_stdout else open(args.json_out, "w", encoding="utf-8")
+    try:
+        for name, result in locator.stream(args.source, max_frames=args.max_frames):
+            doc = stereo_result_to_json(result, segmenter=config.segmenter, points=config.points)
+            doc.update(source=str(args.source), name=name)
+            out.write(json.dumps(doc) + "\n")
+            out.flush()
+            n_pairs += 1
+            n_fruits += len(doc["fruits"])
+    finally:
+        if not to_stdout:
+            out.close()
+    print(f"located {n_pairs} pairs of {args.source}, {n_fruits} apples; wrote {args.json_out}",
+          file=sys.stderr)
+    return 0
+
+
 def _locate_job(args: argparse.Namespace) -> LocateJob:
+    if args.max_frames is not None:
+        raise InputError("expected --max-frames with --source, got it without")
     batch = args.pairs is not None
     if batch:
         if args.left or args.right or args.json_out:
@@ -96,31 +144,6 @@ def annotated(result):
                            result.fruits, left_only=result.left_only,
                            right_only=result.matches.right_only, unmatched=result.unmatched,
                            unlocalized=result.failed)
-
-
-def find_pairs(folder: Path) -> list[tuple[str, Path, Path, Path | None]]:
-    """``(name, left, right, rig or None)`` for every pair in ``folder``, sorted by name.
-
-    Two layouts: files ``NAME_left.EXT`` + ``NAME_right.EXT``, and sub-folders ``NAME/`` with
-    ``left.EXT``, ``right.EXT`` and optionally ``rig.yaml`` (what ``fruitloc synth`` writes).
-    A left image whose right one is missing is still listed (with right None-like path) so
-    the batch reports it instead of silently skipping it.
-    """
-    pairs = []
-    for path in sorted(folder.iterdir()):
-        if path.is_dir():
-            lefts = [p for p in sorted(path.glob("left.*")) if p.suffix.lower() in IMAGE_SUFFIXES]
-            if lefts:
-                right = next((p for p in sorted(path.glob("right.*"))
-                              if p.suffix.lower() in IMAGE_SUFFIXES), path / "right.png")
-                rig = path / "rig.yaml"
-                pairs.append((path.name, lefts[0], right, rig if rig.is_file() else None))
-        elif path.suffix.lower() in IMAGE_SUFFIXES and path.stem.endswith("_left"):
-            name = path.stem[: -len("_left")]
-            right = next((p for p in sorted(folder.glob(f"{name}_right.*"))
-                          if p.suffix.lower() in IMAGE_SUFFIXES), folder / f"{name}_right{path.suffix}")
-            pairs.append((name, path, right, None))
-    return pairs
 
 
 def _locate_batch(job: LocateJob, config) -> int:
@@ -201,8 +224,10 @@ def run(args: argparse.Namespace) -> int:
     from fruitloc.camera import load_rig
     from fruitloc.pipeline import StereoLocator
 
-    job = _locate_job(args)
     config = stereo_config(args)
+    if args.source is not None:
+        return _locate_stream(args, config)
+    job = _locate_job(args)
     if job.pairs is not None:
         return _locate_batch(job, config)
     doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,

@@ -23,7 +23,7 @@ import numpy as np
 
 from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS, POSE_METHOD_NAMES
 from fruitloc.camera import StereoRig
-from fruitloc.errors import FruitlocError, ModelError, expect
+from fruitloc.errors import FruitlocError, FruitlocWarning, ModelError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
@@ -237,6 +237,30 @@ class StereoLocator:
             warnings.warn(f"{exc}; segmenting the right view in this process", RuntimeWarning,
                           stacklevel=3)
             return left, self._apples(right_rect)
+
+    def stream(self, source, *, max_frames: int | None = None):
+        """Localize the pairs of ``source`` as they come (a generator of ``(name,
+        StereoResult)``): a folder of pairs, a side-by-side stereo video file, or a UVC
+        side-by-side camera by index or ``/dev/videoN``
+        (:func:`fruitloc.pipeline._sources.stereo_frames`). ``max_frames`` bounds a camera's
+        endless stream; stop iterating to stop it otherwise.
+
+        >>> for name, result in locator.stream("pairs/"):        # doctest: +SKIP
+        ...     print(name, [f.position_m for f in result.fruits])
+        """
+        from fruitloc.pipeline._sources import stereo_frames
+
+        expect(max_frames is None or (isinstance(max_frames, int) and max_frames >= 0),
+               "max_frames as None or an integer >= 0", repr(max_frames))
+        for k, (name, left, right) in enumerate(stereo_frames(source, self.rig.image_wh)):
+            if max_frames is not None and k >= max_frames:
+                return
+            try:
+                result = self.locate(left, right)
+            except FruitlocError as exc:   # a pair of another size, ...: said, and on we go
+                warnings.warn(f"skipped {name}: {exc}", FruitlocWarning, stacklevel=2)
+                continue
+            yield name, result
 
     def locate(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoResult:
         """Localize every apple seen in both views of one (unrectified) pair.
