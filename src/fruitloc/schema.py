@@ -85,6 +85,22 @@ def stereo_result_to_json(result, *, segmenter: str, points: str) -> dict[str, A
     }
 
 
+def with_base_frame(doc: dict[str, Any], base_from_camera) -> dict[str, Any]:
+    """``doc`` (a ``locate`` or ``pose`` document) with the robot's base frame added: the
+    document's ``base_frame`` (its name) and ``base_from_camera`` (the 4x4 matrix, row by
+    row), each fruit's ``position_base_m`` and, where it has a pose, ``pose_base``
+    (:class:`~fruitloc.camera.RigidTransform`; the camera-frame fields stay as they are)."""
+    if base_from_camera is None:
+        return doc
+    doc["base_frame"] = base_from_camera.parent_frame
+    doc["base_from_camera"] = [_nums(row) for row in base_from_camera.matrix]
+    for fruit in doc["fruits"]:
+        fruit["position_base_m"] = _nums(base_from_camera.apply(fruit["position_m"]))
+        if fruit.get("pose") is not None:
+            fruit["pose_base"] = _nums(base_from_camera.rotate(fruit["pose"]))
+    return doc
+
+
 # ----------------------------------------------------------------------------- pose JSON
 POSE_FRAME = "color_camera_optical"
 """The frame of ``fruitloc pose``'s positions: the RGB-D camera's colour camera (x right,

@@ -76,6 +76,23 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
                    "centroid")
 
 
+def base_option(p: argparse.ArgumentParser) -> None:
+    """``--base-from-camera FILE`` (``locate``, ``pose``, ``serve``)."""
+    p.add_argument("--base-from-camera", type=Path, metavar="FILE", help="the camera's pose in "
+                   "the robot's base frame (YAML/JSON: translation + quaternion x y z w, a 4x4 "
+                   "matrix, or a ROS TransformStamped): positions and poses are given in that "
+                   "frame too (position_base_m, pose_base)")
+
+
+def load_base(args: argparse.Namespace):
+    """The :class:`~fruitloc.camera.RigidTransform` of ``--base-from-camera``, or None."""
+    path = getattr(args, "base_from_camera", None)
+    if path is None:
+        return None
+    from fruitloc.camera import RigidTransform
+    return RigidTransform.from_file(path)
+
+
 def stereo_config(args: argparse.Namespace):
     """The :class:`~fruitloc.pipeline.StereoConfig` of :func:`stereo_options`' arguments."""
     from fruitloc.pipeline import StereoConfig

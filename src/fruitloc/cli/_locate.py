@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._pairs import find_pairs
-from fruitloc.cli._common import check_single_outputs, stereo_config, stereo_options, summary_line
+from fruitloc.cli._common import (base_option, check_single_outputs, load_base, stereo_config,
+                                  stereo_options, summary_line)
 from fruitloc.errors import InputError
 
 
@@ -51,6 +52,7 @@ def add_parser(sub) -> None:
                      "NAME.json (and NAME.png) is complete and newer than their images and rig "
                      "(counted as resumed in summary.json)")
     stereo_options(loc)
+    base_option(loc)
 
 
 def _locate_stream(args: argparse.Namespace, config) -> int:
@@ -62,7 +64,7 @@ def _locate_stream(args: argparse.Namespace, config) -> int:
     from fruitloc._io import STDOUT, check_regular_target
     from fruitloc.camera import load_rig
     from fruitloc.pipeline import StereoLocator
-    from fruitloc.schema import stereo_result_to_json
+    from fruitloc.schema import stereo_result_to_json, with_base_frame
 
     if args.rig is None or args.json_out is None:
         raise InputError("expected --rig and --json (- for stdout) with --source, got "
@@ -76,12 +78,14 @@ def _locate_stream(args: argparse.Namespace, config) -> int:
     to_stdout = str(args.json_out) == STDOUT
     if not to_stdout:
         check_regular_target(args.json_out, "--json")
+    base = load_base(args)
     locator = StereoLocator(load_rig(args.rig), config)
     n_pairs = n_fruits = 0
     out = sys.stdout if to_stdout else open(args.json_out, "w", encoding="utf-8")
     try:
         for name, result in locator.stream(args.source, max_frames=args.max_frames):
-            doc = stereo_result_to_json(result, segmenter=config.segmenter, points=config.points)
+            doc = with_base_frame(stereo_result_to_json(
+                result, segmenter=config.segmenter, points=config.points), base)
             doc.update(source=str(args.source), name=name)
             out.write(json.dumps(doc) + "\n")
             out.flush()
@@ -124,12 +128,13 @@ def _locate_job(args: argparse.Namespace) -> LocateJob:
 
 
 def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Path,
-                annotate: Path | None) -> dict:
+                annotate: Path | None, base=None) -> dict:
     from fruitloc._io import read_image, write_image, write_json
-    from fruitloc.schema import stereo_result_to_json
+    from fruitloc.schema import stereo_result_to_json, with_base_frame
 
     result = locator.locate(read_image(left_path), read_image(right_path))
-    doc = stereo_result_to_json(result, segmenter=config.segmenter, points=config.points)
+    doc = with_base_frame(stereo_result_to_json(result, segmenter=config.segmenter,
+                                                points=config.points), base)
     doc["left"], doc["right"] = str(left_path), str(right_path)
     write_json(json_out, doc)
     if annotate is not None:
@@ -146,7 +151,7 @@ def annotated(result):
                            unlocalized=result.failed)
 
 
-def _locate_batch(job: LocateJob, config) -> int:
+def _locate_batch(job: LocateJob, config, base=None) -> int:
     from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.camera import load_rig
@@ -176,7 +181,7 @@ def _locate_batch(job: LocateJob, config) -> int:
             rig = load_rig(rig_path) if rig_path is not None else shared_rig
             locators[rig_path] = StereoLocator(rig, config)
         doc = _locate_one(locators[rig_path], config, left, right, item.outputs[0],
-                          item.outputs[1] if job.annotate_batch else None)
+                          item.outputs[1] if job.annotate_batch else None, base)
         return {"fruits": len(doc["fruits"])}
 
     def complete(item: Item) -> dict | None:
@@ -228,10 +233,11 @@ def run(args: argparse.Namespace) -> int:
     if args.source is not None:
         return _locate_stream(args, config)
     job = _locate_job(args)
+    base = load_base(args)
     if job.pairs is not None:
-        return _locate_batch(job, config)
+        return _locate_batch(job, config, base)
     doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,
-                      job.json_out, job.annotate)
+                      job.json_out, job.annotate, base)
     r = doc["rejected"]
     summary_line(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, "
                  f"{r['right_only']} right only, {r['unmatched']} unmatched); wrote "

@@ -7,7 +7,8 @@ import argparse
 from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
-from fruitloc.cli._common import check_single_outputs, segmenter_name, summary_line
+from fruitloc.cli._common import (base_option, check_single_outputs, load_base, segmenter_name,
+                                  summary_line)
 from fruitloc.errors import InputError
 
 #: Points on each fitted sphere in a ``--clouds`` PLY (a Fibonacci lattice).
@@ -42,6 +43,7 @@ def add_parser(sub) -> None:
     p.add_argument("--method", default=POSE_METHOD_NAMES[0], choices=POSE_METHOD_NAMES,
                    help="robust (default: edges left out, RANSAC sphere with a radius prior) "
                    "or paper004 (the paper's steps: linear least-squares sphere)")
+    base_option(p)
 
 
 def _check_single(args: argparse.Namespace) -> Path | None:
@@ -85,13 +87,14 @@ def write_clouds(folder: Path, apples) -> None:
 
 
 def _pose_one(locator, args, frame, json_out: Path, annotate: Path | None,
-              clouds: Path | None = None) -> dict:
+              clouds: Path | None = None, base=None) -> dict:
     from fruitloc._io import write_image, write_json
-    from fruitloc.schema import pose_result_to_json
+    from fruitloc.schema import pose_result_to_json, with_base_frame
     from fruitloc.viz import annotate_pose
 
     result = locator.locate(frame.color_bgr, frame.depth_m)
-    doc = pose_result_to_json(result, segmenter=args.segmenter, method=args.method)
+    doc = with_base_frame(pose_result_to_json(result, segmenter=args.segmenter,
+                                              method=args.method), base)
     write_json(json_out, doc)
     if annotate is not None:
         write_image(annotate, annotate_pose(frame.color_bgr, result.instances, result.apples,
@@ -131,6 +134,7 @@ def _pose_batch(args: argparse.Namespace) -> int:
                                                      else ()),
                   error=f.error, payload=f) for f in frames]
     segmenter = make_segmenter(args.segmenter)    # one model for every frame
+    base = load_base(args)
     locators: dict = {}
 
     def process(item: Item) -> dict:
@@ -139,7 +143,7 @@ def _pose_batch(args: argparse.Namespace) -> int:
         if key not in locators:
             locators[key] = _locator(args, frame.intrinsics, segmenter)
         doc = _pose_one(locators[key], args, frame, item.outputs[0],
-                        item.outputs[1] if annotate else None)
+                        item.outputs[1] if annotate else None, base=base)
         return {"fruits": len(doc["fruits"])}
 
     options = {"segmenter": args.segmenter, "method": args.method, "annotate": annotate,
@@ -167,9 +171,10 @@ def run(args: argparse.Namespace) -> int:
     if args.frames is not None:
         return _pose_batch(args)
     annotate = _check_single(args)
+    base = load_base(args)
     frame = load_frame(args.color, args.depth, args.intrinsics)
     doc = _pose_one(_locator(args, frame.intrinsics), args, frame, args.json_out, annotate,
-                    args.clouds)
+                    args.clouds, base)
     with_pose = sum(f["pose"] is not None for f in doc["fruits"])
     summary_line(f"{len(doc['fruits'])} apples, {with_pose} with a pose (calyx visible); wrote "
                  f"{args.json_out}", args.json_out)

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from fruitloc import _names
-from fruitloc.cli._common import SEGMENTER_HELP, segmenter_name
+from fruitloc.cli._common import SEGMENTER_HELP, base_option, load_base, segmenter_name
 
 DEFAULT_QUEUE = 4            # fruitloc.service.DEFAULT_QUEUE (not imported: grpc is heavy)
 DEFAULT_MAX_REQUEST_MB = 64  # fruitloc.service.DEFAULT_MAX_REQUEST_MB
@@ -40,6 +40,7 @@ def add_parser(sub) -> None:
                    f"behind the running one; more are refused (default {DEFAULT_QUEUE})")
     p.add_argument("--max-request-mb", type=float, default=DEFAULT_MAX_REQUEST_MB,
                    help=f"largest request accepted (default {DEFAULT_MAX_REQUEST_MB})")
+    base_option(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     config = ServeConfig(rig=rig, intrinsics=intrinsics, segmenter=args.segmenter,
                          points=args.points, pose=args.pose, pose_method=args.pose_method,
                          host=args.host, port=args.port, queue_size=args.queue,
-                         max_request_mb=args.max_request_mb)
+                         max_request_mb=args.max_request_mb, base_from_camera=load_base(args))
     server = LocatorServer(config)
     print(f"fruitloc serve: loading {args.segmenter} ...", file=sys.stderr, flush=True)
     address = server.start()

@@ -42,7 +42,9 @@ STOP_GRACE_S = 30.0
 class ServeConfig:
     """What ``fruitloc serve`` serves: ``rig`` (a StereoRig) and/or ``intrinsics`` (a
     CameraIntrinsics); ``segmenter`` (registry name), ``points``, ``pose`` (stereo poses too),
-    ``pose_method``; ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``."""
+    ``pose_method``; ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``;
+    ``base_from_camera`` (a :class:`~fruitloc.camera.RigidTransform`, or None): positions and
+    poses in the robot's base frame too, as ``--base-from-camera`` gives them."""
 
     rig: object = None
     intrinsics: object = None
@@ -54,6 +56,7 @@ class ServeConfig:
     port: int = 0
     queue_size: int = DEFAULT_QUEUE
     max_request_mb: float = DEFAULT_MAX_REQUEST_MB
+    base_from_camera: object = None
 
     def __post_init__(self) -> None:
         expect(self.rig is not None or self.intrinsics is not None,
@@ -124,7 +127,7 @@ class LocatorService(pb_grpc.LocatorServicer):
 
     def Locate(self, request, context):  # noqa: N802
         def run():
-            from fruitloc.schema import stereo_result_to_json
+            from fruitloc.schema import stereo_result_to_json, with_base_frame
 
             if self._stereo is None:
                 raise _Refused(grpc.StatusCode.FAILED_PRECONDITION,
@@ -132,14 +135,14 @@ class LocatorService(pb_grpc.LocatorServicer):
             left = colour_image(request.left, "left")
             right = colour_image(request.right, "right")
             result = self._stereo.locate(left, right)
-            return f"{left.shape[1]}x{left.shape[0]}", stereo_result_to_json(
+            return f"{left.shape[1]}x{left.shape[0]}", with_base_frame(stereo_result_to_json(
                 result, segmenter=self._stereo_config.segmenter,
-                points=self._stereo_config.points)
+                points=self._stereo_config.points), self.config.base_from_camera)
         return self._serve("locate", run, context)
 
     def Pose(self, request, context):  # noqa: N802
         def run():
-            from fruitloc.schema import pose_result_to_json
+            from fruitloc.schema import pose_result_to_json, with_base_frame
 
             if self._rgbd is None:
                 raise _Refused(grpc.StatusCode.FAILED_PRECONDITION,
@@ -148,8 +151,9 @@ class LocatorService(pb_grpc.LocatorServicer):
             scale = request.depth_scale_m or self.config.intrinsics.depth_scale_m
             depth = depth_image_m(request.depth, scale)
             result = self._rgbd.locate(color, depth)
-            return f"{color.shape[1]}x{color.shape[0]}", pose_result_to_json(
-                result, segmenter=self.config.segmenter, method=self.config.pose_method)
+            return f"{color.shape[1]}x{color.shape[0]}", with_base_frame(pose_result_to_json(
+                result, segmenter=self.config.segmenter, method=self.config.pose_method),
+                self.config.base_from_camera)
         return self._serve("pose", run, context)
 
     def _serve(self, name: str, run, context) -> pb.Result:
