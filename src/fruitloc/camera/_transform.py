@@ -60,6 +60,26 @@ def rotation_from_quaternion(q_xyzw) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
+def quaternion_from_rotation(rotation) -> np.ndarray:
+    """The unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation (Shepperd's method:
+    from the largest of the four squared components, for accuracy near 180 degrees)."""
+    m = np.asarray(rotation, dtype=np.float64)
+    t = np.trace(m)
+    squares = np.array([1 + 2 * m[0, 0] - t, 1 + 2 * m[1, 1] - t, 1 + 2 * m[2, 2] - t, 1 + t])
+    k = int(np.argmax(squares))
+    q = np.empty(4)
+    q[k] = 0.5 * np.sqrt(squares[k])
+    f = 0.25 / q[k]
+    if k == 3:
+        q[:3] = f * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    else:
+        i, j, n = k, (k + 1) % 3, (k + 2) % 3
+        q[j] = f * (m[j, i] + m[i, j])
+        q[n] = f * (m[n, i] + m[i, n])
+        q[3] = f * (m[n, j] - m[j, n])
+    return q if q[3] >= 0 else -q
+
+
 @dataclass(frozen=True, eq=False)
 class RigidTransform:
     """``p_parent = R p_child + t``: ``rotation`` (3, 3), ``translation_m`` (3,);
@@ -123,6 +143,12 @@ class RigidTransform:
                                    f"({' '.join(str(exc).split())[:120]}): {path}") from None
         return cls.from_dict(doc, str(path))
 
+    def to_dict(self) -> dict:
+        """The file form :meth:`from_dict` reads (translation + quaternion x y z w)."""
+        return {"frame_id": self.parent_frame,
+                "translation": [float(v) for v in self.translation_m],
+                "rotation": [float(v) for v in quaternion_from_rotation(self.rotation)]}
+
     @property
     def matrix(self) -> np.ndarray:
         m = np.eye(4)
@@ -144,4 +170,5 @@ class RigidTransform:
         return self.rotation @ c @ self.rotation.T
 
 
-__all__ = ["DEFAULT_BASE_FRAME", "RigidTransform", "rotation_from_quaternion"]
+__all__ = ["DEFAULT_BASE_FRAME", "RigidTransform", "quaternion_from_rotation",
+           "rotation_from_quaternion"]
