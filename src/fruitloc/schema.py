@@ -9,9 +9,11 @@ Version 1.0::
                  "points_left", "points_right",      # [[u, v], ...], rectified pixels, paired
                  "depths_m", "sd_m", "lp", "cov", "pa", "match_cost",
                  "method",                           # added in 1.0: the centre method used
-                 "pose"}],                           # with --pose where the calyx is seen
+                 "pose",                             # with --pose where the calyx is seen
                                                      # in both views: unit vector centre ->
                                                      # calyx, same frame
+                 "position_cov_m2",                  # 3x3 covariance of position_m, m^2
+                 "confidence"}],                     # P(true centre within 5 mm)
      "rejected": {"left_only", "right_only", "unmatched", "unlocalized",
                   "duplicates"},                     # added in 1.0: one apple reported twice
      "timing_ms": {stage: ms}}
@@ -66,7 +68,20 @@ def fruit_to_json(fruit: Fruit) -> dict[str, Any]:
     }
     if fruit.pose is not None:
         out["pose"] = _nums(fruit.pose)
+    if fruit.position_cov_m2 is not None:
+        out["position_cov_m2"] = _significant(fruit.position_cov_m2)
+        out["confidence"] = _num(fruit.confidence, 3)
     return out
+
+
+def _significant(values, digits: int = 4) -> list:
+    """Nested lists of ``values`` to ``digits`` significant digits (a covariance's entries
+    are 1e-8-1e-4 m^2: fixed decimals would zero them); non-finite as None."""
+    arr = np.asarray(values, np.float64)
+    if arr.ndim == 0:
+        v = float(arr)
+        return float(f"{v:.{digits}g}") if math.isfinite(v) else None
+    return [_significant(v, digits) for v in arr]
 
 
 def stereo_result_to_json(result, *, segmenter: str, points: str) -> dict[str, Any]:
@@ -88,7 +103,8 @@ def stereo_result_to_json(result, *, segmenter: str, points: str) -> dict[str, A
 def with_base_frame(doc: dict[str, Any], base_from_camera) -> dict[str, Any]:
     """``doc`` (a ``locate`` or ``pose`` document) with the robot's base frame added: the
     document's ``base_frame`` (its name) and ``base_from_camera`` (the 4x4 matrix, row by
-    row), each fruit's ``position_base_m`` and, where it has a pose, ``pose_base``
+    row), each fruit's ``position_base_m`` (and ``position_base_cov_m2``, its covariance
+    rotated) and, where it has a pose, ``pose_base``
     (:class:`~fruitloc.camera.RigidTransform`; the camera-frame fields stay as they are)."""
     if base_from_camera is None:
         return doc
@@ -96,6 +112,9 @@ def with_base_frame(doc: dict[str, Any], base_from_camera) -> dict[str, Any]:
     doc["base_from_camera"] = [_nums(row) for row in base_from_camera.matrix]
     for fruit in doc["fruits"]:
         fruit["position_base_m"] = _nums(base_from_camera.apply(fruit["position_m"]))
+        cov = fruit.get("position_cov_m2")
+        if cov is not None and all(v is not None for row in cov for v in row):
+            fruit["position_base_cov_m2"] = _significant(base_from_camera.rotate_covariance(cov))
         if fruit.get("pose") is not None:
             fruit["pose_base"] = _nums(base_from_camera.rotate(fruit["pose"]))
     return doc

@@ -146,7 +146,11 @@ class Fruit:
     ``position_m`` is in the physical left camera's optical frame; ``points_left`` and
     ``points_right`` are feature points ``(u, v)`` in the *rectified* images, paired row by row,
     and ``depths_m`` are their depths in the rectified frame. ``box_left``/``box_right`` are in the
-    rectified images too. The spread figures follow papers 001 (SD, LP) and 000 (CoV, PA).
+    rectified images too. The spread figures follow papers 001 (SD, LP) and 000 (CoV, PA): they
+    are the papers' figures, the spread of four outline points' depths, and say little about
+    how far off ``position_m`` is; ``position_cov_m2`` (3x3, m^2, the same frame) and
+    ``confidence`` (the probability of being within 5 mm) do
+    (:mod:`fruitloc.stereo._uncertainty`).
     """
 
     id: int
@@ -166,4 +170,6 @@ class Fruit:
     method: str = ""
     left_index: int = -1  # index into the left view's Instances (-1: unknown)
     right_index: int = -1
-    pose: np.ndarray | None = None  # unit vector centre -> calyx (RGB-D pose, not yet)
+    pose: np.ndarray | None = None  # unit vector centre -> calyx (StereoConfig.pose)
+    position_cov_m2: np.ndarray | None = None
+    confidence: float = float("nan")

@@ -20,7 +20,7 @@ import numpy as np
 
 from fruitloc.errors import expect
 from fruitloc.metrics._spread import depth_spreads
-from fruitloc.stereo import _centre, _fit_kernels
+from fruitloc.stereo import _centre, _fit_kernels, _uncertainty
 from fruitloc.stereo._centre import edge_points, fit_centre
 from fruitloc.stereo._compile import compile_lock
 from fruitloc.stereo._match import match_apples
@@ -55,6 +55,8 @@ class PairLocation:
         no point is valid.
     match_cost : the template-matching cost passed in (NaN when none).
     triangulation : the underlying :class:`Triangulation` (``valid``, ``reason``...).
+    position_cov_m2 : (3, 3) covariance of ``position_m``, m^2
+        (:func:`~fruitloc.stereo._uncertainty.position_covariance_m2`).
     """
 
     position_m: np.ndarray
@@ -70,6 +72,7 @@ class PairLocation:
     match_cost: float
     triangulation: Triangulation
     method: str = ""
+    position_cov_m2: np.ndarray | None = None
 
     def __bool__(self) -> bool:
         return bool(self.triangulation) and self.apple_sized
@@ -99,7 +102,10 @@ class PairLocation:
                      points_left=self.points_left, points_right=self.points_right,
                      depths_m=self.depths_m, sd_m=self.sd_m, lp=self.lp, cov=self.cov,
                      pa=self.pa, match_cost=self.match_cost, method=self.method,
-                     left_index=int(left_index), right_index=int(right_index))
+                     left_index=int(left_index), right_index=int(right_index),
+                     position_cov_m2=self.position_cov_m2,
+                     confidence=(_uncertainty.confidence(self.position_cov_m2)
+                                 if self.position_cov_m2 is not None else float("nan")))
 
 
 def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
@@ -288,9 +294,13 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         located.append(estimate)
     in_left = rect_to_left(np.array([e.position_in_rect_m for e in located]).reshape(-1, 3),
                            np.asarray(rect.left_from_rect))
+    spreads = [_uncertainty.fit_spread(views[p, :, 4], n_edges[p]) if sphere
+               else _uncertainty.G_UNKNOWN for p in range(len(located))]
     return [PairLocation(position, e.position_in_rect_m, e.diameter_m, e.points_left,
                          e.points_right, e.depths_m, *(float(v) for v in spread[p, 1:]),
-                         float(costs[p]), e.triangulation, e.method)
+                         float(costs[p]), e.triangulation, e.method,
+                         _uncertainty.position_covariance_m2(position, rect.fx_px,
+                                                             rect.baseline_m, spreads[p]))
             for p, (position, e) in enumerate(zip(in_left, located))]
 
 
