@@ -16,7 +16,9 @@ Version 1.0::
                  "confidence"}],                     # P(true centre within 5 mm)
      "rejected": {"left_only", "right_only", "unmatched", "unlocalized",
                   "duplicates"},                     # added in 1.0: one apple reported twice
-     "timing_ms": {stage: ms}}
+     "timing_ms": {stage: ms},
+     "stamp": unix seconds,                          # when the result was made
+     "fruitloc_version": str}
 
 Non-finite numbers (an undefined spread) are written as ``null``: JSON has no NaN.
 Fields may be added in later versions; none is renamed or removed.
@@ -45,6 +47,14 @@ def _nums(values, digits: int = 6) -> list:
     if arr.ndim == 0:
         return _num(arr, digits)
     return [_nums(v, digits) for v in arr]
+
+
+def _provenance() -> dict[str, Any]:
+    """``stamp`` (unix seconds, when the result was made) and ``fruitloc_version``."""
+    import time
+
+    from fruitloc import __version__
+    return {"stamp": round(time.time(), 6), "fruitloc_version": __version__}
 
 
 def fruit_to_json(fruit: Fruit) -> dict[str, Any]:
@@ -97,6 +107,7 @@ def stereo_result_to_json(result, *, segmenter: str, points: str) -> dict[str, A
         "fruits": [fruit_to_json(f) for f in result.fruits],
         "rejected": result.rejected,
         "timing_ms": dict(result.timing_ms),
+        **_provenance(),
     }
 
 
@@ -168,6 +179,7 @@ def pose_result_to_json(result, *, segmenter: str, method: str) -> dict[str, Any
         "fruits": [apple_pose_to_json(a) for a in result.apples],
         "rejected": dict(result.rejected),
         "timing_ms": {k: round(float(v), 3) for k, v in result.timing_ms.items()},
+        **_provenance(),
     }
 
 

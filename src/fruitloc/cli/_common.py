@@ -84,6 +84,21 @@ def base_option(p: argparse.ArgumentParser) -> None:
                    "frame too (position_base_m, pose_base)")
 
 
+def format_option(p: argparse.ArgumentParser) -> None:
+    """``--format json|vision_msgs`` (``locate``, ``pose``)."""
+    p.add_argument("--format", default="json", choices=("json", "vision_msgs"),
+                   help="the result document: fruitloc's JSON (default), or vision_msgs: a JSON "
+                   "whose fields map one to one onto ROS 2 vision_msgs/Detection3DArray")
+
+
+def formatted(doc: dict, args: argparse.Namespace) -> dict:
+    """``doc`` as ``--format`` asks."""
+    if getattr(args, "format", "json") == "vision_msgs":
+        from fruitloc._vision_msgs import to_vision_msgs
+        return to_vision_msgs(doc)
+    return doc
+
+
 def load_base(args: argparse.Namespace):
     """The :class:`~fruitloc.camera.RigidTransform` of ``--base-from-camera``, or None."""
     path = getattr(args, "base_from_camera", None)

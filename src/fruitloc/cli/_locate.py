@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._pairs import find_pairs
-from fruitloc.cli._common import (base_option, check_single_outputs, load_base, stereo_config,
-                                  stereo_options, summary_line)
+from fruitloc.cli._common import (base_option, check_single_outputs, format_option, formatted,
+                                  load_base, stereo_config, stereo_options, summary_line)
 from fruitloc.errors import InputError
 
 
@@ -53,6 +53,7 @@ def add_parser(sub) -> None:
                      "(counted as resumed in summary.json)")
     stereo_options(loc)
     base_option(loc)
+    format_option(loc)
 
 
 def _locate_stream(args: argparse.Namespace, config) -> int:
@@ -87,7 +88,7 @@ def _locate_stream(args: argparse.Namespace, config) -> int:
             doc = with_base_frame(stereo_result_to_json(
                 result, segmenter=config.segmenter, points=config.points), base)
             doc.update(source=str(args.source), name=name)
-            out.write(json.dumps(doc) + "\n")
+            out.write(json.dumps(formatted(doc, args)) + "\n")
             out.flush()
             n_pairs += 1
             n_fruits += len(doc["fruits"])
@@ -128,7 +129,7 @@ def _locate_job(args: argparse.Namespace) -> LocateJob:
 
 
 def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Path,
-                annotate: Path | None, base=None) -> dict:
+                annotate: Path | None, base=None, args=None) -> dict:
     from fruitloc._io import read_image, write_image, write_json
     from fruitloc.schema import stereo_result_to_json, with_base_frame
 
@@ -136,7 +137,7 @@ def _locate_one(locator, config, left_path: Path, right_path: Path, json_out: Pa
     doc = with_base_frame(stereo_result_to_json(result, segmenter=config.segmenter,
                                                 points=config.points), base)
     doc["left"], doc["right"] = str(left_path), str(right_path)
-    write_json(json_out, doc)
+    write_json(json_out, formatted(doc, args))
     if annotate is not None:
         write_image(annotate, annotated(result))
     return doc
@@ -151,7 +152,7 @@ def annotated(result):
                            unlocalized=result.failed)
 
 
-def _locate_batch(job: LocateJob, config, base=None) -> int:
+def _locate_batch(job: LocateJob, config, base=None, job_args=None) -> int:
     from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.camera import load_rig
@@ -181,7 +182,7 @@ def _locate_batch(job: LocateJob, config, base=None) -> int:
             rig = load_rig(rig_path) if rig_path is not None else shared_rig
             locators[rig_path] = StereoLocator(rig, config)
         doc = _locate_one(locators[rig_path], config, left, right, item.outputs[0],
-                          item.outputs[1] if job.annotate_batch else None, base)
+                          item.outputs[1] if job.annotate_batch else None, base, job_args)
         return {"fruits": len(doc["fruits"])}
 
     def complete(item: Item) -> dict | None:
@@ -235,9 +236,9 @@ def run(args: argparse.Namespace) -> int:
     job = _locate_job(args)
     base = load_base(args)
     if job.pairs is not None:
-        return _locate_batch(job, config, base)
+        return _locate_batch(job, config, base, args)
     doc = _locate_one(StereoLocator(load_rig(job.rig), config), config, job.left, job.right,
-                      job.json_out, job.annotate, base)
+                      job.json_out, job.annotate, base, args)
     r = doc["rejected"]
     summary_line(f"{len(doc['fruits'])} apples located ({r['left_only']} left only, "
                  f"{r['right_only']} right only, {r['unmatched']} unmatched); wrote "

@@ -7,8 +7,8 @@ import argparse
 from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
-from fruitloc.cli._common import (base_option, check_single_outputs, load_base, segmenter_name,
-                                  summary_line)
+from fruitloc.cli._common import (base_option, check_single_outputs, format_option, formatted,
+                                  load_base, segmenter_name, summary_line)
 from fruitloc.errors import InputError
 
 #: Points on each fitted sphere in a ``--clouds`` PLY (a Fibonacci lattice).
@@ -44,6 +44,7 @@ def add_parser(sub) -> None:
                    help="robust (default: edges left out, RANSAC sphere with a radius prior) "
                    "or paper004 (the paper's steps: linear least-squares sphere)")
     base_option(p)
+    format_option(p)
 
 
 def _check_single(args: argparse.Namespace) -> Path | None:
@@ -95,7 +96,7 @@ def _pose_one(locator, args, frame, json_out: Path, annotate: Path | None,
     result = locator.locate(frame.color_bgr, frame.depth_m)
     doc = with_base_frame(pose_result_to_json(result, segmenter=args.segmenter,
                                               method=args.method), base)
-    write_json(json_out, doc)
+    write_json(json_out, formatted(doc, args))
     if annotate is not None:
         write_image(annotate, annotate_pose(frame.color_bgr, result.instances, result.apples,
                                             frame.intrinsics.K))
