@@ -1,4 +1,5 @@
-"""``fruitloc synth stereo | rgbd``: rendered stereo scenes and RGB-D frames with exact truth."""
+"""``fruitloc synth stereo | rgbd | sequence``: rendered stereo scenes, RGB-D frames and
+stereo sequences (a camera moving along a tree) with exact truth."""
 
 from __future__ import annotations
 
@@ -37,13 +38,31 @@ def add_parser(sub) -> None:
                     "overcast or night at random)")
     rg.add_argument("--exact-depth", action="store_true", help="no depth error model "
                     "(default: a RealSense D435-like one)")
+    sq = synth_sub.add_parser("sequence", help="a stereo camera moving along one tree "
+                              "(frame folders, poses.yaml, truth_base.json)")
+    sq.add_argument("--out", type=Path, required=True, help="output folder (frame_0000, ...)")
+    sq.add_argument("--frames", type=int, default=10, help="number of frames (default 10)")
+    sq.add_argument("--path-m", type=float, default=0.4, help="how far the camera moves along "
+                    "the row, metres (default 0.4)")
+    sq.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    sq.add_argument("--size", type=size_wh, default=(1280, 960), metavar="WxH",
+                    help="image size (default 1280x960)")
+    sq.add_argument("--variety", choices=_names.VARIETIES, help="every apple's skin "
+                    "(default red)")
+    sq.add_argument("--lighting", choices=_names.LIGHTINGS, help="the light (default: day, "
+                    "overcast or night at random)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from fruitloc.synth import D435, synth_rgbd, synth_stereo
+    from fruitloc.synth import D435, synth_rgbd, synth_sequence, synth_stereo
 
     options = {k: v for k, v in (("variety", args.variety), ("lighting", args.lighting))
                if v is not None}
+    if args.synth_kind == "sequence":
+        paths = synth_sequence(args.out, args.frames, args.seed, path_m=args.path_m,
+                               image_wh=args.size, **options)
+        print(f"wrote {len(paths)} frames, poses.yaml and truth_base.json to {args.out}")
+        return 0
     if args.synth_kind == "rgbd":
         paths = synth_rgbd(args.out, args.count, args.seed, image_wh=args.size,
                            depth_model=None if args.exact_depth else D435, **options)

@@ -55,6 +55,7 @@ from fruitloc.synth._folder import LoadedScene, load_scene, scene_seed, synth_st
 from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo
 from fruitloc.synth._rgbd import (D435, D457, DepthModel, RgbdRender, load_rgbd_frame,
                                   render_rgbd, sample_rgbd_scene, synth_rgbd, write_rgbd_frame)
+from fruitloc.synth._sequence import moved_scene, synth_sequence
 from fruitloc.synth._scene import (
                                    Apple,
                                    Branch,
@@ -68,6 +69,7 @@ from fruitloc.synth._scene import (
 from fruitloc.synth._truth import OCCLUSION_CLASSES, SCHEMA_VERSION, occlusion_class
 
 __all__ = [
+    "moved_scene", "synth_sequence",
     "D435", "D457", "DepthModel", "RgbdRender", "load_rgbd_frame", "render_rgbd",
     "sample_rgbd_scene", "synth_rgbd", "write_rgbd_frame",
     "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "CameraEffects", "Leaf", "Lighting", "LoadedScene",

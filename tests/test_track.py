@@ -1,0 +1,52 @@
+"""Rendered sequences (fruitloc synth sequence) and fruitloc track on them: a round trip
+render -> locate -> track -> compare with the base-frame truth."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from fruitloc.cli import main
+from fruitloc.synth import load_scene, synth_sequence
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seq") / "seq"
+    synth_sequence(out, 5, 7, path_m=0.3, image_wh=(640, 480), n_apples=8, lighting="overcast",
+                   rectified=True, occluders=False)
+    return out
+
+
+def test_the_sequence_moves_the_camera_not_the_apples(sequence):
+    poses = yaml.safe_load((sequence / "poses.yaml").read_text())["poses"]
+    truth = json.loads((sequence / "truth_base.json").read_text())["apples"]
+    assert [p["translation"][0] for p in poses] == pytest.approx(np.linspace(-0.15, 0.15, 5))
+    for k, p in enumerate(poses):
+        frame = load_scene(sequence / f"frame_{k:04d}").truth["apples"]
+        for a, t in zip(frame, truth):   # camera frame = base frame less the camera's x
+            assert np.allclose(np.array(a["center_m"]) + [p["translation"][0], 0, 0],
+                               t["center_m"])
+
+
+def test_track_keeps_one_id_per_apple(sequence, tmp_path, capsys):
+    assert main(["track", "--frames", str(sequence), "--out", str(tmp_path / "t.json"),
+                 "--segmenter", "color"]) == 0
+    doc = json.loads((tmp_path / "t.json").read_text())
+    e = doc["evaluation"]
+    assert e["true_apples_seen"] >= 4 and e["id_switches"] == 0
+    assert e["fragmentations"] <= 1 and e["tracks"] <= e["true_apples_seen"] + 1
+    assert e["single_frame_error_mm"]["median"] < 5
+    assert all(f["track_id"] is not None for fr in doc["frames"] for f in fr["fruits"])
+    assert "apples tracked over 5 frames" in capsys.readouterr().out
+
+
+def test_track_refuses_poses_that_do_not_match(sequence, tmp_path, capsys):
+    (tmp_path / "poses.yaml").write_text(yaml.safe_dump({"poses": [
+        {"translation": [0, 0, 0], "rotation": [0, 0, 0, 1]}]}))
+    assert main(["track", "--frames", str(sequence), "--poses", str(tmp_path / "poses.yaml"),
+                 "--out", str(tmp_path / "t.json")]) == 2
+    assert "one pose per frame" in capsys.readouterr().err
