@@ -178,7 +178,7 @@ def test_interrupt_writes_the_summary_and_leaves_no_temporary_file(scene, tmp_pa
     out = tmp_path / "out"
     real = cli._locate_one
 
-    def interrupted_on_p2(locator, config, left, right, json_out, annotate):
+    def interrupted_on_p2(locator, config, left, right, json_out, annotate, *rest):
         if left.parent.name == "p2":
             from fruitloc._io import write_atomic
 
@@ -187,7 +187,7 @@ def test_interrupt_writes_the_summary_and_leaves_no_temporary_file(scene, tmp_pa
                 raise KeyboardInterrupt
 
             write_atomic(json_out, ctrl_c)
-        return real(locator, config, left, right, json_out, annotate)
+        return real(locator, config, left, right, json_out, annotate, *rest)
 
     monkeypatch.setattr(cli, "_locate_one", interrupted_on_p2)
     assert main(["locate", "--pairs", str(pairs), "--out", str(out)]) == 130
@@ -211,13 +211,13 @@ def test_an_interrupt_inside_compiled_code_still_stops_the_batch(scene, tmp_path
         _pair(pairs, scene, name)
     real = cli._locate_one
 
-    def interrupted_in_numba_on_p1(locator, config, left, right, json_out, annotate):
+    def interrupted_in_numba_on_p1(locator, config, left, right, json_out, annotate, *rest):
         if left.parent.name == "p1":
             try:
                 raise KeyboardInterrupt
             except KeyboardInterrupt as exc:
                 raise SystemError("returned a result with an exception set") from exc
-        return real(locator, config, left, right, json_out, annotate)
+        return real(locator, config, left, right, json_out, annotate, *rest)
 
     monkeypatch.setattr(cli, "_locate_one", interrupted_in_numba_on_p1)
     out = tmp_path / "out"
@@ -235,10 +235,10 @@ def test_a_bug_on_one_item_does_not_stop_the_batch(scene, tmp_path, monkeypatch,
         _pair(pairs, scene, name)
     real = cli._locate_one
 
-    def buggy_on_p1(locator, config, left, right, json_out, annotate):
+    def buggy_on_p1(locator, config, left, right, json_out, annotate, *rest):
         if left.parent.name == "p1":
             raise TypeError("a bug")
-        return real(locator, config, left, right, json_out, annotate)
+        return real(locator, config, left, right, json_out, annotate, *rest)
 
     monkeypatch.setattr(cli, "_locate_one", buggy_on_p1)
     out = tmp_path / "out"
