@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from fruitloc._vision_msgs import POSE_VARIANCE_RAD2, UNKNOWN_VARIANCE, to_vision_msgs
+from fruitloc.vision_msgs import POSE_VARIANCE_RAD2, UNKNOWN_VARIANCE, to_vision_msgs
 from fruitloc.camera._transform import rotation_from_quaternion
 
 COV = [[1e-6, 0, 0], [0, 2e-6, 0], [0, 0, 9e-6]]

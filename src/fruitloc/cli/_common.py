@@ -94,7 +94,7 @@ def format_option(p: argparse.ArgumentParser) -> None:
 def formatted(doc: dict, args: argparse.Namespace) -> dict:
     """``doc`` as ``--format`` asks."""
     if getattr(args, "format", "json") == "vision_msgs":
-        from fruitloc._vision_msgs import to_vision_msgs
+        from fruitloc.vision_msgs import to_vision_msgs
         return to_vision_msgs(doc)
     return doc
 
