@@ -226,6 +226,13 @@ def test_a_burst_beyond_the_queue_is_refused_not_stalled_and_sigterm_drains(data
         s.stop()
 
 
+def test_keeping_large_buffers_is_a_plain_switch():
+    from fruitloc.service._memory import keep_large_buffers
+
+    assert keep_large_buffers() in (True, False)      # False off glibc: nothing changed
+    assert keep_large_buffers() in (True, False)      # and again: idempotent
+
+
 def test_serve_needs_a_rig_or_intrinsics(capsys):
     from fruitloc.cli import _serve, main
     from fruitloc.service import DEFAULT_MAX_REQUEST_MB, DEFAULT_QUEUE

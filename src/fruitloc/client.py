@@ -46,11 +46,21 @@ class ServiceBusy(ServiceError):
 class LocatorClient:
     """A connection to ``fruitloc serve`` at ``address`` (``host:port``, as the server prints
     it). ``timeout_s``: each call's deadline; ``encoding``: how images are sent (see the
-    module docstring). Thread-safe: one client may serve several threads."""
+    module docstring). Thread-safe: one client may serve several threads. ``keep_buffers``
+    (default True) raises this process's glibc mmap and trim thresholds so that the request's
+    large image buffers reuse memory already mapped
+    (:func:`fruitloc.service._memory.keep_large_buffers`: about 13 ms less a raw 1280x960 pair);
+    the process then keeps up to 512 MB of freed memory for reuse. False leaves the allocator
+    as it is."""
 
-    def __init__(self, address: str, *, timeout_s: float = 30.0, encoding: str = "raw") -> None:
+    def __init__(self, address: str, *, timeout_s: float = 30.0, encoding: str = "raw",
+                 keep_buffers: bool = True) -> None:
         if encoding not in ("raw", "png", "jpeg"):
             raise InputError(f"expected encoding raw, png or jpeg, got {encoding!r}")
+        if keep_buffers:
+            from fruitloc.service._memory import keep_large_buffers
+
+            keep_large_buffers()
         self.address, self.timeout_s, self.encoding = address, float(timeout_s), encoding
         self._channel = grpc.insecure_channel(address, options=[
             ("grpc.max_send_message_length", -1),

@@ -209,6 +209,9 @@ class LocatorServer:
     :class:`fruitloc.client.LocatorClient` takes, :meth:`stop` drains and shuts down."""
 
     def __init__(self, config: ServeConfig) -> None:
+        from fruitloc.service._memory import keep_large_buffers
+
+        keep_large_buffers()        # each request's image copies reuse mapped pages
         self.config = config
         self.service = LocatorService(config)
         limit = int(float(config.max_request_mb) * 2**20)

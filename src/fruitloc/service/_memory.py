@@ -1,0 +1,37 @@
+"""Large image buffers kept for reuse (glibc): a request carries two 3.7 MB images, and each
+copy of them (the message, its serialisation, the received bytes) is a new allocation. Above
+glibc's mmap threshold (128 kB at first) every one is mapped afresh and its pages are faulted
+in on first touch: on this machine that cost about 1.8 ms a megabyte, 34 ms for a request's
+copies on one loopback round trip (client and server in one process), against 10 ms with the
+thresholds raised (measured; docs/service.md). Raising them keeps freed buffers in the heap,
+where the next request's copies reuse pages already mapped; the process then holds on to up to
+:data:`TRIM_THRESHOLD_BYTES` of freed memory."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+#: Allocations up to this size come from the heap (and are reused) instead of fresh mappings.
+MMAP_THRESHOLD_BYTES = 256 << 20
+#: Freed heap memory up to this much is kept rather than returned to the system.
+TRIM_THRESHOLD_BYTES = 512 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3     # glibc's mallopt parameters
+
+
+def keep_large_buffers() -> bool:
+    """Raise glibc's mmap and trim thresholds for this process (see the module docstring);
+    False where the C library is not glibc (nothing changed)."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+        mallopt = libc.mallopt if libc is not None else None
+    except (OSError, AttributeError):
+        return False
+    if mallopt is None:
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
+
+
+__all__ = ["MMAP_THRESHOLD_BYTES", "TRIM_THRESHOLD_BYTES", "keep_large_buffers"]
