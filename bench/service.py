@@ -9,9 +9,10 @@ One 1280x960 pair of the stereo development set (scene 0), the default segmenter
 ``StereoLocator.locate``, ``--runs`` times. Through ``fruitloc serve`` on a loopback port, with
 ``fruitloc.client.LocatorClient``: the added latency of each request is its round trip at the
 client less the pipeline's own ``timing_ms.total`` that the server reports for it (so both
-are one request's); raw arrays (the default) and PNG (encoded by the client, decoded by the
-server: both counted). Throughput: 1, 2 and 4 clients, each on its own thread sending pairs
-back to back for ``--seconds``; pairs per second served. Medians over the runs.
+are one request's); shared memory (the client's default for a server on its machine), raw
+arrays (as to another machine) and PNG (encoded by the client, decoded by the server: both
+counted). Throughput: 1, 2 and 4 clients (the default encoding), each on its own thread
+sending pairs back to back for ``--seconds``; pairs per second served. Medians over the runs.
 """
 
 from __future__ import annotations
@@ -108,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     del locator
     proc, address = start_server(SCENE / "rig.yaml")
     try:
+        shm_added, shm_trip = added_latency_ms(address, left, right, "shared", args.runs)
         raw_added, raw_trip = added_latency_ms(address, left, right, "raw", args.runs)
         png_added, png_trip = added_latency_ms(address, left, right, "png", args.runs)
         rates = {n: throughput(address, left, right, n, args.seconds) for n in (1, 2, 4)}
@@ -122,9 +124,12 @@ def main(argv: list[str] | None = None) -> int:
              f"`fruitloc serve` on 127.0.0.1; medians of {args.runs} requests.", "",
              "| | ms |", "|---|---:|",
              f"| in process (`StereoLocator.locate`) | {local_ms:.1f} |",
-             f"| through the service, raw arrays: round trip | {raw_trip:.1f} |",
-             f"| added by the service, raw arrays (round trip - the server's pipeline time) "
-             f"| **{raw_added:.1f}** |",
+             f"| through the service, shared memory (the default on this machine): round trip "
+             f"| {shm_trip:.1f} |",
+             f"| added by the service, shared memory (round trip - the server's pipeline time) "
+             f"| **{shm_added:.1f}** |",
+             f"| through the service, raw arrays (another machine): round trip | {raw_trip:.1f} |",
+             f"| added by the service, raw arrays | {raw_added:.1f} |",
              f"| through the service, PNG: round trip | {png_trip:.1f} |",
              f"| added by the service, PNG (encoding and decoding included) | {png_added:.1f} |",
              "", "| clients | pairs per second | refused (busy) |", "|---:|---:|---:|",

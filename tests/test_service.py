@@ -99,10 +99,13 @@ def test_health_and_locate_give_the_cli_json(data, server, tmp_path):
     assert doc["schema_version"] == cli["schema_version"] and doc["frame"] == cli["frame"]
     assert doc["fruits"] and [f["position_m"] for f in doc["fruits"]] == [
         f["position_m"] for f in cli["fruits"]]
-    # PNG-encoded arrays and a file's bytes give the same apples
+    # shared memory (the default on loopback), raw and PNG-encoded arrays and a file's bytes
+    # give the same apples
+    assert client.encoding == "shared"
+    raw = LocatorClient(server.address, encoding="raw").locate(left, right)
     png = LocatorClient(server.address, encoding="png").locate(left, right)
     files = client.locate((scene / "left.png").read_bytes(), (scene / "right.png").read_bytes())
-    for other in (png, files):
+    for other in (raw, png, files):
         assert [f["position_m"] for f in other["fruits"]] == [f["position_m"] for f in doc["fruits"]]
 
 
@@ -148,11 +151,25 @@ def test_bad_requests_get_the_cli_message_and_the_server_goes_on(data, server):
                                right=pb.Image(encoded=(scene / "right.png").read_bytes()))
     with pytest.raises(InputError, match="230400 bytes"):
         client._call(client._stub.Locate, bad_raw)
+    bad_shared = pb.LocateRequest(left=pb.Image(shared=pb.SharedImage(
+        name="fruitloc_nosuchsegment", height=240, width=320, channels=3, dtype="uint8")),
+        right=pb.Image(encoded=(scene / "right.png").read_bytes()))
+    with pytest.raises(InputError, match="shared memory .* got none"):
+        client._call(client._stub.Locate, bad_shared)
+    bad_shared.left.shared.name = "../etc/passwd"
+    with pytest.raises(InputError, match="named fruitloc_"):
+        client._call(client._stub.Locate, bad_shared)
+    # a server that cannot see the client's segments: the client goes on with raw images
+    blind = LocatorClient(server.address, encoding="shared")
+    blind._shared.put = lambda field, array: "fruitloc_elsewhere"
+    assert blind.locate(left, right)["fruits"] and blind.encoding == "raw"
     with pytest.raises(InputError, match="depth"):                 # a colour image as depth
         client.pose(np.zeros((120, 160, 3), np.uint8), (scene / "left.png").read_bytes())
-    # over --max-request-mb 2: refused by the transport, not a crash
+    # raw images over --max-request-mb 2: refused by the transport, not a crash (in shared
+    # memory only their names travel: the rig's size check answers)
     with pytest.raises(ServiceError) as info:
-        client.locate(np.zeros((960, 1280, 3), np.uint8), np.zeros((960, 1280, 3), np.uint8))
+        LocatorClient(server.address, encoding="raw").locate(
+            np.zeros((960, 1280, 3), np.uint8), np.zeros((960, 1280, 3), np.uint8))
     assert info.value.code == "RESOURCE_EXHAUSTED" and not isinstance(info.value, ServiceBusy)
     assert client.health()
     assert client.locate(left, right)["fruits"]

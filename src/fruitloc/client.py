@@ -7,10 +7,12 @@ True
 >>> doc = client.locate(left_bgr, right_bgr)         # doctest: +SKIP
 >>> [f["position_m"] for f in doc["fruits"]]         # doctest: +SKIP
 
-Images go as raw pixels by default (``encoding="raw"``: no encoding cost; a 1280x960 pair is
-7.4 MB, which a loopback or a wired robot network carries in milliseconds); ``"png"`` or
-``"jpeg"`` encodes them first (smaller, for a slow link), and ``bytes`` (a file's content) go as
-they are. Errors: bad input raises :class:`~fruitloc.errors.InputError` with the server's
+Images go by default (``encoding="auto"``) through shared memory to a server on this machine
+(a loopback address: the client writes the pixels into a segment of its own and sends only
+its name; if the server cannot see it, as from another container, the client falls back to
+raw for good), else as raw pixels (``"raw"``: no encoding cost; a 1280x960 pair is 7.4 MB,
+which a wired robot network carries in milliseconds); ``"png"`` or ``"jpeg"`` encodes them
+first (smaller, for a slow link), and ``bytes`` (a file's content) go as they are. Errors: bad input raises :class:`~fruitloc.errors.InputError` with the server's
 one-line message (the CLI's); a full queue :class:`ServiceBusy` (retry later); anything else,
 an unreachable server included, :class:`ServiceError`. Needs the ``serve`` extra.
 """
@@ -18,14 +20,18 @@ an unreachable server included, :class:`ServiceError`. Needs the ``serve`` extra
 from __future__ import annotations
 
 import json
+import weakref
 
 import grpc
 
 from fruitloc.errors import FruitlocError, InputError
 from fruitloc.service import locator_pb2 as pb
 from fruitloc.service import locator_pb2_grpc as pb_grpc
-from fruitloc.service._images import fill_image
+from fruitloc.service._images import SharedBuffers, fill_image
 
+#: How images may travel (see the module docstring).
+ENCODINGS = ("auto", "shared", "raw", "png", "jpeg")
+LOOPBACK_HOSTS = ("localhost", "::1", "127.0.0.1")
 #: The largest reply accepted (a result document is a few kB; bound anyway).
 MAX_REPLY_BYTES = 64 * 2**20
 
@@ -53,15 +59,21 @@ class LocatorClient:
     the process then keeps up to 512 MB of freed memory for reuse. False leaves the allocator
     as it is."""
 
-    def __init__(self, address: str, *, timeout_s: float = 30.0, encoding: str = "raw",
+    def __init__(self, address: str, *, timeout_s: float = 30.0, encoding: str = "auto",
                  keep_buffers: bool = True) -> None:
-        if encoding not in ("raw", "png", "jpeg"):
-            raise InputError(f"expected encoding raw, png or jpeg, got {encoding!r}")
+        if encoding not in ENCODINGS:
+            raise InputError(f"expected encoding among {', '.join(ENCODINGS)}, got "
+                             f"{encoding!r}")
+        if encoding == "auto":
+            host = address.rsplit(":", 1)[0].strip("[]")
+            encoding = "shared" if host in LOOPBACK_HOSTS or host.startswith("127.") else "raw"
         if keep_buffers:
             from fruitloc.service._memory import keep_large_buffers
 
             keep_large_buffers()
         self.address, self.timeout_s, self.encoding = address, float(timeout_s), encoding
+        self._shared = SharedBuffers()
+        weakref.finalize(self, self._shared.close)
         self._channel = grpc.insecure_channel(address, options=[
             ("grpc.max_send_message_length", -1),
             ("grpc.max_receive_message_length", MAX_REPLY_BYTES)])
@@ -84,21 +96,37 @@ class LocatorClient:
     def locate(self, left_bgr, right_bgr) -> dict:
         """``fruitloc locate``'s JSON document (a dict) for one stereo pair: BGR uint8 arrays
         of the rig's size, or encoded image files' bytes."""
-        request = pb.LocateRequest()
-        fill_image(request.left, left_bgr, self.encoding)
-        fill_image(request.right, right_bgr, self.encoding)
-        return json.loads(self._call(self._stub.Locate, request).json)
+        def request():
+            r = pb.LocateRequest()
+            fill_image(r.left, left_bgr, self.encoding, self._shared, "left")
+            fill_image(r.right, right_bgr, self.encoding, self._shared, "right")
+            return r
+        return json.loads(self._with_fallback(self._stub.Locate, request).json)
 
     def pose(self, color_bgr, depth, depth_scale_m: float | None = None) -> dict:
         """``fruitloc pose``'s JSON document for one RGB-D frame: ``color_bgr`` as for
         :meth:`locate`; ``depth`` float32 metres or uint16 units of ``depth_scale_m`` (default:
         the server's intrinsics'), or a 16-bit PNG / float ``.npy`` file's bytes. Depth is never
         JPEG-encoded (it is lossy): with ``encoding="jpeg"`` it goes as PNG."""
-        depth_encoding = "png" if self.encoding == "jpeg" else self.encoding
-        request = pb.PoseRequest(depth_scale_m=depth_scale_m or 0.0)
-        fill_image(request.color, color_bgr, self.encoding)
-        fill_image(request.depth, depth, depth_encoding)
-        return json.loads(self._call(self._stub.Pose, request).json)
+        def request():
+            r = pb.PoseRequest(depth_scale_m=depth_scale_m or 0.0)
+            fill_image(r.color, color_bgr, self.encoding, self._shared, "color")
+            fill_image(r.depth, depth, "png" if self.encoding == "jpeg" else self.encoding,
+                       self._shared, "depth")
+            return r
+        return json.loads(self._with_fallback(self._stub.Pose, request).json)
+
+    def _with_fallback(self, method, build):
+        """Call with the request ``build()`` makes; a server that cannot see this client's
+        shared memory (another machine or container) gets raw images from then on."""
+        try:
+            return self._call(method, build())
+        except InputError as exc:
+            if self.encoding != "shared" or "shared memory" not in str(exc):
+                raise
+            self.encoding = "raw"
+            self._shared.close()
+            return self._call(method, build())
 
     def _call(self, method, request, timeout_s: float | None = None):
         try:
@@ -113,6 +141,7 @@ class LocatorClient:
 
     def close(self) -> None:
         self._channel.close()
+        self._shared.close()
 
     def __enter__(self) -> LocatorClient:
         return self

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1e\x66ruitloc/service/locator.proto\x12\x0b\x66ruitloc.v1\"K\n\x05Image\x12\x11\n\x07\x65ncoded\x18\x01 \x01(\x0cH\x00\x12$\n\x03raw\x18\x02 \x01(\x0b\x32\x15.fruitloc.v1.RawImageH\x00\x42\t\n\x07\x63ontent\"X\n\x08RawImage\x12\x0e\n\x06height\x18\x01 \x01(\r\x12\r\n\x05width\x18\x02 \x01(\r\x12\x10\n\x08\x63hannels\x18\x03 \x01(\r\x12\r\n\x05\x64type\x18\x04 \x01(\t\x12\x0c\n\x04\x64\x61ta\x18\x05 \x01(\x0c\"T\n\rLocateRequest\x12 \n\x04left\x18\x01 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12!\n\x05right\x18\x02 \x01(\x0b\x32\x12.fruitloc.v1.Image\"j\n\x0bPoseRequest\x12!\n\x05\x63olor\x18\x01 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12!\n\x05\x64\x65pth\x18\x02 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12\x15\n\rdepth_scale_m\x18\x03 \x01(\x01\"\x16\n\x06Result\x12\x0c\n\x04json\x18\x01 \x01(\t\"\x0f\n\rHealthRequest\"o\n\x0bHealthReply\x12\r\n\x05ready\x18\x01 \x01(\x08\x12\x0f\n\x07version\x18\x02 \x01(\t\x12\x0e\n\x06stereo\x18\x03 \x01(\x08\x12\x0c\n\x04rgbd\x18\x04 \x01(\x08\x12\x0e\n\x06queued\x18\x05 \x01(\r\x12\x12\n\nqueue_size\x18\x06 \x01(\r2\xbb\x01\n\x07Locator\x12>\n\x06Health\x12\x1a.fruitloc.v1.HealthRequest\x1a\x18.fruitloc.v1.HealthReply\x12\x39\n\x06Locate\x12\x1a.fruitloc.v1.LocateRequest\x1a\x13.fruitloc.v1.Result\x12\x35\n\x04Pose\x12\x18.fruitloc.v1.PoseRequest\x1a\x13.fruitloc.v1.Resultb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1e\x66ruitloc/service/locator.proto\x12\x0b\x66ruitloc.v1\"w\n\x05Image\x12\x11\n\x07\x65ncoded\x18\x01 \x01(\x0cH\x00\x12$\n\x03raw\x18\x02 \x01(\x0b\x32\x15.fruitloc.v1.RawImageH\x00\x12*\n\x06shared\x18\x03 \x01(\x0b\x32\x18.fruitloc.v1.SharedImageH\x00\x42\t\n\x07\x63ontent\"[\n\x0bSharedImage\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x0e\n\x06height\x18\x02 \x01(\r\x12\r\n\x05width\x18\x03 \x01(\r\x12\x10\n\x08\x63hannels\x18\x04 \x01(\r\x12\r\n\x05\x64type\x18\x05 \x01(\t\"X\n\x08RawImage\x12\x0e\n\x06height\x18\x01 \x01(\r\x12\r\n\x05width\x18\x02 \x01(\r\x12\x10\n\x08\x63hannels\x18\x03 \x01(\r\x12\r\n\x05\x64type\x18\x04 \x01(\t\x12\x0c\n\x04\x64\x61ta\x18\x05 \x01(\x0c\"T\n\rLocateRequest\x12 \n\x04left\x18\x01 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12!\n\x05right\x18\x02 \x01(\x0b\x32\x12.fruitloc.v1.Image\"j\n\x0bPoseRequest\x12!\n\x05\x63olor\x18\x01 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12!\n\x05\x64\x65pth\x18\x02 \x01(\x0b\x32\x12.fruitloc.v1.Image\x12\x15\n\rdepth_scale_m\x18\x03 \x01(\x01\"\x16\n\x06Result\x12\x0c\n\x04json\x18\x01 \x01(\t\"\x0f\n\rHealthRequest\"o\n\x0bHealthReply\x12\r\n\x05ready\x18\x01 \x01(\x08\x12\x0f\n\x07version\x18\x02 \x01(\t\x12\x0e\n\x06stereo\x18\x03 \x01(\x08\x12\x0c\n\x04rgbd\x18\x04 \x01(\x08\x12\x0e\n\x06queued\x18\x05 \x01(\r\x12\x12\n\nqueue_size\x18\x06 \x01(\r2\xbb\x01\n\x07Locator\x12>\n\x06Health\x12\x1a.fruitloc.v1.HealthRequest\x1a\x18.fruitloc.v1.HealthReply\x12\x39\n\x06Locate\x12\x1a.fruitloc.v1.LocateRequest\x1a\x13.fruitloc.v1.Result\x12\x35\n\x04Pose\x12\x18.fruitloc.v1.PoseRequest\x1a\x13.fruitloc.v1.Resultb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -32,19 +32,21 @@ _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'fruitloc.service.locator_pb
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_IMAGE']._serialized_start=47
-  _globals['_IMAGE']._serialized_end=122
-  _globals['_RAWIMAGE']._serialized_start=124
-  _globals['_RAWIMAGE']._serialized_end=212
-  _globals['_LOCATEREQUEST']._serialized_start=214
-  _globals['_LOCATEREQUEST']._serialized_end=298
-  _globals['_POSEREQUEST']._serialized_start=300
-  _globals['_POSEREQUEST']._serialized_end=406
-  _globals['_RESULT']._serialized_start=408
-  _globals['_RESULT']._serialized_end=430
-  _globals['_HEALTHREQUEST']._serialized_start=432
-  _globals['_HEALTHREQUEST']._serialized_end=447
-  _globals['_HEALTHREPLY']._serialized_start=449
-  _globals['_HEALTHREPLY']._serialized_end=560
-  _globals['_LOCATOR']._serialized_start=563
-  _globals['_LOCATOR']._serialized_end=750
+  _globals['_IMAGE']._serialized_end=166
+  _globals['_SHAREDIMAGE']._serialized_start=168
+  _globals['_SHAREDIMAGE']._serialized_end=259
+  _globals['_RAWIMAGE']._serialized_start=261
+  _globals['_RAWIMAGE']._serialized_end=349
+  _globals['_LOCATEREQUEST']._serialized_start=351
+  _globals['_LOCATEREQUEST']._serialized_end=435
+  _globals['_POSEREQUEST']._serialized_start=437
+  _globals['_POSEREQUEST']._serialized_end=543
+  _globals['_RESULT']._serialized_start=545
+  _globals['_RESULT']._serialized_end=567
+  _globals['_HEALTHREQUEST']._serialized_start=569
+  _globals['_HEALTHREQUEST']._serialized_end=584
+  _globals['_HEALTHREPLY']._serialized_start=586
+  _globals['_HEALTHREPLY']._serialized_end=697
+  _globals['_LOCATOR']._serialized_start=700
+  _globals['_LOCATOR']._serialized_end=887
 # @@protoc_insertion_point(module_scope)
