@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from stamp import stamp_line
+from stamp import stamp_line, write_report
 
 from fruitloc.evaluation import evaluate_pose, find_frame_dirs, write_pose_report
 from fruitloc.rgbd import PoseConfig
@@ -177,9 +177,7 @@ def main(argv: list[str] | None = None) -> int:
               "Markdown, plot) beside this file: pose_<segmenter>_<method>.*"]
     lines += timing_lines(dirs, seg, args.repeats)
     lines += stereo_pose_lines(args.stereo_set)
-    args.md.parent.mkdir(parents=True, exist_ok=True)
-    args.md.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(args.md, lines)
     return 0
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from stamp import stamp_line
+from stamp import stamp_line, write_report
 
 from fruitloc.camera import load_rig
 from fruitloc.client import LocatorClient, ServiceBusy
@@ -135,9 +135,7 @@ def main(argv: list[str] | None = None) -> int:
              "", "| clients | pairs per second | refused (busy) |", "|---:|---:|---:|",
              f"| in process, one after another | {1e3 / local_ms:.2f} | - |"]
     lines += [f"| {n} | {rate:.2f} | {busy} |" for n, (rate, busy) in rates.items()]
-    args.md.parent.mkdir(parents=True, exist_ok=True)
-    args.md.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(args.md, lines)
     return 0
 
 

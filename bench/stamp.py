@@ -53,3 +53,10 @@ def stamp_line() -> str:
     versions = ", ".join(f"{k} {v}" for k, v in s["versions"].items())
     return (f"Stamp: commit `{s['commit']}`, {s['date']}; Python {s['python']}, {versions}; "
             f"host {s['host']}.  ")
+
+
+def write_report(path: Path, lines: list[str]) -> None:
+    """Write a benchmark's Markdown ``lines`` to ``path`` (its folder made) and print them."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))

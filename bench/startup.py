@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from stamp import stamp_line
+from stamp import stamp_line, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 FRUITLOC = [sys.executable, "-m", "fruitloc"]
@@ -56,9 +56,7 @@ def main(argv: list[str] | None = None) -> int:
              f"Medians of {args.runs} fresh processes (the numba kernels' cache warm).", "",
              "| what | seconds |", "|---|---:|"]
     lines += [f"| {name} | {np.median(v):.2f} |" for name, v in rows]
-    args.md.parent.mkdir(parents=True, exist_ok=True)
-    args.md.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(args.md, lines)
     return 0
 
 

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from stamp import stamp_line
+from stamp import stamp_line, write_report
 
 from fruitloc.tracking import AppleTracker
 
@@ -94,9 +94,7 @@ def main(argv: list[str] | None = None) -> int:
              f"**{np.median(times):.2f} ms**, p95 {np.percentile(times, 95):.2f} ms "
              f"({len(times)} frames)."]
     lines += sequence_lines(args.md.with_suffix(".png"))
-    args.md.parent.mkdir(parents=True, exist_ok=True)
-    args.md.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(args.md, lines)
     return 0
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2, spearmanr
-from stamp import stamp_line
+from stamp import stamp_line, write_report
 
 from fruitloc.evaluation import find_scene_dirs
 from fruitloc.pipeline import StereoConfig, StereoLocator
@@ -124,9 +124,7 @@ def main(argv: list[str] | None = None) -> int:
              f"{f['confidence']:.3f} / {f['within']:.3f} |",
              f"| median true error / median predicted sigma, mm | {f['error_median_mm']:.2f} / "
              f"{f['sigma_median_mm']:.2f} |"]
-    args.md.parent.mkdir(parents=True, exist_ok=True)
-    args.md.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_report(args.md, lines)
     return 0
 
 

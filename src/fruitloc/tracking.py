@@ -32,9 +32,8 @@ from scipy.stats import chi2
 
 from fruitloc.errors import InputError
 
-#: Pairing gate on the Mahalanobis distance: the 99.99 % point of chi-square with 3 degrees of
-#: freedom (a true pairing refused once in 10,000 observations: at 99.9 % the tracking bench
-#: split 6 of its 50 apples in 5,000 observations).
+#: Pairing gate on the Mahalanobis distance: chi-square's 99.99 % point, 3 degrees of freedom
+#: (chosen on bench/tracking.py against 99.9 %: docs/tuning.md).
 GATE_CHI2 = float(chi2.ppf(0.9999, 3))
 #: Pairing gate on the distance: apples are at least 40 mm across, so two centres are at least
 #: that far apart; half of it leaves room for the observations' errors.

@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-#: Rotation variance of a pose (radians^2): (5 degrees)^2, the stereo benchmark's mean angle
-#: error on partly visible basins (full ones 2.2 degrees; bench/results/pose.md).
+#: Rotation variance of a pose (radians^2): (5 degrees)^2, about the stereo benchmark's mean
+#: angle error on partly visible basins (bench/results/pose.md).
 POSE_VARIANCE_RAD2 = math.radians(5.0) ** 2
 #: Rotation variance where an apple has no pose: it is not measured.
 UNKNOWN_VARIANCE = 1e6

@@ -27,9 +27,8 @@ def _pose(rng, tilt_deg, t):
 
 
 def _board_views(rng, n):
-    """camera_from_target poses looking at the board (tilted up to 35 degrees, 0.5-0.7 m:
-    hand-eye needs rotations between the views; at 25 degrees and 8 rendered views the answer
-    was 4.5 mm off, at 35 and 12 views 0.8 mm)."""
+    """camera_from_target poses looking at the board (tilted up to 35 degrees, 0.5-0.7 m: hand-eye
+    needs rotation between the views; docs/guide.md)."""
     centre = np.array([(BOARD[0] - 1) * SQUARE_M / 2, (BOARD[1] - 1) * SQUARE_M / 2, 0])
     views = []
     for _ in range(n):

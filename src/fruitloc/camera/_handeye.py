@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fruitloc.camera._transform import RigidTransform
+from fruitloc.camera._transform import RigidTransform, read_document
 from fruitloc.errors import CalibrationError, InputError
 
 #: OpenCV's hand-eye methods by name; Park's is the default (a closed form, robust to noise
@@ -146,24 +146,12 @@ def read_robot_poses(path: str | os.PathLike) -> list[np.ndarray]:
         docs = [{"translation": [r["x"], r["y"], r["z"]],
                  "rotation": [r["qx"], r["qy"], r["qz"], r["qw"]]} for r in rows]
     else:
-        import yaml
-
-        try:
-            doc = yaml.safe_load(path.read_text(encoding="utf-8"))
-        except yaml.YAMLError as exc:
-            raise CalibrationError(f"expected YAML or JSON, got a parse error "
-                                   f"({' '.join(str(exc).split())[:120]}): {path}") from None
+        doc = read_document(path, "a robot pose file")
         docs = doc.get("poses") if isinstance(doc, dict) else doc
         if not isinstance(docs, list) or not docs:
             raise CalibrationError(f"expected a list of poses (poses: [...]), got "
                                    f"{type(docs).__name__}: {path}")
-    out = []
-    for k, d in enumerate(docs):
-        try:
-            out.append(RigidTransform.from_dict(d, f"{path}, pose {k}").matrix)
-        except (TypeError, ValueError):
-            raise CalibrationError(f"expected numbers in pose {k}: {path}") from None
-    return out
+    return [RigidTransform.from_dict(d, f"{path}, pose {k}").matrix for k, d in enumerate(docs)]
 
 
 __all__ = ["HandEyeResult", "METHODS", "MODES", "board_pose", "hand_eye", "read_robot_poses"]

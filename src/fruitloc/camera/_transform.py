@@ -60,6 +60,21 @@ def rotation_from_quaternion(q_xyzw) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
+def read_document(path: str | os.PathLike, what: str):
+    """The YAML (or JSON, which is YAML) document of a small file; errors name the file."""
+    import yaml
+
+    from fruitloc._readers import MAX_TEXT_FILE_BYTES, read_bytes
+
+    path = Path(path)
+    text = read_bytes(path, what, MAX_TEXT_FILE_BYTES).decode("utf-8", "replace")
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise CalibrationError(f"expected YAML or JSON, got a parse error "
+                               f"({' '.join(str(exc).split())[:120]}): {path}") from None
+
+
 def quaternion_from_rotation(rotation) -> np.ndarray:
     """The unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation (Shepperd's method:
     from the largest of the four squared components, for accuracy near 180 degrees)."""
@@ -129,19 +144,7 @@ class RigidTransform:
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RigidTransform:
         """Read a transform file (see the module docstring)."""
-        import yaml
-
-        from fruitloc._readers import MAX_TEXT_FILE_BYTES, read_bytes
-
-        path = Path(path)
-        text = read_bytes(path, "a transform file", MAX_TEXT_FILE_BYTES).decode("utf-8",
-                                                                                "replace")
-        try:
-            doc = yaml.safe_load(text)     # JSON is YAML
-        except yaml.YAMLError as exc:
-            raise CalibrationError(f"expected YAML or JSON, got a parse error "
-                                   f"({' '.join(str(exc).split())[:120]}): {path}") from None
-        return cls.from_dict(doc, str(path))
+        return cls.from_dict(read_document(path, "a transform file"), str(path))
 
     def to_dict(self) -> dict:
         """The file form :meth:`from_dict` reads (translation + quaternion x y z w)."""

@@ -281,9 +281,7 @@ class PoseLocator:
                 rejected["unfitted"] += 1
                 continue
             # the refit held the radius at the prior's upper bound: the free optimum is a larger
-            # sphere, a surface flatter than any apple's (a leaf). On rendered development
-            # frames 8 of the 14 reports 3 cm or more from any apple, none of the 121 apples
-            # (docs/tuning.md)
+            # sphere, a surface flatter than any apple's (a leaf; docs/tuning.md)
             if robust and fit.radius_m >= APPLE_RADIUS_PRIOR_M[1] * (1 - 1e-9):
                 rejected["flat"] += 1
                 continue

@@ -59,7 +59,8 @@ class SharedBuffers:
 def fill_image(msg: pb.Image, image, encoding: str = "raw", shared: SharedBuffers | None = None,
                field: str = "") -> pb.Image:
     """Set the ``Image`` message ``msg`` (a field of a request) from an array (``encoding``
-    ``raw``: its pixels as they are; ``png`` / ``jpeg``: encoded by OpenCV) or from ``bytes``
+    ``raw``: its pixels as they are; ``shared``: in the segment ``shared`` keeps for ``field``;
+    ``png`` / ``jpeg``: encoded by OpenCV) or from ``bytes``
     (a file's content, sent as it is); returns ``msg``. Fields are set in place: building a
     message from a sub-message argument copies it slowly (8 ms for 3.7 MB, measured)."""
     if isinstance(image, (bytes, bytearray, memoryview)):
@@ -69,28 +70,23 @@ def fill_image(msg: pb.Image, image, encoding: str = "raw", shared: SharedBuffer
     expect(array.ndim in (2, 3) and array.dtype.name in RAW_DTYPES,
            f"an image array (H, W) or (H, W, C) of {', '.join(RAW_DTYPES)}",
            f"shape {array.shape} dtype {array.dtype}")
-    if encoding == "shared":
-        expect(shared is not None, "shared buffers for encoding shared", "none")
-        array = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")
-                                     if array.dtype.byteorder == ">" else array.dtype)
-        sh = msg.shared
-        sh.height, sh.width = array.shape[:2]
-        sh.channels = 1 if array.ndim == 2 else array.shape[2]
-        sh.dtype = array.dtype.name
-        sh.name = shared.put(field, array)
-        return msg
-    if encoding == "raw":
+    if encoding in ("raw", "shared"):
         if array.dtype.byteorder == ">":                      # the wire is little-endian
             array = array.astype(array.dtype.newbyteorder("<"))
-        raw = msg.raw
-        raw.height, raw.width = array.shape[:2]
-        raw.channels = 1 if array.ndim == 2 else array.shape[2]
-        raw.dtype = array.dtype.name
-        raw.data = np.ascontiguousarray(array).tobytes()
+        array = np.ascontiguousarray(array)
+        part = msg.raw if encoding == "raw" else msg.shared
+        part.height, part.width = array.shape[:2]
+        part.channels = 1 if array.ndim == 2 else array.shape[2]
+        part.dtype = array.dtype.name
+        if encoding == "raw":
+            part.data = array.tobytes()
+        else:
+            expect(shared is not None, "shared buffers for encoding shared", "none")
+            part.name = shared.put(field, array)
         return msg
     import cv2
 
-    expect(encoding in ("png", "jpeg"), "encoding raw, png or jpeg", repr(encoding))
+    expect(encoding in ("png", "jpeg"), "encoding raw, shared, png or jpeg", repr(encoding))
     ok, buf = cv2.imencode(".png" if encoding == "png" else ".jpg", array)
     expect(bool(ok), f"an image OpenCV can encode as {encoding}",
            f"shape {array.shape} dtype {array.dtype}")

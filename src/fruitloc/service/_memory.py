@@ -1,10 +1,8 @@
 """Large image buffers kept for reuse (glibc): a request carries two 3.7 MB images, and each
-copy of them (the message, its serialisation, the received bytes) is a new allocation. Above
-glibc's mmap threshold (128 kB at first) every one is mapped afresh and its pages are faulted
-in on first touch: on this machine that cost about 1.8 ms a megabyte, 34 ms for a request's
-copies on one loopback round trip (client and server in one process), against 10 ms with the
-thresholds raised (measured; docs/service.md). Raising them keeps freed buffers in the heap,
-where the next request's copies reuse pages already mapped; the process then holds on to up to
+copy of them (the message, its serialisation, the received bytes) is a new allocation, which
+above glibc's mmap threshold (128 kB at first) is mapped afresh and page-faulted on first
+touch. Raising the thresholds keeps freed buffers in the heap, where the next request's copies
+reuse pages already mapped (measured on docs/service.md); the process then holds on to up to
 :data:`TRIM_THRESHOLD_BYTES` of freed memory."""
 
 from __future__ import annotations

@@ -30,8 +30,8 @@ import numpy as np
 C_INLIER = 0.1
 #: Fitted on the stereo development set (docs/tuning.md): the ratio from the medians of the
 #: squared errors along and across the ray, the scale for 95 % coverage of the 95 % ellipsoid.
-K_RAY = 30.7
-K_ACROSS = 27.0
+K_RAY = 33.7
+K_ACROSS = 26.7
 #: ``g`` of a fit that gives no inlier share (the 90th percentile of the development set's).
 G_UNKNOWN = 0.0387
 #: ``confidence``: the probability that the true centre is within this of the reported one.
