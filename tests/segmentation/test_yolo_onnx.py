@@ -382,15 +382,18 @@ def test_letterbox_dataclass_is_frozen():
         lb.pad_top = 3  # type: ignore[misc]
 
 
-def test_input_scale_sets_the_letterbox_from_the_image_size(tmp_path, image):
+def test_input_scale_sets_a_rectangular_input_from_the_image_size(tmp_path, image):
     # a recorded box at (160, 160) +- (50, 25) in input pixels, whatever the input size
     meta = dict(META, imgsz="[320, 320]")
     path = save_model(tmp_path / "m.onnx", raw_head([[160, 160, 100, 50, 0.9, 0, 1]]),
                       full_protos(hw=(80, 80)), metadata=meta, dynamic=True)
-    quarter = YoloOnnxSegmenter(path, input_scale=0.25)   # 1280 px long side -> 320 input
-    np.testing.assert_allclose(quarter(image).boxes_xyxy, [[440, 380, 840, 580]])
-    half = YoloOnnxSegmenter(path, input_scale=0.5)       # -> 640 input: scale 0.5, pad 80 rows
-    np.testing.assert_allclose(half(image).boxes_xyxy, [[220, 110, 420, 210]])
+    quarter = YoloOnnxSegmenter(path, input_scale=0.25)   # 1280x960 -> 320x256 input: 8 pad rows
+    np.testing.assert_allclose(quarter(image).boxes_xyxy, [[440, 508, 840, 708]])
+    half = YoloOnnxSegmenter(path, input_scale=0.5)       # -> 640x480 input, scale 0.5
+    np.testing.assert_allclose(half(image).boxes_xyxy, [[220, 270, 420, 370]])
+    odd = YoloOnnxSegmenter(path, input_scale=0.3)        # 384 x 288 -> 384 x 288 (x 32)
+    np.testing.assert_allclose(odd(image).boxes_xyxy, [[160 / 0.3 - 50 / 0.3, 160 / 0.3 - 25 / 0.3,
+                                                        160 / 0.3 + 50 / 0.3, 160 / 0.3 + 25 / 0.3]])
     static = save_model(tmp_path / "s.onnx", raw_head([[1, 1, 1, 1, 0, 0, 0]]), full_protos())
     with pytest.raises(ModelError, match="dynamic input"):
         YoloOnnxSegmenter(static, input_scale=0.5)

@@ -171,6 +171,31 @@ def _refine_window(crop_bgr: np.ndarray, mask: np.ndarray, method: RefineMethod,
     return cv2.resize(refined.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
 
 
+def _refine_in_place(image_bgr: np.ndarray, masks: np.ndarray, method: RefineMethod,
+                     max_side_px: int | None, which: np.ndarray | None = None) -> np.ndarray:
+    """Refine ``masks[i]`` for every ``i`` in ``which`` (default all), writing each result
+    into ``masks``; returns the (N, 4) tight boxes of all masks afterwards. Works in each
+    mask's window only: a 1280x960 view's full-size masks are scanned once, never copied."""
+    h, w = image_bgr.shape[:2]
+    boxes = boxes_from_masks(masks)
+    for i in range(len(masks)) if which is None else which:
+        x1, y1, x2, y2 = boxes[i].astype(int)
+        area = int(np.count_nonzero(masks[i, y1:y2, x1:x2]))
+        if area < MIN_REFINE_AREA_PX:
+            continue
+        pad = 2 * band_px(area) + 1
+        r0, r1, c0, c1 = max(0, y1 - pad), min(h, y2 + pad), max(0, x1 - pad), min(w, x2 + pad)
+        window = masks[i, r0:r1, c0:c1]
+        refined = _refine_window(np.ascontiguousarray(image_bgr[r0:r1, c0:c1]), window, method,
+                                 max_side_px)
+        if refined is None or (refined & window).sum() < MIN_KEPT_FRACTION * area:
+            continue
+        masks[i, r0:r1, c0:c1] = refined   # the coarse mask lies inside its box, so in the window
+        box = boxes_from_masks(refined[None])[0]
+        boxes[i] = box + [c0, r0, c0, r0] if box[2] > 0 else 0.0
+    return boxes
+
+
 def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
                  method: RefineMethod | str = RefineMethod.GRABCUT, *,
                  max_side_px: int | None = None) -> np.ndarray:
@@ -185,23 +210,8 @@ def refine_masks(image_bgr: np.ndarray, masks: np.ndarray,
     >>> bool(refined[15:45, 15:45].mean() > 0.99 and refined.sum() <= 900)
     True
     """
-    method = RefineMethod(method)
-    h, w = image_bgr.shape[:2]
     out = masks.copy()
-    for i, mask in enumerate(masks):
-        area = int(mask.sum())
-        if area < MIN_REFINE_AREA_PX:
-            continue
-        pad = 2 * band_px(area) + 1
-        x1, y1, x2, y2 = boxes_from_masks(mask[None])[0].astype(int)
-        r0, r1, c0, c1 = max(0, y1 - pad), min(h, y2 + pad), max(0, x1 - pad), min(w, x2 + pad)
-        window = mask[r0:r1, c0:c1]
-        refined = _refine_window(np.ascontiguousarray(image_bgr[r0:r1, c0:c1]), window, method,
-                                 max_side_px)
-        if refined is None or (refined & window).sum() < MIN_KEPT_FRACTION * area:
-            continue
-        out[i] = False
-        out[i, r0:r1, c0:c1] = refined
+    _refine_in_place(image_bgr, out, RefineMethod(method), max_side_px)
     return out
 
 
@@ -245,10 +255,10 @@ class RefinedSegmenter:
         apple = (np.array([found.label_names[int(k)] == "apple" for k in found.labels])
                  if "apple" in found.label_names else np.ones(len(found), bool))
         masks = found.masks.copy()
-        masks[apple] = refine_masks(image_bgr, found.masks[apple], self.method,
-                                    max_side_px=self.max_side_px)
-        keep = masks.reshape(len(masks), -1).any(axis=1)
-        boxes = np.where(apple[:, None], boxes_from_masks(masks), found.boxes_xyxy)
+        refined_boxes = _refine_in_place(image_bgr, masks, self.method, self.max_side_px,
+                                         np.flatnonzero(apple))
+        keep = refined_boxes[:, 2] > 0
+        boxes = np.where(apple[:, None], refined_boxes, found.boxes_xyxy)
         return Instances(boxes[keep], masks[keep], found.scores[keep], found.labels[keep],
                          found.label_names)
 

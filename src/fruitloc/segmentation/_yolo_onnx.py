@@ -522,8 +522,8 @@ class YoloOnnxSegmenter:
     mask_interpolation : MaskInterpolation or its value (``"logit"``, ``"probability"``)
     mask_threshold : float in (0, 1), the mask probability above which a pixel is in the mask
         (Ultralytics: 0.5)
-    input_scale : for a model with a dynamic input: run each image letterboxed to this fraction
-        of its long side (rounded up to 32 px) instead of a fixed ``imgsz``, so a model trained
+    input_scale : for a model with a dynamic input: run each image resized by this fraction
+        (each side rounded up to 32 px) instead of at a fixed ``imgsz``, so a model trained
         at some scale sees apples at that scale whatever the image size (the shipped model:
         0.65, ``fruitloc.segmentation.DEFAULT_YOLO_INPUT_SCALE``, see docs/model-cards.md)
 
@@ -612,10 +612,11 @@ class YoloOnnxSegmenter:
         input_hw = self.spec.input_hw
         if self.input_scale is not None:
             # The same scale for every image size: the apples' size in pixels at the input
-            # stays what the model was trained on (a multiple of the 32 px stride).
-            side = max(max(32, int(np.ceil(self.input_scale * max(im.shape[:2]) / 32)) * 32)
-                       for im in images)
-            input_hw = (side, side)
+            # stays what the model was trained on. Each side is rounded up to the 32 px
+            # stride, not padded to a square (Ultralytics' rect inference): a 1280x960 view
+            # at 0.4 runs at 512x384, a quarter less work than 512x512 for the same boxes.
+            input_hw = tuple(max(max(32, int(np.ceil(self.input_scale * im.shape[k] / 32)) * 32)
+                                 for im in images) for k in (0, 1))
         boxes = [letterbox(im, input_hw, self.spec.pad_value) for im in images]
         blob = np.concatenate([input_blob(padded, self.spec.pixel_scale) for padded, _ in boxes])
         try:
