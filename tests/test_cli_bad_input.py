@@ -201,7 +201,7 @@ def test_calibrate_board_too_small(scene, tmp_path, capsys):
     assert rc == 2 and "at least 3x3 inner corners" in _error_line(capsys)
     rc = main(["calibrate", "--left", str(scene / "left.png"), "--right",
                str(scene / "right.png"), "--square-m", "25", "--out", str(tmp_path / "rig.yaml")])
-    assert rc == 2 and "in millimetres?" in _error_line(capsys)
+    assert rc == 2 and "square size in metres? you gave 25" in _error_line(capsys)
 
 
 def test_coco_rle_with_negative_counts_skips_the_image(tmp_path, capsys):

@@ -78,3 +78,161 @@ def test_real_pair_rectifies_and_triangulates_the_board_to_scale():
     grid = points_in_left.reshape(6, 9, 3)
     neighbours_m = np.linalg.norm(np.diff(grid, axis=1), axis=2)
     assert np.median(neighbours_m) == pytest.approx(0.025, rel=0.02)
+
+
+# --- rendered boards from a known rig: recovery, outliers, sanity checks, camera_info ---------
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fruitloc.camera import StereoRig  # noqa: E402
+from fruitloc.camera import _calibrate as C  # noqa: E402
+from fruitloc.camera._camera_info import write_camera_info  # noqa: E402
+
+K_TRUE = np.array([[700.0, 0, 330], [0, 700, 235], [0, 0, 1]])
+R_TRUE = cv2.Rodrigues(np.array([0.01, -0.03, 0.004]))[0]
+T_TRUE = np.array([-0.08, 0.002, 0.001])
+BOARD, SQUARE = (9, 6), 0.03
+
+
+def _render(camera_from_board: np.ndarray) -> np.ndarray:
+    """A 640x480 grey view of the checkerboard (inner corner 0 at the board's origin)."""
+    px, margin = 40, 40
+    cols, rows = BOARD[0] + 1, BOARD[1] + 1
+    tex = np.full((rows * px + 2 * margin, cols * px + 2 * margin), 255, np.uint8)
+    for r in range(rows):
+        for c in range(cols):
+            if (r + c) % 2 == 0:
+                tex[margin + r * px: margin + (r + 1) * px, margin + c * px: margin + (c + 1) * px] = 0
+    s, o = SQUARE / px, (margin + px - 0.5) * SQUARE / px
+    A = np.array([[s, 0, -o], [0, s, -o], [0, 0, 1]])
+    R, t = camera_from_board[:3, :3], camera_from_board[:3, 3]
+    H = K_TRUE @ np.column_stack([R[:, 0], R[:, 1], t]) @ A
+    return cv2.warpPerspective(tex, H, (640, 480), flags=cv2.INTER_LINEAR, borderValue=128)
+
+
+def _board_pairs(tmp_path, n=10, seed=3, shift_right_px=None):
+    """n rendered pairs of the board seen by the rig (K_TRUE both, R_TRUE, T_TRUE); pair
+    ``shift_right_px[0]``'s right view is moved sideways by ``shift_right_px[1]`` px."""
+    rng = np.random.default_rng(seed)
+    centre = np.array([(BOARD[0] - 1) * SQUARE / 2, (BOARD[1] - 1) * SQUARE / 2, 0])
+    lefts, rights = [], []
+    for k in range(n):
+        R = cv2.Rodrigues(rng.uniform(-0.45, 0.45, 3) * [1, 1, 0.3])[0]
+        t = -R @ centre + [rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04), rng.uniform(0.55, 0.8)]
+        left = np.eye(4)
+        left[:3, :3], left[:3, 3] = R, t
+        right = np.eye(4)
+        right[:3, :3], right[:3, 3] = R_TRUE @ R, R_TRUE @ t + T_TRUE
+        img_r = _render(right)
+        if shift_right_px and k == shift_right_px[0]:
+            img_r = cv2.warpAffine(img_r, np.float32([[1, 0, shift_right_px[1]], [0, 1, 0]]),
+                                   (640, 480), borderValue=128)
+        for side, view, images in (("left", _render(left), lefts), ("right", img_r, rights)):
+            images.append(tmp_path / f"{side}{k:02d}.png")
+            cv2.imwrite(str(images[-1]), view)
+    return lefts, rights
+
+
+def test_rendered_boards_give_back_the_rig(tmp_path):
+    lefts, rights = _board_pairs(tmp_path)
+    rig, report = C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=SQUARE)
+    assert report.rms_px < 0.3 and not report.dropped and not report.problems
+    assert np.abs(rig.K1[:2, :3] - K_TRUE[:2, :3]).max() < 3.0      # pixels
+    assert rig.T.ravel() == pytest.approx(T_TRUE, abs=0.002)         # metres
+    assert report.vertical_offset_px < 0.1
+    assert len(report.pair_errors_px) == len(lefts) == len(report.used_index)
+
+
+def test_an_outlier_pair_is_dropped_and_the_rig_fitted_again(tmp_path):
+    lefts, rights = _board_pairs(tmp_path, shift_right_px=(4, 6.0))
+    rig, report = C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=SQUARE)
+    assert len(report.dropped) == 1 and "right04" in report.dropped[0]
+    assert min(report.dropped_errors_px[0]) > report.outlier_threshold_px / 2
+    assert 4 not in report.used_index and report.rms_px < 0.3
+    assert rig.T.ravel() == pytest.approx(T_TRUE, abs=0.002)
+
+
+def test_sanity_checks_name_the_mistake_and_force_writes_anyway(tmp_path, capsys):
+    lefts, rights = _board_pairs(tmp_path, n=4)
+    with pytest.raises(CalibrationError, match="square size in metres\\? you gave 30"):
+        C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=30)
+    with pytest.raises(CalibrationError, match="at least 6 pairs, got 4"):
+        C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=SQUARE)
+    _, report = C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=SQUARE, force=True)
+    assert report.problems == (report.problems[0],) and "6 pairs" in report.problems[0]
+    problems = C._problems(rms_px=1.7, baseline_m=80.0, n_pairs=12, square_m=25)
+    assert "you gave 25" in problems[0] and "1.700 px" in problems[1]
+    assert not C._problems(rms_px=0.3, baseline_m=0.06, n_pairs=12, square_m=0.025)
+    args = ["calibrate", "--left", str(tmp_path / "left*.png"), "--right",
+            str(tmp_path / "right*.png"), "--board", "9x6", "--square-m", "0.03", "--out",
+            str(tmp_path / "rig.yaml")]
+    assert main(args) == 2 and "at least 6 pairs" in capsys.readouterr().err
+    assert not (tmp_path / "rig.yaml").exists()
+    assert main(args + ["--force"]) == 0 and "warning (--force)" in capsys.readouterr().err
+    assert load_rig(tmp_path / "rig.yaml").image_wh == (640, 480)
+
+
+def test_report_and_camera_info_from_the_command(tmp_path, capsys):
+    import json
+
+    lefts, rights = _board_pairs(tmp_path, n=6, shift_right_px=(2, 6.0))
+    out = tmp_path / "out"
+    assert main(["calibrate", "--left", str(tmp_path / "left*.png"), "--right",
+                 str(tmp_path / "right*.png"), "--square-m", str(SQUARE), "--out",
+                 str(out / "rig.yaml"), "--report", str(out / "report"), "--camera-info",
+                 str(out / "ci"), "--force"]) == 0
+    printed = capsys.readouterr()
+    assert "rectified vertical offset" in printed.out and "dropped as an outlier" in printed.err
+    doc = json.loads((out / "report" / "report.json").read_text())
+    assert len(doc["pairs"]) == 5 and len(doc["dropped"]) == 1 and doc["vertical_offset_px"] < 0.1
+    assert cv2.imread(str(out / "report" / "pair_errors.png")) is not None
+    pair = cv2.imread(str(out / "report" / "rectified_00.jpg"))
+    assert pair.shape == (480, 1280, 3)
+    from_files, from_info = load_rig(out / "rig.yaml"), load_rig(out / "ci")
+    np.testing.assert_allclose(from_info.R, from_files.R, atol=1e-9)
+    np.testing.assert_allclose(from_info.T, from_files.T, atol=1e-9)
+    np.testing.assert_allclose(from_info.K2, from_files.K2, atol=1e-9)
+
+
+def test_camera_info_round_trip_and_ros2_field_names(tmp_path):
+    D = np.array([0.1, -0.05, 0.001, 0.0, 0.01])
+    rig = StereoRig((640, 480), K_TRUE, D, K_TRUE * [[1.01], [1.01], [1]], np.zeros(5),
+                    R_TRUE, T_TRUE)
+    left, right = write_camera_info(rig, tmp_path / "info")
+    back = load_rig(tmp_path / "info")
+    np.testing.assert_allclose(back.R, rig.R, atol=1e-12)
+    np.testing.assert_allclose(back.T.ravel(), rig.T.ravel(), atol=1e-12)
+    np.testing.assert_allclose(back.D1.ravel(), D)
+    assert back.rectification.baseline_m == pytest.approx(rig.rectification.baseline_m)
+    # sensor_msgs/CameraInfo's own names, flat lists (ros2 topic echo --once /camera_info)
+    import yaml
+
+    for path in (left, right):
+        doc = yaml.safe_load(path.read_text())
+        ros2 = {"width": doc["image_width"], "height": doc["image_height"],
+                "distortion_model": doc["distortion_model"]}
+        for old, new in (("camera_matrix", "k"), ("distortion_coefficients", "d"),
+                         ("rectification_matrix", "r"), ("projection_matrix", "p")):
+            ros2[new] = doc[old]["data"]
+        (tmp_path / "ros2").mkdir(exist_ok=True)
+        (tmp_path / "ros2" / path.name).write_text(yaml.safe_dump(ros2))
+    np.testing.assert_allclose(load_rig(tmp_path / "ros2").T.ravel(), rig.T.ravel(), atol=1e-12)
+    # broken files: named, one line
+    (tmp_path / "ros2" / "right.yaml").write_text("width: 640\nheight: 480\nk: [1, 2]\n")
+    with pytest.raises(CalibrationError, match="right.yaml"):
+        load_rig(tmp_path / "ros2")
+    (tmp_path / "ros2" / "right.yaml").write_text("distortion_model: equidistant\n")
+    with pytest.raises(CalibrationError, match="plumb_bob"):
+        load_rig(tmp_path / "ros2")
+
+
+@needs_data
+def test_real_pairs_report_meets_the_targets(tmp_path):
+    """OpenCV's sample pairs: RMS < 0.5 px and a rectified vertical offset < 0.3 px (issue
+    20); pair 02, whose error is four times the median, is the one dropped."""
+    lefts, rights = sorted(DATA.glob("left*.jpg")), sorted(DATA.glob("right*.jpg"))
+    rig, report = calibrate_stereo(lefts, rights, board_inner=(9, 6), square_m=0.025)
+    assert report.rms_px < 0.5 and report.vertical_offset_px < 0.3
+    assert [Path(p.split(" + ")[0]).name for p in report.dropped] == ["left02.jpg"]
+    files = C.write_calibration_report(tmp_path, rig, report, lefts, rights)
+    assert len(files) == 2 + len(report.used)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -22,17 +23,55 @@ _SUBPIX_WINDOW_PX = (11, 11)
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.01)
 MIN_PAIRS = 3  # fewer views cannot constrain 5 distortion terms and the extrinsics
 MIN_BOARD_CORNERS = 3  # inner corners a side: OpenCV's checkerboard finder needs more than 2
-#: Checkerboard square sides accepted, metres: a side in millimetres (25 for 2.5 cm) falls out.
-MIN_SQUARE_M, MAX_SQUARE_M = 1e-3, 1.0
+# Sanity bounds: a calibration outside them is refused (exit 2 in the CLI) unless forced, with
+# a message naming the likely mistake. A square side in millimetres (25 for 2.5 cm) falls out.
+MIN_SQUARE_M, MAX_SQUARE_M = 2e-3, 0.5
+#: Stereo baselines a fruit-picking rig has (hand-held to boom-mounted), metres.
+MIN_RIG_BASELINE_M, MAX_RIG_BASELINE_M = 0.01, 2.0
+#: An RMS reprojection error above this says the corners or the model are wrong.
+MAX_RMS_PX = 1.0
+#: Fewer pairs than this rarely pin down the distortion terms (OpenCV's tutorial asks for 10).
+MIN_GOOD_PAIRS = 6
+#: A pair whose worse view's RMS reprojection error is above OUTLIER_FACTOR x the median of
+#: all pairs' (and above OUTLIER_MIN_PX) is dropped and the calibration redone without it: a
+#: blurred or misdetected board. On OpenCV's 13 sample pairs it drops pair 02 (1.23 px against
+#: a median 0.22 px: RMS 0.444 -> 0.296 px); no other pair is above 0.64 px.
+OUTLIER_FACTOR = 3.0
+OUTLIER_MIN_PX = 0.3
 
 
 @dataclass(frozen=True)
 class CalibrationReport:
-    """How well the calibration fits: RMS reprojection error and which pairs were used."""
+    """How well the calibration fits.
+
+    ``rms_px``: RMS reprojection error of the final fit; ``used`` the pairs it used, with
+    ``pair_errors_px`` (left, right) RMS error per used pair; ``skipped`` the pairs where the
+    board was not found in both views; ``dropped`` the outlier pairs removed before the final
+    fit (:data:`OUTLIER_FACTOR`); ``vertical_offset_px`` the median ``|v_left - v_right|`` of
+    the used corners after rectification (0 for a perfect rig); ``problems`` the sanity checks
+    that failed (a calibration is only returned with problems when forced).
+    """
 
     rms_px: float
     used: tuple[str, ...]
-    skipped: tuple[str, ...]  # pairs where the board was not found in both views
+    skipped: tuple[str, ...]
+    pair_errors_px: tuple[tuple[float, float], ...] = ()
+    dropped: tuple[str, ...] = ()
+    vertical_offset_px: float = float("nan")
+    problems: tuple[str, ...] = ()
+    used_index: tuple[int, ...] = ()  # positions of the used pairs in the input lists
+    dropped_errors_px: tuple[tuple[float, float], ...] = ()  # from the fit before dropping
+    outlier_threshold_px: float = float("nan")  # the first fit's: OUTLIER_FACTOR x median
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (``calibrate --report DIR`` writes it as report.json)."""
+        return {"rms_px": self.rms_px, "vertical_offset_px": self.vertical_offset_px,
+                "pairs": [{"pair": p, "left_px": e[0], "right_px": e[1]}
+                          for p, e in zip(self.used, self.pair_errors_px)],
+                "dropped": [{"pair": p, "left_px": e[0], "right_px": e[1]}
+                            for p, e in zip(self.dropped, self.dropped_errors_px)],
+                "outlier_threshold_px": self.outlier_threshold_px,
+                "skipped": list(self.skipped), "problems": list(self.problems)}
 
 
 def _grey(path: str | os.PathLike) -> np.ndarray:
@@ -49,8 +88,8 @@ def _corners(image: np.ndarray, board_inner: tuple[int, int]) -> np.ndarray | No
 
 def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
                      right_paths: Sequence[str | os.PathLike], *,
-                     board_inner: tuple[int, int] = (9, 6), square_m: float = 0.025
-                     ) -> tuple[StereoRig, CalibrationReport]:
+                     board_inner: tuple[int, int] = (9, 6), square_m: float = 0.025,
+                     force: bool = False) -> tuple[StereoRig, CalibrationReport]:
     """Calibrate both cameras and their extrinsics from checkerboard pairs.
 
     Parameters
@@ -61,18 +100,19 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
 
     Returns
     -------
-    (StereoRig, CalibrationReport). Raises :class:`CalibrationError` when fewer than
-    :data:`MIN_PAIRS` pairs show the whole board in both views.
+    (StereoRig, CalibrationReport). Pairs whose error is an outlier are dropped and the
+    calibration redone (``report.dropped``). Raises :class:`CalibrationError` when fewer than
+    :data:`MIN_PAIRS` pairs show the whole board in both views, and, unless ``force``, when a
+    sanity check fails (a square side or baseline outside :data:`MIN_SQUARE_M` -
+    :data:`MAX_SQUARE_M` and :data:`MIN_RIG_BASELINE_M` - :data:`MAX_RIG_BASELINE_M`, an RMS
+    error above :data:`MAX_RMS_PX`, fewer than :data:`MIN_GOOD_PAIRS` pairs); with ``force``
+    those are listed in ``report.problems``.
     """
     if len(left_paths) != len(right_paths) or not left_paths:
         raise InputError(f"expected as many left as right images (at least one), got "
                          f"{len(left_paths)} and {len(right_paths)}")
     if not square_m > 0:
         raise InputError(f"expected square_m > 0 (metres), got {square_m}")
-    if not MIN_SQUARE_M <= square_m <= MAX_SQUARE_M:
-        hint = " - in millimetres?" if MIN_SQUARE_M <= square_m * 1e-3 <= MAX_SQUARE_M else ""
-        raise InputError(f"expected square_m in metres between {MIN_SQUARE_M:g} and "
-                         f"{MAX_SQUARE_M:g}, got {square_m:g}{hint}")
     try:
         cols, rows = (int(v) for v in board_inner)
     except (TypeError, ValueError):
@@ -83,11 +123,16 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
                          f"{MIN_BOARD_CORNERS} inner corners (COLSxROWS counts the corners "
                          f"where four squares meet, not the squares), got {cols}x{rows}")
     board_inner = (cols, rows)
+    problems = [] if MIN_SQUARE_M <= square_m <= MAX_SQUARE_M else [
+        f"expected the square side in metres, between {MIN_SQUARE_M:g} and {MAX_SQUARE_M:g}, "
+        f"got {square_m:g} (square size in metres? you gave {square_m:g})"]
+    if problems and not force:  # before the fit, whose rig would fail on its baseline
+        raise CalibrationError(problems[0] + " (--force writes the rig anyway)")
     board_m = np.zeros((rows * cols, 3), np.float32)
     board_m[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
     size_wh = None
-    object_points, left_corners, right_corners, used, skipped = [], [], [], [], []
-    for lp, rp in zip(left_paths, right_paths):
+    left_corners, right_corners, used, skipped, index = [], [], [], [], []
+    for k, (lp, rp) in enumerate(zip(left_paths, right_paths)):
         left, right = _grey(lp), _grey(rp)
         if left.shape != right.shape or (size_wh and left.shape[::-1] != size_wh):
             raise InputError(f"expected every image of the same size, got {lp} and {rp} at "
@@ -97,23 +142,162 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         if cl is None or cr is None:
             skipped.append(f"{lp} + {rp}")
             continue
-        object_points.append(board_m)
         left_corners.append(cl)
         right_corners.append(cr)
         used.append(f"{lp} + {rp}")
+        index.append(k)
     if len(used) < MIN_PAIRS:
         raise CalibrationError(f"expected the {cols}x{rows} board in both views of at least "
                                f"{MIN_PAIRS} pairs, got {len(used)}")
+    fit = _fit(board_m, left_corners, right_corners, size_wh)
+    worse = fit.pair_errors_px.max(axis=1)
+    threshold = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(worse)))
+    outlier = worse > threshold
+    dropped, dropped_errors = [], []
+    if outlier.any() and len(used) - outlier.sum() >= MIN_PAIRS:
+        dropped = [p for p, o in zip(used, outlier) if o]
+        dropped_errors = [tuple(map(float, e)) for e, o in zip(fit.pair_errors_px, outlier) if o]
+        keep = np.flatnonzero(~outlier)
+        used, index = [used[k] for k in keep], [index[k] for k in keep]
+        left_corners = [left_corners[k] for k in keep]
+        right_corners = [right_corners[k] for k in keep]
+        fit = _fit(board_m, left_corners, right_corners, size_wh)
+    rig = StereoRig(tuple(int(v) for v in size_wh), fit.K1, fit.D1, fit.K2, fit.D2, fit.R, fit.T)
+    problems += _problems(fit.rms_px, float(np.linalg.norm(fit.T)), len(used), square_m)
+    report = CalibrationReport(fit.rms_px, tuple(used), tuple(skipped),
+                               tuple(tuple(map(float, e)) for e in fit.pair_errors_px),
+                               tuple(dropped), rectified_vertical_offset_px(
+                                   rig, left_corners, right_corners), tuple(problems),
+                               tuple(index), tuple(dropped_errors), threshold)
+    if problems and not force:
+        raise CalibrationError(problems[0] + " (--force writes the rig anyway)")
+    return rig, report
+
+
+@dataclass(frozen=True)
+class _Fit:
+    rms_px: float
+    K1: np.ndarray
+    D1: np.ndarray
+    K2: np.ndarray
+    D2: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    pair_errors_px: np.ndarray  # (N, 2): each pair's left and right RMS reprojection error
+
+
+def _fit(board_m: np.ndarray, left_corners: list, right_corners: list, size_wh) -> _Fit:
+    """Each camera alone (intrinsics), then both together (cv2.stereoCalibrateExtended, which
+    also gives each pair's errors)."""
+    object_points = [board_m] * len(left_corners)
     try:
         _, K1, D1, _, _ = cv2.calibrateCamera(object_points, left_corners, size_wh, None, None)
         _, K2, D2, _, _ = cv2.calibrateCamera(object_points, right_corners, size_wh, None, None)
-        rms, K1, D1, K2, D2, R, T, _, _ = cv2.stereoCalibrate(
+        out = cv2.stereoCalibrateExtended(
             object_points, left_corners, right_corners, K1, D1, K2, D2, size_wh,
-            flags=cv2.CALIB_USE_INTRINSIC_GUESS,
+            np.eye(3), np.zeros((3, 1)), flags=cv2.CALIB_USE_INTRINSIC_GUESS,
             criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-6))
     except cv2.error as exc:
         reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise CalibrationError(f"expected views of the board OpenCV can calibrate from, got "
                                f"an OpenCV failure ({reason})") from None
-    rig = StereoRig(tuple(int(v) for v in size_wh), K1, D1, K2, D2, R, T)
-    return rig, CalibrationReport(float(rms), tuple(used), tuple(skipped))
+    rms, K1, D1, K2, D2, R, T = out[:7]
+    return _Fit(float(rms), K1, D1, K2, D2, R, T, np.asarray(out[-1], np.float64).reshape(-1, 2))
+
+
+def _problems(rms_px: float, baseline_m: float, n_pairs: int, square_m: float) -> list[str]:
+    """The sanity checks of a finished calibration, each a message naming the likely mistake."""
+    found = []
+    if not MIN_RIG_BASELINE_M <= baseline_m <= MAX_RIG_BASELINE_M:
+        found.append(f"expected a baseline between {MIN_RIG_BASELINE_M * 1e3:g} mm and "
+                     f"{MAX_RIG_BASELINE_M:g} m, got {baseline_m:.4g} m (is --square-m in "
+                     f"metres? you gave {square_m:g})")
+    if rms_px > MAX_RMS_PX:
+        found.append(f"expected an RMS reprojection error of at most {MAX_RMS_PX:g} px, got "
+                     f"{rms_px:.3f} px (a wrong --board size, blurred views, or a board that "
+                     "is not flat)")
+    if n_pairs < MIN_GOOD_PAIRS:
+        found.append(f"expected the board in both views of at least {MIN_GOOD_PAIRS} pairs, "
+                     f"got {n_pairs} (add views with the board tilted and near the corners)")
+    return found
+
+
+def rectified_vertical_offset_px(rig: StereoRig, left_corners: Sequence[np.ndarray],
+                                 right_corners: Sequence[np.ndarray]) -> float:
+    """Median ``|v_left - v_right|`` (pixels) of matched corners moved into the rectified
+    images (``cv2.undistortPoints`` with the rig's rectification): how far the rectified rows
+    are from sharing each corner, the figure that the epipolar band of the matching relies on."""
+    if rig.is_rectified:
+        offsets = [np.abs(lc.reshape(-1, 2)[:, 1] - rc.reshape(-1, 2)[:, 1])
+                   for lc, rc in zip(left_corners, right_corners)]
+        return float(np.median(np.concatenate(offsets)))
+    R1, R2, P1, P2, _ = rig.rectify_matrices
+    offsets = []
+    for lc, rc in zip(left_corners, right_corners):
+        vl = cv2.undistortPoints(lc.reshape(-1, 1, 2), rig.K1, rig.D1, R=R1, P=P1)[:, 0, 1]
+        vr = cv2.undistortPoints(rc.reshape(-1, 1, 2), rig.K2, rig.D2, R=R2, P=P2)[:, 0, 1]
+        offsets.append(np.abs(vl - vr))
+    return float(np.median(np.concatenate(offsets)))
+
+
+def _error_chart(report: CalibrationReport, threshold_px: float) -> np.ndarray:
+    """A bar chart (BGR image) of each pair's left and right RMS error, dropped pairs in red,
+    the outlier threshold as a line: drawn with OpenCV's own fonts (nothing to download)."""
+    names = [p.split(" + ")[0].rsplit("/", 1)[-1] for p in report.used + report.dropped]
+    errors = list(report.pair_errors_px) + list(report.dropped_errors_px)
+    top = max([threshold_px, *(max(e) for e in errors)]) * 1.15
+    w, h, left, bottom, bar = max(480, 36 * len(errors) + 80), 320, 56, 60, 12
+    img = np.full((h, w, 3), 255, np.uint8)
+    y = lambda v: int(round(h - bottom - v / top * (h - bottom - 30)))  # noqa: E731
+    for tick in np.linspace(0, top, 5):
+        cv2.line(img, (left, y(tick)), (w - 10, y(tick)), (225, 225, 225), 1)
+        cv2.putText(img, f"{tick:.2f}", (4, y(tick) + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                    (80, 80, 80), 1, cv2.LINE_AA)
+    for k, (name, e) in enumerate(zip(names, errors)):
+        x = left + 10 + 36 * k
+        dropped = k >= len(report.used)
+        for j, colour in enumerate(((200, 120, 40), (60, 160, 60))):
+            colour = (40, 40, 220) if dropped else colour
+            cv2.rectangle(img, (x + j * bar, y(e[j])), (x + (j + 1) * bar - 1, y(0)), colour, -1)
+        cv2.putText(img, name[:10], (x - 2, h - bottom + 14 + 12 * (k % 2)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.3, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.line(img, (left, y(threshold_px)), (w - 10, y(threshold_px)), (40, 40, 220), 1)
+    cv2.putText(img, f"RMS reprojection error per pair, px (left, right; red: dropped; line: "
+                f"outlier threshold {threshold_px:.2f})", (8, 18), cv2.FONT_HERSHEY_SIMPLEX,
+                0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def _with_guides(left: np.ndarray, right: np.ndarray, step_px: int = 32) -> np.ndarray:
+    """A rectified pair side by side with horizontal lines every ``step_px`` rows: a point
+    and its match should sit on the same line."""
+    both = np.hstack([left, right])
+    if both.ndim == 2:
+        both = cv2.cvtColor(both, cv2.COLOR_GRAY2BGR)
+    for row in range(step_px // 2, both.shape[0], step_px):
+        cv2.line(both, (0, row), (both.shape[1] - 1, row), (0, 200, 0), 1)
+    return both
+
+
+def write_calibration_report(folder: str | os.PathLike, rig: StereoRig,
+                             report: CalibrationReport, left_paths: Sequence,
+                             right_paths: Sequence) -> list[Path]:
+    """``calibrate --report DIR``: report.json (the report, the rig's baseline and rectified
+    focal length), pair_errors.png (:func:`_error_chart`) and rectified_NN.jpg for each used
+    pair (:func:`_with_guides`). Returns the files written."""
+    from fruitloc._io import write_image, write_json
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rect = rig.rectification
+    doc = {**report.to_dict(), "baseline_m": rect.baseline_m, "rectified_fx_px": rect.fx_px,
+           "image_wh": list(rig.image_wh)}
+    written = [folder / "report.json", folder / "pair_errors.png"]
+    write_json(written[0], doc)
+    write_image(written[1], _error_chart(report, report.outlier_threshold_px))
+    for n, k in enumerate(report.used_index):
+        left, right = (read_image(p, as_grey=True) for p in (left_paths[k], right_paths[k]))
+        path = folder / f"rectified_{n:02d}.jpg"
+        write_image(path, _with_guides(*rig.rectify(left, right)))
+        written.append(path)
+    return written

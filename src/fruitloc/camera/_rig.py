@@ -25,6 +25,7 @@ import numpy as np
 
 from fruitloc._readers import (MAX_TEXT_FILE_BYTES, check_file, check_image_size, native_reason,
                                native_stderr)
+from fruitloc.camera._camera_info import CAMERA_INFO_NAMES, read_camera_info_pair
 from fruitloc.errors import CalibrationError, InputError
 
 _MATRIX_SHAPES = {"K1": (3, 3), "K2": (3, 3), "R": (3, 3), "T": (3, 1)}
@@ -171,15 +172,19 @@ class StereoRig:
                 and abs(self.T[1]) <= _RECTIFIED_TOL and abs(self.T[2]) <= _RECTIFIED_TOL)
 
     @cached_property
-    def rectification(self) -> Rectification:
-        """``cv2.stereoRectify`` (zero disparity at infinity) and its remap tables."""
+    def rectify_matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(R1, R2, P1, P2, Q)`` of ``cv2.stereoRectify`` (zero disparity at infinity, this
+        rig's ``alpha``); the identity and ``[K | 0]`` for a rig already rectified. Saved in
+        the rig file and in ROS camera_info files (``R``, ``P``)."""
         w, h = self.image_wh
         if self.is_rectified:
             K, b = self.K1, float(-self.T[0])
             Q = np.array([[1, 0, 0, -K[0, 2]], [0, 1, 0, -K[1, 2]], [0, 0, 0, K[0, 0]],
                           [0, 0, 1 / b, 0]])
-            return Rectification(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b,
-                                 np.eye(3), Q, (w, h))
+            P1 = np.column_stack([K, np.zeros(3)])
+            P2 = P1.copy()
+            P2[0, 3] = -K[0, 0] * b
+            return np.eye(3), np.eye(3), P1, P2, Q
         try:
             R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
                 self.K1, self.D1, self.K2, self.D2, (w, h), self.R, self.T.reshape(3, 1),
@@ -193,6 +198,16 @@ class StereoRig:
         if abs(P2[1, 3]) > abs(P2[0, 3]):
             raise CalibrationError("expected a horizontal stereo rig, got a vertical one "
                                    f"(T = {self.T.tolist()} m)")
+        return R1, R2, P1, P2, Q
+
+    @cached_property
+    def rectification(self) -> Rectification:
+        """``cv2.stereoRectify`` (:attr:`rectify_matrices`) and its remap tables."""
+        w, h = self.image_wh
+        R1, R2, P1, P2, Q = self.rectify_matrices
+        if self.is_rectified:
+            return Rectification(float(P1[0, 0]), float(P1[1, 1]), float(P1[0, 2]),
+                                 float(P1[1, 2]), float(-self.T[0]), np.eye(3), Q, (w, h))
         baseline_m = float(-P2[0, 3] / P2[0, 0])
         try:
             maps = (*cv2.initUndistortRectifyMap(self.K1, self.D1, R1, P1, (w, h), cv2.CV_16SC2),
@@ -241,6 +256,9 @@ class StereoRig:
                 for name in ("K1", "D1", "K2", "D2", "R"):
                     fs.write(name, getattr(self, name).reshape(_MATRIX_SHAPES.get(name, (1, -1))))
                 fs.write("T", self.T.reshape(3, 1))
+                # cv2.stereoRectify's output, for other tools (fruitloc recomputes it on load)
+                for name, m in zip(("R1", "R2", "P1", "P2", "Q"), self.rectify_matrices):
+                    fs.write(name, np.asarray(m, np.float64))
             finally:
                 fs.release()
 
@@ -380,9 +398,18 @@ def load_rig(path: str | os.PathLike, alpha: float = 0.0) -> StereoRig:
     the wrong kind (a plain list or text where a matrix belongs), a non-finite number, values
     outside the plausibility bounds (:func:`check_intrinsics`, :func:`check_baseline`,
     :func:`check_overlap`, :data:`fruitloc._readers.MAX_IMAGE_SIDE_PX`) or a malformed file;
-    :class:`InputError` for a missing, unreadable or oversized file.
+    :class:`InputError` for a missing, unreadable or oversized file. A folder holding
+    ``left.yaml`` and ``right.yaml`` is read as ROS camera_info files
+    (:mod:`fruitloc.camera._camera_info`).
     """
-    path = check_file(path, "a rig file")
+    folder = Path(path)
+    if folder.is_dir() and all((folder / n).is_file() for n in CAMERA_INFO_NAMES):
+        left, right = (folder / n for n in CAMERA_INFO_NAMES)
+        try:
+            return StereoRig(*read_camera_info_pair(left, right), alpha)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{folder}: {exc}") from None
+    path = check_file(path, "a rig file (or a folder of ROS camera_info left.yaml, right.yaml)")
     try:
         size = path.stat().st_size
         with open(path, "rb"):
