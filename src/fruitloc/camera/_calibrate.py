@@ -34,8 +34,8 @@ MAX_RMS_PX = 1.0
 MIN_GOOD_PAIRS = 6
 #: A pair whose worse view's RMS reprojection error is above OUTLIER_FACTOR x the median of
 #: all pairs' (and above OUTLIER_MIN_PX) is dropped and the calibration redone without it: a
-#: blurred or misdetected board. On OpenCV's 13 sample pairs it drops pair 02 (1.23 px against
-#: a median 0.22 px: RMS 0.444 -> 0.296 px); no other pair is above 0.64 px.
+#: blurred or misdetected board. On OpenCV's 13 sample pairs it drops pair 02 (1.23 px, the
+#: threshold 0.89 px: RMS 0.444 -> 0.296 px); no other pair is above 0.64 px (docs/guide.md).
 OUTLIER_FACTOR = 3.0
 OUTLIER_MIN_PX = 0.3
 
