@@ -31,6 +31,7 @@ DEFAULT_MIN_DEPTH_M: float = 0.3
 VARIETIES: tuple[str, ...] = ("red", "bicolour", "yellow", "green")
 LIGHTINGS: tuple[str, ...] = ("day", "overcast", "night", "sun", "backlight")
 #: The stereo centre / feature-point methods (:data:`fruitloc.stereo.POINT_METHODS`).
-POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture")
+POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture",
+                                        "dense")
 #: RGB-D pose methods (``fruitloc pose --method``; :class:`fruitloc.rgbd.PoseMethod`), the default first.
 POSE_METHOD_NAMES: tuple[str, ...] = ("robust", "paper004")

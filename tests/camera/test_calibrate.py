@@ -236,3 +236,47 @@ def test_real_pairs_report_meets_the_targets(tmp_path):
     assert [Path(p.split(" + ")[0]).name for p in report.dropped] == ["left02.jpg"]
     files = C.write_calibration_report(tmp_path, rig, report, lefts, rights)
     assert len(files) == 2 + len(report.used)
+
+
+def _charuco_pairs(tmp_path, n=8, seed=4):
+    """n pairs of a 7x5-square ChArUco board (40 mm squares) seen by the known rig, the board
+    partly outside the right view in some of them."""
+    from fruitloc.camera._calibrate import CharucoBoard
+
+    spec = CharucoBoard((7, 5), 0.04, 0.03)
+    px, margin = 60, 30
+    tex = spec.opencv().generateImage((7 * px + 2 * margin, 5 * px + 2 * margin),
+                                      marginSize=margin)
+    s = spec.square_m / px
+    A = np.array([[s, 0, -(margin - 0.5) * s], [0, s, -(margin - 0.5) * s], [0, 0, 1]])
+    rng = np.random.default_rng(seed)
+    centre = np.array([3.5 * spec.square_m, 2.5 * spec.square_m, 0])
+    lefts, rights = [], []
+    for k in range(n):
+        R = cv2.Rodrigues(rng.uniform(-0.45, 0.45, 3) * [1, 1, 0.3])[0]
+        t = -R @ centre + [rng.uniform(-0.02, 0.1), rng.uniform(-0.04, 0.04), rng.uniform(0.5, 0.7)]
+        for side, (Rv, tv), images in (("left", (R, t), lefts),
+                                       ("right", (R_TRUE @ R, R_TRUE @ t + T_TRUE), rights)):
+            H = K_TRUE @ np.column_stack([Rv[:, 0], Rv[:, 1], tv]) @ A
+            images.append(tmp_path / f"c_{side}{k:02d}.png")
+            cv2.imwrite(str(images[-1]), cv2.warpPerspective(tex, H, (640, 480), borderValue=128))
+    return spec, lefts, rights
+
+
+def test_charuco_boards_calibrate_from_partial_views(tmp_path, capsys):
+    spec, lefts, rights = _charuco_pairs(tmp_path)
+    rig, report = C.calibrate_stereo(lefts, rights, charuco=spec)
+    assert report.rms_px < 0.5 and len(report.used) >= 6
+    assert np.abs(rig.K1[:2, :3] - K_TRUE[:2, :3]).max() < 4.0
+    assert rig.T.ravel() == pytest.approx(T_TRUE, abs=0.003)
+    assert main(["calibrate", "--left", str(tmp_path / "c_left*.png"), "--right",
+                 str(tmp_path / "c_right*.png"), "--charuco", "--board", "7x5", "--square-m",
+                 "0.04", "--marker-m", "0.03", "--out", str(tmp_path / "rig.yaml")]) == 0
+    capsys.readouterr()
+    base = ["calibrate", "--left", str(tmp_path / "c_left*.png"), "--right",
+            str(tmp_path / "c_right*.png"), "--charuco", "--board", "7x5", "--square-m", "0.04",
+            "--out", str(tmp_path / "rig2.yaml")]
+    assert main(base) == 2 and "--marker-m" in capsys.readouterr().err
+    assert main(base + ["--marker-m", "0.05"]) == 2 and "between 0 and" in capsys.readouterr().err
+    assert main(base + ["--marker-m", "0.03", "--dictionary", "DICT_9"]) == 2
+    assert "dictionary" in capsys.readouterr().err

@@ -89,11 +89,12 @@ def test_pairs_follow_a_shift():
 
 
 def test_method_registry():
-    assert POINT_METHODS == ("two", "four", "sphere", "circle", "sphere+texture")
+    assert POINT_METHODS == ("two", "four", "sphere", "circle", "sphere+texture", "dense")
     assert point_method("two") is PointMethod.TWO
     assert feature_points(_square(), PointMethod.TWO).tolist() == [[3, 2], [6, 4]]
     with pytest.raises(InputError, match=r"expected a feature-point method in \('two', 'four', "
-                                         r"'sphere', 'circle', 'sphere\+texture'\), got 'three'"):
+                                         r"'sphere', 'circle', 'sphere\+texture', 'dense'\), "
+                                         r"got 'three'"):
         feature_points(_square(), "three")
 
 

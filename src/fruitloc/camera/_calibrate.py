@@ -86,17 +86,69 @@ def _corners(image: np.ndarray, board_inner: tuple[int, int]) -> np.ndarray | No
     return cv2.cornerSubPix(image, corners, _SUBPIX_WINDOW_PX, (-1, -1), _SUBPIX_CRITERIA)
 
 
+#: ChArUco corners a pair must share (seen in both views) to be used.
+MIN_CHARUCO_CORNERS = 6
+
+
+@dataclass(frozen=True)
+class CharucoBoard:
+    """A ChArUco board (OpenCV's ``cv2.aruco.CharucoBoard``): ``squares`` (columns, rows) of
+    squares, their side and the markers' side in metres, the ArUco dictionary by OpenCV's
+    name. Partial views still calibrate: a pair uses the corners both views found."""
+
+    squares: tuple[int, int]
+    square_m: float
+    marker_m: float
+    dictionary: str = "DICT_4X4_50"
+
+    def __post_init__(self) -> None:
+        if not (len(self.squares) == 2 and min(self.squares) >= 2):
+            raise InputError(f"expected a ChArUco board of at least 2x2 squares, got "
+                             f"{self.squares}")
+        if not 0 < self.marker_m < self.square_m:
+            raise InputError(f"expected the ChArUco marker side (--marker-m) between 0 and the "
+                             f"square side {self.square_m:g} m, got {self.marker_m:g}")
+        if not hasattr(cv2.aruco, self.dictionary) or not self.dictionary.startswith("DICT_"):
+            raise InputError(f"expected an ArUco dictionary name such as DICT_4X4_50 or "
+                             f"DICT_5X5_100, got {self.dictionary!r}")
+
+    def opencv(self):
+        """The ``cv2.aruco.CharucoBoard``."""
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard(tuple(int(v) for v in self.squares), self.square_m,
+                                      self.marker_m, d)
+
+
+def _charuco_pair(detector, board, left: np.ndarray, right: np.ndarray):
+    """(object points, left corners, right corners) of the ChArUco corners both views found,
+    or None where they share fewer than :data:`MIN_CHARUCO_CORNERS`."""
+    found = []
+    for image in (left, right):
+        corners, ids, _, _ = detector.detectBoard(image)
+        found.append({} if ids is None else dict(zip(ids.ravel().tolist(),
+                                                     corners.reshape(-1, 2))))
+    common = sorted(set(found[0]) & set(found[1]))
+    if len(common) < MIN_CHARUCO_CORNERS:
+        return None
+    grid = board.getChessboardCorners()
+    return (grid[common].astype(np.float32),
+            *(np.array([f[i] for i in common], np.float32).reshape(-1, 1, 2) for f in found))
+
+
 def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
                      right_paths: Sequence[str | os.PathLike], *,
                      board_inner: tuple[int, int] = (9, 6), square_m: float = 0.025,
-                     force: bool = False) -> tuple[StereoRig, CalibrationReport]:
-    """Calibrate both cameras and their extrinsics from checkerboard pairs.
+                     force: bool = False, charuco: CharucoBoard | None = None
+                     ) -> tuple[StereoRig, CalibrationReport]:
+    """Calibrate both cameras and their extrinsics from checkerboard (or ChArUco) pairs.
 
     Parameters
     ----------
     left_paths, right_paths : image files, paired by position.
     board_inner : inner corners (columns, rows) of the checkerboard.
     square_m : the side of one square in metres, so the rig's ``T`` is in metres.
+    charuco : a :class:`CharucoBoard` instead of the checkerboard (``board_inner`` and
+        ``square_m`` are then ignored; its own square side is checked as ``square_m`` is).
 
     Returns
     -------
@@ -111,6 +163,8 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
     if len(left_paths) != len(right_paths) or not left_paths:
         raise InputError(f"expected as many left as right images (at least one), got "
                          f"{len(left_paths)} and {len(right_paths)}")
+    if charuco is not None:
+        square_m, board_inner = charuco.square_m, tuple(v - 1 for v in charuco.squares)
     if not square_m > 0:
         raise InputError(f"expected square_m > 0 (metres), got {square_m}")
     try:
@@ -130,26 +184,36 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         raise CalibrationError(problems[0] + " (--force writes the rig anyway)")
     board_m = np.zeros((rows * cols, 3), np.float32)
     board_m[:, :2] = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
+    if charuco is not None:
+        board = charuco.opencv()
+        detector = cv2.aruco.CharucoDetector(board)
     size_wh = None
-    left_corners, right_corners, used, skipped, index = [], [], [], [], []
+    objects, left_corners, right_corners, used, skipped, index = [], [], [], [], [], []
     for k, (lp, rp) in enumerate(zip(left_paths, right_paths)):
         left, right = _grey(lp), _grey(rp)
         if left.shape != right.shape or (size_wh and left.shape[::-1] != size_wh):
             raise InputError(f"expected every image of the same size, got {lp} and {rp} at "
                              f"{left.shape[::-1]} and {right.shape[::-1]}")
         size_wh = left.shape[::-1]
-        cl, cr = _corners(left, board_inner), _corners(right, board_inner)
+        if charuco is not None:
+            found = _charuco_pair(detector, board, left, right)
+            obj, cl, cr = found if found is not None else (None, None, None)
+        else:
+            obj, cl, cr = board_m, _corners(left, board_inner), _corners(right, board_inner)
         if cl is None or cr is None:
             skipped.append(f"{lp} + {rp}")
             continue
+        objects.append(obj)
         left_corners.append(cl)
         right_corners.append(cr)
         used.append(f"{lp} + {rp}")
         index.append(k)
     if len(used) < MIN_PAIRS:
-        raise CalibrationError(f"expected the {cols}x{rows} board in both views of at least "
+        what = (f"{charuco.squares[0]}x{charuco.squares[1]} ChArUco board ({MIN_CHARUCO_CORNERS}"
+                " corners or more)" if charuco is not None else f"{cols}x{rows} board")
+        raise CalibrationError(f"expected the {what} in both views of at least "
                                f"{MIN_PAIRS} pairs, got {len(used)}")
-    fit = _fit(board_m, left_corners, right_corners, size_wh)
+    fit = _fit(objects, left_corners, right_corners, size_wh)
     worse = fit.pair_errors_px.max(axis=1)
     threshold = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(worse)))
     outlier = worse > threshold
@@ -159,9 +223,10 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         dropped_errors = [tuple(map(float, e)) for e, o in zip(fit.pair_errors_px, outlier) if o]
         keep = np.flatnonzero(~outlier)
         used, index = [used[k] for k in keep], [index[k] for k in keep]
+        objects = [objects[k] for k in keep]
         left_corners = [left_corners[k] for k in keep]
         right_corners = [right_corners[k] for k in keep]
-        fit = _fit(board_m, left_corners, right_corners, size_wh)
+        fit = _fit(objects, left_corners, right_corners, size_wh)
     rig = StereoRig(tuple(int(v) for v in size_wh), fit.K1, fit.D1, fit.K2, fit.D2, fit.R, fit.T)
     problems += _problems(fit.rms_px, float(np.linalg.norm(fit.T)), len(used), square_m)
     report = CalibrationReport(fit.rms_px, tuple(used), tuple(skipped),
@@ -186,10 +251,9 @@ class _Fit:
     pair_errors_px: np.ndarray  # (N, 2): each pair's left and right RMS reprojection error
 
 
-def _fit(board_m: np.ndarray, left_corners: list, right_corners: list, size_wh) -> _Fit:
+def _fit(object_points: list, left_corners: list, right_corners: list, size_wh) -> _Fit:
     """Each camera alone (intrinsics), then both together (cv2.stereoCalibrateExtended, which
-    also gives each pair's errors)."""
-    object_points = [board_m] * len(left_corners)
+    also gives each pair's errors); ``object_points[k]`` are pair ``k``'s board points."""
     try:
         _, K1, D1, _, _ = cv2.calibrateCamera(object_points, left_corners, size_wh, None, None)
         _, K2, D2, _, _ = cv2.calibrateCamera(object_points, right_corners, size_wh, None, None)

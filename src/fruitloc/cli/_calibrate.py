@@ -1,4 +1,4 @@
-"""``fruitloc calibrate``: a stereo rig file from checkerboard pairs."""
+"""``fruitloc calibrate``: a stereo rig file from checkerboard (or ChArUco) pairs."""
 
 from __future__ import annotations
 
@@ -16,6 +16,13 @@ def add_parser(sub) -> None:
     cal.add_argument("--board", type=size_wh, default=(9, 6), metavar="COLSxROWS",
                      help="inner corners of the checkerboard (default 9x6)")
     cal.add_argument("--square-m", type=float, required=True, help="square side in metres")
+    cal.add_argument("--charuco", action="store_true",
+                     help="a ChArUco board: --board then counts its squares (COLSxROWS), and "
+                          "partial views still calibrate")
+    cal.add_argument("--marker-m", type=float, help="with --charuco: the markers' side, metres")
+    cal.add_argument("--dictionary", default="DICT_4X4_50",
+                     help="with --charuco: the ArUco dictionary (OpenCV's name, default "
+                          "DICT_4X4_50)")
     cal.add_argument("--out", type=Path, required=True, help="rig file to write (.yaml or .xml)")
     cal.add_argument("--report", type=Path, metavar="DIR",
                      help="write report.json (per-pair errors, dropped outliers, rectified "
@@ -35,9 +42,17 @@ def run(args: argparse.Namespace) -> int:
     from fruitloc.camera import calibrate_stereo
     from fruitloc.camera._calibrate import write_calibration_report
 
+    from fruitloc.camera._calibrate import CharucoBoard
+    from fruitloc.errors import InputError
+
     lefts, rights = sorted(glob.glob(args.left)), sorted(glob.glob(args.right))
+    charuco = None
+    if args.charuco:
+        if args.marker_m is None:
+            raise InputError("expected --marker-m (the markers' side in metres) with --charuco")
+        charuco = CharucoBoard(args.board, args.square_m, args.marker_m, args.dictionary)
     rig, report = calibrate_stereo(lefts, rights, board_inner=args.board, square_m=args.square_m,
-                                   force=args.force)
+                                   force=args.force, charuco=charuco)
     rig.save(args.out)
     for pair in report.skipped:
         print(f"skipped (board not found in both views): {pair}", file=sys.stderr)

@@ -56,8 +56,8 @@ def min_depth_m(text: str) -> float | None:
 
 
 def stereo_options(p: argparse.ArgumentParser) -> None:
-    """``--segmenter``, ``--points``, ``--min-depth``, ``--pose``, ``--pose-method``
-    (``locate``, ``demo``, ``eval stereo``)."""
+    """``--segmenter``, ``--points``, ``--dense-matcher``, ``--dense-scale``, ``--min-depth``,
+    ``--pose``, ``--pose-method`` (``locate``, ``demo``, ``eval stereo``)."""
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
                    help=SEGMENTER_HELP)
     p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(_names.POINT_METHOD_NAMES),
@@ -67,6 +67,11 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
                    "row, as the papers do)")
+    p.add_argument("--dense-matcher", default="sgbm", choices=("sgbm", "bm"),
+                   help="with --points dense: OpenCV's block matcher (default sgbm)")
+    p.add_argument("--dense-scale", type=float, default=0.5, metavar="S",
+                   help="with --points dense: match at this fraction of the image size "
+                   "(default 0.5; 1 for full resolution)")
     p.add_argument("--pose", action="store_true", help="also each apple's pose (unit vector "
                    "centre -> calyx basin, \"pose\" in the JSON) where the calyx stage finds "
                    "the basin in both views")
@@ -111,8 +116,11 @@ def load_base(args: argparse.Namespace):
 def stereo_config(args: argparse.Namespace):
     """The :class:`~fruitloc.pipeline.StereoConfig` of :func:`stereo_options`' arguments."""
     from fruitloc.pipeline import StereoConfig
+    from fruitloc.stereo import DenseConfig
+    dense = DenseConfig(matcher=getattr(args, "dense_matcher", "sgbm"),
+                        scale=getattr(args, "dense_scale", 0.5))
     return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth,
-                        pose=bool(getattr(args, "pose", False)),
+                        dense=dense, pose=bool(getattr(args, "pose", False)),
                         pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))
 
 

@@ -27,6 +27,7 @@ from fruitloc.errors import FruitlocError, FruitlocWarning, ModelError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
+    DenseConfig,
     DEFAULT_MIN_IOU,
     DEFAULT_RELAXED_MAX_COST,
     StereoMatches,
@@ -86,6 +87,8 @@ class StereoConfig:
     pose_method : how (:class:`fruitloc.rgbd.PoseMethod` or its name): ``robust`` (default),
         the plane of the basin's rim on the fitted sphere; ``paper004``, its triangulated
         centroid.
+    dense : the block matching of ``points="dense"``
+        (:class:`fruitloc.stereo.DenseConfig`: SGBM at half resolution by default).
     """
 
     segmenter: str = DEFAULT_SEGMENTER
@@ -100,6 +103,7 @@ class StereoConfig:
     window_fallback: bool = True
     pose: bool = False
     pose_method: str = "robust"
+    dense: DenseConfig = field(default_factory=DenseConfig)
 
     def __post_init__(self) -> None:
         expect(getattr(self.pose_method, "value", self.pose_method) in POSE_METHOD_NAMES,
@@ -294,7 +298,8 @@ class StereoLocator:
         with clock.stage("localize"):
             located = localize_pairs(matches.pairs, left.masks, right.masks, left.boxes_xyxy,
                                      right.boxes_xyxy, rect, method=self.config.points,
-                                     left_image=left_rect, right_image=right_rect)
+                                     left_image=left_rect, right_image=right_rect,
+                                     dense=self.config.dense)
             for pair, loc in zip(matches.pairs, located):
                 if not loc:
                     failed.append(pair.left)

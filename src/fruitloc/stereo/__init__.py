@@ -4,9 +4,11 @@
 ``localize_pairs`` (per matched apple: by default ``"sphere"``, a sphere fitted to both views'
 outlines, :mod:`._centre`; or the papers' ``"two"`` / ``"four"`` feature points per mask,
 ``feature_point_pairs``, triangulated with ``Z = f B / d``) -> ``rect_to_left`` (the physical
-left camera's frame); ``localize_pair`` does one apple.
+left camera's frame); ``localize_pair`` does one apple. ``"dense"`` (paper 003) takes each
+apple's depth from a block-matching disparity map instead (:mod:`._dense`).
 """
 
+from fruitloc.stereo._dense import DenseConfig, DenseMatcher, dense_position, disparity_px
 from fruitloc.stereo._localize import PairLocation, localize_pair, localize_pairs, warm_up
 from fruitloc.stereo._match import (
                                     DEFAULT_BAND_SLACK_PX,
@@ -31,10 +33,10 @@ from fruitloc.stereo._triangulate import Triangulation, rect_to_left, triangulat
 
 __all__ = [
     "DEFAULT_BAND_SLACK_PX", "DEFAULT_MAX_COST", "DEFAULT_MIN_IOU", "DEFAULT_RELAXED_MAX_COST",
-    "POINT_METHODS",
+    "DenseConfig", "DenseMatcher", "POINT_METHODS",
     "PairLocation", "PointMethod", "StereoMatches", "StereoPair", "Triangulation", "associate",
     "feature_point_pairs", "feature_points", "localize_pair", "localize_pairs",
-    "match_apples",
+    "dense_position", "disparity_px", "match_apples",
     "match_template_in_band", "point_method", "rect_to_left", "search_band", "triangulate",
     "warm_up",
 ]

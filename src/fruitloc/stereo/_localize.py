@@ -23,6 +23,7 @@ from fruitloc.metrics._spread import depth_spreads
 from fruitloc.stereo import _centre, _fit_kernels, _uncertainty
 from fruitloc.stereo._centre import edge_points, fit_centre
 from fruitloc.stereo._compile import compile_lock
+from fruitloc.stereo._dense import DenseConfig, dense_position, disparity_px
 from fruitloc.stereo._match import match_apples
 from fruitloc.stereo._photo import refine_scale
 from fruitloc.stereo._points import PointMethod, _box_slices, point_method
@@ -34,6 +35,10 @@ from fruitloc.types import Fruit
 #: this from the outlines' (within it the outline fit is the more precise; beyond it the
 #: outline is ragged). Chosen on the stereo development set, not the benchmark (docs/tuning.md).
 TEXTURE_OVERRIDE_PX = 1.0
+#: ``dense`` searches the disparities the template matches found, this far either side (an
+#: apple's surface spans about 5 % of its disparity: 12 px at 240 px), and the rows of the
+#: matched boxes with this much above and below.
+DENSE_MARGIN_PX = 24
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,9 +167,11 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
                    left_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray, rect, *,
                    method: str | PointMethod = PointMethod.FOUR,
                    left_image: np.ndarray | None = None,
-                   right_image: np.ndarray | None = None) -> list[PairLocation]:
+                   right_image: np.ndarray | None = None,
+                   dense: DenseConfig | None = None) -> list[PairLocation]:
     """:func:`localize_pair` of every :class:`~fruitloc.stereo.StereoPair` of one image pair,
-    in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by ``pair.left``,
+    in their order. ``method="dense"`` needs both rectified images; ``dense`` sets its block
+    matching (default :class:`~fruitloc.stereo._dense.DenseConfig`). ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by ``pair.left``,
     the right ones by ``pair.right``.
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
@@ -184,9 +191,47 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     index = [np.array([getattr(p, side) for p in pairs], np.int64) for side in ("left", "right")]
     costs, hints = (np.array([getattr(p, k) for p in pairs], np.float64)
                     for k in ("cost", "disparity_px"))
-    return _localize(*masks, *index, np.asarray(left_boxes_xyxy, np.float64),
-                     np.asarray(right_boxes_xyxy, np.float64), costs, hints, rect, kind,
+    left_boxes, right_boxes = (np.asarray(b, np.float64) for b in (left_boxes_xyxy,
+                                                                    right_boxes_xyxy))
+    if kind is PointMethod.DENSE:
+        expect(left_image is not None and right_image is not None,
+               "left_image and right_image for method 'dense'", "none")
+        four = _localize(*masks, *index, left_boxes, right_boxes, costs, hints, rect,
+                         PointMethod.FOUR, None, None)
+        return _dense_locations(four, masks[0], index[0], left_boxes, hints, rect, left_image,
+                                right_image, dense or DenseConfig())
+    return _localize(*masks, *index, left_boxes, right_boxes, costs, hints, rect, kind,
                      left_image, right_image)
+
+
+def _dense_locations(four: list[PairLocation], left_masks, left_idx, left_boxes, hints, rect,
+                     left_image, right_image, config: DenseConfig) -> list[PairLocation]:
+    """The ``four`` locations with each position replaced by :func:`dense_position`'s (kept
+    where it has none). One disparity map for the pair, on the band of rows the matched apples
+    span and over the disparities their matches found (plus :data:`DENSE_MARGIN_PX`), unless
+    ``config`` fixes the range."""
+    rows = left_boxes[left_idx][:, [1, 3]]
+    r0 = max(0, int(rows[:, 0].min()) - DENSE_MARGIN_PX)
+    r1 = min(left_image.shape[0], int(np.ceil(rows[:, 1].max())) + DENSE_MARGIN_PX)
+    if config.num_disparities_px is None:
+        low = max(0, int(np.nanmin(hints)) - DENSE_MARGIN_PX)
+        config = dataclasses.replace(config, min_disparity_px=low, num_disparities_px=int(
+            np.nanmax(hints)) + DENSE_MARGIN_PX - low)
+    band = np.full(left_image.shape[:2], np.nan, np.float32)
+    band[r0:r1] = disparity_px(left_image[r0:r1], right_image[r0:r1], config)
+    out = []
+    for loc, i in zip(four, left_idx):
+        centre, _, diameter = dense_position(band, left_masks[i], rect)
+        if not np.isfinite(centre).all():
+            out.append(loc)
+            continue
+        position = rect_to_left(centre[None], np.asarray(rect.left_from_rect))[0]
+        out.append(dataclasses.replace(
+            loc, position_m=position, position_in_rect_m=centre, diameter_m=diameter,
+            method=PointMethod.DENSE.value,
+            position_cov_m2=_uncertainty.position_covariance_m2(
+                position, rect.fx_px, rect.baseline_m, _uncertainty.G_UNKNOWN)))
+    return out
 
 
 @dataclass(frozen=True)

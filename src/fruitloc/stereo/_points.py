@@ -42,6 +42,7 @@ class PointMethod(str, Enum):
     SPHERE = "sphere"  # silhouette fits (stereo/_centre.py), not feature points: see
     CIRCLE = "circle"  # localize_pair, which uses them in place of the mean of points
     SPHERE_TEXTURE = "sphere+texture"  # sphere, depth checked by texture (stereo/_photo.py)
+    DENSE = "dense"  # block-matching disparities inside the mask (paper 003, stereo/_dense.py)
 
 
 SILHOUETTE_METHODS = (PointMethod.SPHERE, PointMethod.CIRCLE, PointMethod.SPHERE_TEXTURE)

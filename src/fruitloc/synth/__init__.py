@@ -21,6 +21,9 @@ Scene folder layout (``write_scene``; ``synth_stereo`` writes ``scene_0000``, ..
     left_amodal/ID.png, right_amodal/ID.png
                                      uint8 0/255, apple ID's silhouette with no occluder, clipped
                                      to the image; one file per apple that projects into the view
+    left_depth.png                   uint16, depth Z of the left view's first surface (apple,
+                                     leaf, branch), 0.1 mm units, 0 = none (sky, ground): the
+                                     truth of a disparity map (fruitloc.evaluation.disparity_errors)
 
 ``truth.json`` (``schema_version`` 1): ``seed`` (the int the scene was sampled from; null for a
 Generator), ``image_wh``, ``lighting``, ``rig_rectified``, ``n_leaves``, ``n_branches`` and

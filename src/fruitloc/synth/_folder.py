@@ -39,6 +39,8 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
         _write_png(tmp / "right_visible.png", render.right_visible)
         _write_png(tmp / "left_calyx.png", render.left_calyx)
         _write_png(tmp / "right_calyx.png", render.right_calyx)
+        if render.left_depth_m is not None:
+            _write_png(tmp / "left_depth.png", depth_png(render.left_depth_m))
         for view, masks in (("left", render.left_amodal), ("right", render.right_amodal)):
             (tmp / f"{view}_amodal").mkdir()
             for i, mask in enumerate(masks):
@@ -53,7 +55,8 @@ def write_scene(render, scene: StereoScene, out_dir: str | os.PathLike) -> Path:
 class LoadedScene:
     """A scene folder read back: images (BGR uint8), rig, truth dict, uint16 label maps and
     amodal masks (N, H, W) bool (all False for an apple that misses a view). The calyx label
-    maps are None for a folder written before they existed (no ``left_calyx.png``)."""
+    maps and the left depth (``left_depth.png``, :data:`DEPTH_PNG_UNIT_M`) are None for a
+    folder written before they existed."""
 
     scene_dir: Path
     left: np.ndarray
@@ -66,6 +69,18 @@ class LoadedScene:
     right_amodal: np.ndarray
     left_calyx: np.ndarray | None = None
     right_calyx: np.ndarray | None = None
+    left_depth_m: np.ndarray | None = None   # (H, W) float32 metres, NaN: no surface
+
+
+#: ``left_depth.png``: uint16, this many metres per unit, 0 = no surface (up to 6.5 m).
+DEPTH_PNG_UNIT_M = 1e-4
+
+
+def depth_png(depth_m: np.ndarray) -> np.ndarray:
+    """Depths (metres, NaN = none) as ``left_depth.png``'s uint16 (:data:`DEPTH_PNG_UNIT_M`);
+    what the unit cannot hold becomes 0 (none)."""
+    units = np.rint(np.nan_to_num(depth_m, nan=0.0) / DEPTH_PNG_UNIT_M)
+    return np.where((units > 0) & (units < 65536), units, 0).astype(np.uint16)
 
 
 def _read(path: Path, flags: int) -> np.ndarray:
@@ -95,6 +110,10 @@ def load_scene(scene_dir: str | os.PathLike) -> LoadedScene:
         amodal[view] = masks
     calyx = {view: _read(scene_dir / f"{view}_calyx.png", cv2.IMREAD_UNCHANGED)
              if (scene_dir / f"{view}_calyx.png").is_file() else None for view in VIEWS}
+    depth = None
+    if (scene_dir / "left_depth.png").is_file():
+        units = _read(scene_dir / "left_depth.png", cv2.IMREAD_UNCHANGED).astype(np.float32)
+        depth = np.where(units > 0, units * DEPTH_PNG_UNIT_M, np.nan).astype(np.float32)
     return LoadedScene(
         scene_dir=scene_dir,
         left=_read(scene_dir / "left.png", cv2.IMREAD_COLOR),
@@ -103,7 +122,7 @@ def load_scene(scene_dir: str | os.PathLike) -> LoadedScene:
         left_visible=_read(scene_dir / "left_visible.png", cv2.IMREAD_UNCHANGED),
         right_visible=_read(scene_dir / "right_visible.png", cv2.IMREAD_UNCHANGED),
         left_amodal=amodal["left"], right_amodal=amodal["right"],
-        left_calyx=calyx["left"], right_calyx=calyx["right"])
+        left_calyx=calyx["left"], right_calyx=calyx["right"], left_depth_m=depth)
 
 
 def scene_seed(seed: int, index: int) -> int:

@@ -62,6 +62,9 @@ class StereoRender:
     left_calyx, right_calyx : ndarray (H, W) uint16, 0 = no calyx, ``i + 1`` = apple ``i``'s
         calyx basin: its visible pixels (pixel-centre rays) whose surface point lies within
         ``CALYX_BASIN_RAD`` of the calyx axis (the basin :func:`_shade_apples` darkens).
+    left_depth_m : ndarray (H, W) float32, the depth ``Z`` (metres, left camera frame) of the
+        surface each left pixel-centre ray hits first (apple, leaf or branch), NaN where it
+        hits none (sky, ground): the truth of a disparity map (``fx B / Z`` once rectified).
     """
 
     left: np.ndarray
@@ -73,6 +76,7 @@ class StereoRender:
     truth: dict
     left_calyx: np.ndarray
     right_calyx: np.ndarray
+    left_depth_m: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------- rays
@@ -594,7 +598,11 @@ def _render_view(scene, prims, noise, view: _View, rng: np.random.Generator):
     lin = _render_linear(scene, prims, noise, view)
     image = _sensor(lin.colour, scene, rng)
     visible = _visible_labels(prims, lin.ids)
-    return image, visible, lin.amodal, _calyx_labels(scene, view, visible, lin.t, lin.dirs)
+    w, h = view.image_wh
+    with np.errstate(invalid="ignore"):  # inf * 0 where a ray hits nothing
+        depth = np.where(np.isfinite(lin.t), lin.t * lin.dirs[:, 2], np.nan)
+    return (image, visible, lin.amodal, _calyx_labels(scene, view, visible, lin.t, lin.dirs),
+            depth.reshape(h, w).astype(np.float32))
 
 
 def _optics(colour: np.ndarray, camera: CameraEffects, view: _View) -> np.ndarray:
@@ -674,13 +682,14 @@ def render_stereo(scene: StereoScene, rng: np.random.Generator | int | None = No
     noise = _Noise(scene.texture_seed)
     left_view = _make_view(rig.K1, rig.D1, np.eye(3), np.zeros(3), rig.image_wh)
     right_view = _make_view(rig.K2, rig.D2, rig.R.T, -rig.R.T @ rig.T, rig.image_wh)
-    left, left_visible, left_amodal, left_calyx = _render_view(scene, prims, noise, left_view, rng)
-    right, right_visible, right_amodal, right_calyx = _render_view(scene, prims, noise,
-                                                                   right_view, rng)
+    left, left_visible, left_amodal, left_calyx, left_depth = _render_view(scene, prims, noise,
+                                                                           left_view, rng)
+    right, right_visible, right_amodal, right_calyx, _ = _render_view(scene, prims, noise,
+                                                                      right_view, rng)
     calyx_seen = {"left": calyx_visibility(scene, prims, _prim_t, False),
                   "right": calyx_visibility(scene, prims, _prim_t, False,
                                             (np.asarray(rig.K2, float), rig.R, rig.T))}
     truth = build_truth(scene, left_visible, right_visible, left_amodal, right_amodal,
                         calyx_seen)
     return StereoRender(left, right, left_visible, right_visible, left_amodal, right_amodal, truth,
-                        left_calyx, right_calyx)
+                        left_calyx, right_calyx, left_depth)

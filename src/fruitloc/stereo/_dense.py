@@ -1,0 +1,195 @@
+"""Dense stereo (paper 003 s2.2): a disparity map by block matching, each apple's 3D position from
+the disparities inside its mask.
+
+:func:`disparity_px` runs OpenCV's ``StereoSGBM`` (default) or ``StereoBM`` on a rectified pair
+and returns float32 disparities in pixels with NaN where the matcher gave none: OpenCV's
+16x fixed point (``CV_16S``, 4 fractional bits) is undone here and nowhere else. A
+``scale`` below 1 matches downscaled views and scales the map back up (the disparities with
+it): SGBM's cost grows with width x height x disparities, so 0.5 is about 8x cheaper.
+
+:func:`dense_position` is paper 003's localisation of one apple, with its vague steps chosen
+and stated (the supplementary equations are not in the text):
+
+1. holes: the mask's pixels without a disparity (occlusion edges, texture-less skin) are
+   filled by morphological closing of the valid region and, inside the mask, by the median
+   of the valid disparities within a window (:data:`FILL_WINDOW_PX`) -- "morphological
+   techniques combined with depth interpolation";
+2. depth: the median disparity over the filled mask, after dropping disparities more than
+   :data:`MAD_K` median absolute deviations from the median (leaves and background seen
+   through the mask's edge); ``Z = fx B / d``;
+3. centroid: the centre of mass of the mask (every pixel weighted 1: "the weighted average of
+   pixel coordinates within the region"), back-projected at that depth: a point on the
+   visible surface, as the paper reports it;
+4. beyond the paper: the depth is moved back by ``r / sqrt(2)``, ``r`` the apple's radius (half
+   the mask's larger side at that depth): the median depth of a sphere's visible cap lies that
+   far in front of its centre, so that ``dense`` reports the centre as every other method.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from fruitloc.errors import expect
+
+#: OpenCV's disparity maps are fixed point with this many steps per pixel.
+DISPARITY_SCALE = 16
+#: Disparities further than this many MADs from an apple's median are not the apple.
+MAD_K = 3.0
+#: Window (pixels) of valid disparities whose median fills a hole inside the mask.
+FILL_WINDOW_PX = 15
+#: A mask needs this many pixels with a disparity (after filling) for a dense position.
+MIN_VALID_PX = 20
+SQRT_HALF = float(np.sqrt(0.5))
+#: Default block sides (OpenCV's samples/python/stereo_match.py uses 5 for SGBM; BM's own default
+#: is 21, 15 keeps more of a small apple's edge).
+SGBM_BLOCK_PX, BM_BLOCK_PX = 5, 15
+
+
+class DenseMatcher(str, enum.Enum):
+    """OpenCV's two block matchers."""
+
+    SGBM = "sgbm"   # semi-global (cv2.StereoSGBM, 3-way mode): smoother, slower
+    BM = "bm"       # local block matching (cv2.StereoBM): faster, more holes
+
+
+@dataclass(frozen=True)
+class DenseConfig:
+    """Block-matching parameters, by OpenCV's names.
+
+    matcher : ``sgbm`` or ``bm``.
+    scale : match at this fraction of the image size (1: full resolution).
+    min_disparity_px, num_disparities_px : the searched range at full resolution (the number
+        is rounded up to a multiple of 16 at the matching scale); None: from 0 to the
+        disparity of the nearest depth the pipeline searches (``StereoConfig.min_depth_m``).
+    block_size_px : matching block side (odd); None: 5 for SGBM, 15 for BM (whose local
+        windows need more texture: at 5 px it leaves most apple pixels without a disparity).
+    uniqueness_ratio, speckle_window_size, speckle_range : OpenCV's filters.
+    """
+
+    matcher: DenseMatcher | str = DenseMatcher.SGBM
+    scale: float = 0.5
+    min_disparity_px: int = 0
+    num_disparities_px: int | None = None
+    block_size_px: int | None = None
+    uniqueness_ratio: int = 10
+    speckle_window_size: int = 100
+    speckle_range: int = 2
+
+    def __post_init__(self) -> None:
+        valid = [m.value for m in DenseMatcher]
+        expect(getattr(self.matcher, "value", self.matcher) in valid, f"a matcher among {valid}",
+               repr(self.matcher))
+        expect(0.1 <= self.scale <= 1.0, "scale in [0.1, 1]", self.scale)
+        block = self.block_size_px
+        expect(block is None or (block % 2 == 1 and 1 <= block <= 51),
+               "an odd block_size_px in [1, 51] or None", block)
+        expect(DenseMatcher(self.matcher) is DenseMatcher.SGBM or block is None or block >= 5,
+               "block_size_px >= 5 for bm", block)
+        expect(self.num_disparities_px is None or self.num_disparities_px >= 16,
+               "num_disparities_px >= 16 or None", self.num_disparities_px)
+
+
+def _matcher(config: DenseConfig, min_disp: int, num_disp: int, channels: int):
+    bm = DenseMatcher(config.matcher) is DenseMatcher.BM
+    block = config.block_size_px or (BM_BLOCK_PX if bm else SGBM_BLOCK_PX)
+    if bm:
+        m = cv2.StereoBM_create(num_disp, block)
+        m.setMinDisparity(min_disp)
+    else:
+        area = channels * block * block
+        m = cv2.StereoSGBM_create(min_disp, num_disp, block, P1=8 * area, P2=32 * area,
+                                  mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    m.setUniquenessRatio(config.uniqueness_ratio)
+    m.setSpeckleWindowSize(config.speckle_window_size)
+    m.setSpeckleRange(config.speckle_range)
+    return m
+
+
+def disparity_px(left_rect: np.ndarray, right_rect: np.ndarray, config: DenseConfig = DenseConfig(),
+                 max_disparity_px: float | None = None) -> np.ndarray:
+    """Float32 (H, W) disparities ``u_left - u_right`` of the rectified left image, pixels at
+    full resolution, NaN where the matcher found none. ``max_disparity_px`` bounds the search
+    when ``config.num_disparities_px`` is None (default 256 px).
+
+    >>> rng = np.random.default_rng(0)
+    >>> right = (rng.random((64, 160)) * 255).astype(np.uint8)
+    >>> left = np.roll(right, 12, axis=1)                  # everything 12 px to the right
+    >>> d = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=32))
+    >>> float(np.nanmedian(d[:, 40:]))
+    12.0
+    """
+    expect(left_rect.shape == right_rect.shape and left_rect.ndim in (2, 3),
+           "two images of one size", f"{left_rect.shape} and {right_rect.shape}")
+    grey = [im if im.ndim == 2 else cv2.cvtColor(im, cv2.COLOR_BGR2GRAY)
+            for im in (left_rect, right_rect)]
+    h, w = grey[0].shape
+    s = config.scale
+    if s < 1.0:
+        size = (max(16, round(w * s)), max(16, round(h * s)))
+        grey = [cv2.resize(g, size, interpolation=cv2.INTER_AREA) for g in grey]
+        s = size[0] / w
+    wanted = (config.num_disparities_px if config.num_disparities_px is not None
+              else (256 if max_disparity_px is None else max_disparity_px - config.min_disparity_px))
+    num = max(16, int(np.ceil(wanted * s / 16)) * 16)
+    min_disp = int(np.floor(config.min_disparity_px * s))
+    raw = _matcher(config, min_disp, num, 1).compute(grey[0], grey[1])
+    disp = raw.astype(np.float32) / DISPARITY_SCALE
+    disp[raw < (min_disp * DISPARITY_SCALE)] = np.nan   # OpenCV marks "none" below the range
+    if s != 1.0:
+        disp = cv2.resize(disp, (w, h), interpolation=cv2.INTER_NEAREST) / s
+    return disp
+
+
+def _filled(disp: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The disparities inside ``mask`` with holes filled (step 1 of the module docstring)."""
+    valid = mask & np.isfinite(disp)
+    closed = cv2.morphologyEx(valid.astype(np.uint8), cv2.MORPH_CLOSE,
+                              cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))).astype(bool)
+    holes = mask & ~valid
+    out = np.where(valid, disp, np.nan)
+    if holes.any() and valid.sum() >= MIN_VALID_PX:
+        # local median of the valid disparities (a median filter ignores NaN only this way)
+        vals = np.where(valid, disp, 0).astype(np.float32)
+        k = FILL_WINDOW_PX
+        sums = cv2.boxFilter(vals, -1, (k, k), normalize=False)
+        counts = cv2.boxFilter(valid.astype(np.float32), -1, (k, k), normalize=False)
+        mean = np.divide(sums, counts, out=np.full_like(sums, np.nan), where=counts > 0)
+        fill = holes & (closed | (counts > 0))
+        out[fill] = mean[fill]
+    return out
+
+
+def dense_position(disp: np.ndarray, mask: np.ndarray, rect) -> tuple[np.ndarray, float, float]:
+    """``(centre_in_rect_m (3,), surface_depth_m, diameter_m)`` of one apple from the
+    disparity map ``disp`` (H, W) and its rectified-left ``mask`` (H, W) bool (steps 1-4 of
+    the module docstring); NaNs where too few pixels have a disparity."""
+    nan3 = np.full(3, np.nan)
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return nan3, np.nan, np.nan
+    r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    window = _filled(disp[r0:r1, c0:c1], mask[r0:r1, c0:c1])
+    values = window[np.isfinite(window) & mask[r0:r1, c0:c1]]
+    if len(values) < MIN_VALID_PX:
+        return nan3, np.nan, np.nan
+    med = float(np.median(values))
+    mad = float(np.median(np.abs(values - med))) or 0.25
+    kept = values[np.abs(values - med) <= MAD_K * 1.4826 * mad]
+    d = float(np.median(kept)) if len(kept) else med
+    if not d > 0:
+        return nan3, np.nan, np.nan
+    z = rect.fx_px * rect.baseline_m / d
+    u, v = float(xs.mean()), float(ys.mean())
+    ray = np.array([(u - rect.cx_px) / rect.fx_px, (v - rect.cy_px) / rect.fy_px, 1.0])
+    radius_m = 0.5 * max(c1 - c0, r1 - r0) * z / rect.fx_px
+    # The median depth of a sphere's visible cap (its pixels weighted by area: rho^2 uniform,
+    # depth Z - r sqrt(1 - rho^2)) lies r / sqrt(2) in front of the centre.
+    centre_z = z + radius_m * SQRT_HALF
+    return ray * centre_z, z, 2 * radius_m
+
+
+__all__ = ["DenseConfig", "DenseMatcher", "dense_position", "disparity_px"]

@@ -1,0 +1,112 @@
+"""Dense stereo (paper 003): the fixed-point disparity, an analytic disc at a known depth, the
+disparity error against a rendered scene's truth, and ``--points dense`` end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fruitloc.camera import StereoRig
+from fruitloc.errors import InputError
+from fruitloc.stereo import DenseConfig, dense_position, disparity_px
+
+FX, B = 800.0, 0.1
+RIG = StereoRig.rectified((320, 240), FX, 160.0, 120.0, B)
+
+
+def _textured_disc(depth_m: float, radius_px: int = 50, seed: int = 0):
+    """A fronto-parallel textured disc at ``depth_m`` before a far textured wall (disparity
+    4 px): left and right rectified views and the disc's mask in the left one."""
+    rng = np.random.default_rng(seed)
+    h, w = 240, 320
+    wall = (rng.random((h, w + 64)) * 255).astype(np.uint8)
+    disc_tex = (rng.random((h, w + 400)) * 255).astype(np.uint8)
+    d = int(round(FX * B / depth_m))
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (xx - 170) ** 2 + (yy - 120) ** 2 <= radius_px ** 2
+    left = wall[:, 4:4 + w].copy()
+    left[mask] = disc_tex[:, 200:200 + w][mask]
+    right = wall[:, 0:w].copy()        # the wall 4 px to the left in the right view
+    shifted = np.zeros_like(mask)
+    shifted[:, :w - d] = mask[:, d:]   # the disc d px to the left
+    right[shifted] = disc_tex[:, 200 + d:200 + d + w][shifted]
+    return left, right, mask, d
+
+
+def _small_scene(out, *, rectified: bool):
+    """One 320x240 rendered scene: three unoccluded apples 0.5-0.7 m away, overcast."""
+    from fruitloc.synth import synth_stereo
+
+    return synth_stereo(out, 1, 11, image_wh=(320, 240), progress=False, n_apples=3,
+                        rectified=rectified, occluders=False, lighting="overcast",
+                        distance_range_m=(0.5, 0.7))[0]
+
+
+def test_disc_at_a_known_depth_gives_that_depth():
+    for depth in (0.8, 1.1):
+        left, right, mask, d = _textured_disc(depth)
+        disp = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=128))
+        assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=0.25)
+        centre, surface_z, _ = dense_position(disp, mask, RIG.rectification)
+        assert surface_z == pytest.approx(FX * B / d, rel=0.003)
+        assert centre[2] > surface_z          # the centre behind the visible surface
+
+
+def test_holes_inside_the_mask_are_filled_and_outliers_dropped():
+    left, right, mask, d = _textured_disc(1.0)
+    disp = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=128))
+    holed = disp.copy()
+    holed[100:140, 150:190] = np.nan        # a hidden patch
+    holed[mask & (np.arange(320)[None] < 135)] = 4.0   # the wall seen through the mask's edge
+    _, z, _ = dense_position(holed, mask, RIG.rectification)
+    assert z == pytest.approx(FX * B / d, rel=0.005)
+    assert np.isnan(dense_position(np.full_like(disp, np.nan), mask, RIG.rectification)[1])
+
+
+def test_half_scale_and_bm_give_the_same_depth_roughly():
+    left, right, mask, d = _textured_disc(0.9)
+    for config in (DenseConfig(scale=0.5, num_disparities_px=128),
+                   DenseConfig(matcher="bm", scale=1.0, num_disparities_px=128)):
+        disp = disparity_px(left, right, config)
+        assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
+
+
+def test_bad_configs_are_refused():
+    for kwargs in ({"matcher": "elas"}, {"scale": 0}, {"block_size_px": 4},
+                   {"matcher": "bm", "block_size_px": 3}, {"num_disparities_px": 8}):
+        with pytest.raises(InputError):
+            DenseConfig(**kwargs)
+
+
+def test_disparity_errors_of_the_truth_itself_are_zero(tmp_path):
+    """The truth's own disparity map scores 0 px; shifted by 2 px, every pixel is off by 2."""
+    from fruitloc.evaluation import disparity_errors
+    from fruitloc.synth import load_scene
+
+    scene = load_scene(_small_scene(tmp_path, rectified=True))
+    rect = scene.rig.rectification
+    truth = rect.fx_px * rect.baseline_m / scene.left_depth_m
+    exact = disparity_errors(scene, truth)
+    assert exact["apples"]["coverage"] == 1.0 and exact["apples"]["epe_px_mean"] < 1e-3
+    assert exact["apples"]["n_truth"] == int((scene.left_visible > 0).sum())
+    off = disparity_errors(scene, truth + 2.0)["all"]
+    assert off["epe_px_median"] == pytest.approx(2.0, abs=1e-3) and off["bad1"] == 1.0
+    assert off["bad3"] == 0.0
+
+
+def test_dense_points_locate_rendered_apples(tmp_path):
+    from fruitloc.pipeline import StereoConfig, StereoLocator
+    from fruitloc.synth import load_scene
+
+    scene = load_scene(_small_scene(tmp_path, rectified=False))
+    truth = np.array([a["center_m"] for a in scene.truth["apples"]])
+    result = StereoLocator(scene.rig, StereoConfig(segmenter="color", points="dense",
+                                                   parallel_views=False)).locate(
+        scene.left, scene.right)
+    assert len(result.fruits) == len(result.matches.pairs) == 2   # the third leaves the right view
+    for f in result.fruits:
+        assert f.method == "dense"
+        # block matching on smooth skin: a few millimetres to 2 cm (docs/how-it-works.md)
+        k = np.argmin(np.linalg.norm(truth - f.position_m, axis=1))
+        assert np.linalg.norm(truth[k] - f.position_m) < 0.03
+        assert abs(f.position_m[2] / truth[k, 2] - 1) < 0.05
