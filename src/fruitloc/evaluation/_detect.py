@@ -91,6 +91,10 @@ def markdown_detection(report: dict[str, Any]) -> str:
                  if report.get("mean_mask_iou") is not None else "") + ".",
               "", f"Time: median {f(ms['median'], 1)} ms per image (mean {f(ms['mean'], 1)}, "
               f"n {ms['n']}), segmenter only."]
+    p3 = report.get("paper003")
+    if p3:
+        lines += ["", f"Paper 003's figures: RA {f(p3['ra'])}, CRR {f(p3['crr'])}, MCD "
+                  f"{f(p3['mcd_px'], 1)} px (box centres), FPS {f(p3['fps'], 1)}."]
     return "\n".join(lines)
 
 

@@ -13,12 +13,15 @@ fields of :meth:`LocalizationEval.compute` —
   (signed) ``{n, mean, median}``;
 - ``by_distance`` ``{"0.5-0.8": {range_m, n_true, ..., recall, error_3d_mm, ...}, ...}``,
   ``n_outside_bins``, ``by_occlusion`` ``{slight, moderate, severe, complete}`` (same fields);
+- ``paper003`` ``{ra, crr, mcd_mm, e_mm, depth_error_pct_800_1100, n_800_1100, fps,
+  by_occlusion}`` (paper 003's figures, defined in :mod:`fruitloc.metrics._paper003`);
 - ``dropped`` ``{left_only, right_only, unmatched, unlocalized, total}`` (total = the
   first three), ``spread`` (mean ``sd_m``, ``lp``, ``cov``, ``pa`` of reported apples and their
   counts), ``timing_ms`` ``{stage: {n, mean, median}}`` per pair;
 - ``scenes`` (one row per evaluated scene: counts, rejected, timing_ms) and ``apples`` (one
   row per true apple: scene, truth_id, distance_m, distance_bin, occlusion_class,
-  visible_fraction, localizable, matched, reported_index, error_3d_mm, depth_error_pct);
+  visible_fraction, localizable, matched, reported_index, error_3d_mm, deviation_mm,
+  depth_error_pct);
 
 and, added here, ``config`` (segmenter, points, max_match_cost, min_iou), ``n_failed`` and
 ``failures`` (``[{scene, error}]``: scenes that could not be read or located, skipped).

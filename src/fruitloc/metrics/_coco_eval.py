@@ -36,6 +36,7 @@ from scipy.optimize import linear_sum_assignment
 
 from fruitloc.errors import InputError, expect
 from fruitloc.metrics._detection import DetectionCounts, box_iou
+from fruitloc.metrics._paper003 import paper003_detection
 from fruitloc.types import Instances
 
 if TYPE_CHECKING:
@@ -109,6 +110,7 @@ class DetectionEval:
         self._dets: list[dict] = []
         self._counts = DetectionCounts()
         self._ious: list[float] = []
+        self._centre_px: list[float] = []
         self._mask_ious: list[float] = []
         self._ms: list[float] = []
         self._rows: list[dict] = []
@@ -160,6 +162,9 @@ class DetectionEval:
             for r, k in zip(rows, cols):
                 if iou[r, k] >= IOU_MATCH:
                     self._ious.append(float(iou[r, k]))
+                    a, b = pred.boxes_xyxy[p[r]], truth_boxes[t[k]]
+                    self._centre_px.append(float(np.hypot((a[0] + a[2] - b[0] - b[2]) / 2,
+                                                          (a[1] + a[3] - b[1] - b[3]) / 2)))
                     if self.masks:
                         ann = truth.annotations[t[k]]
                         self._mask_ious.append(mask_iou(pred.masks[p[r]],
@@ -241,6 +246,8 @@ class DetectionEval:
             "ms_per_image": {"n": int(ms.size),
                              "median": _round(np.median(ms), 2) if ms.size else None,
                              "mean": _round(ms.mean(), 2) if ms.size else None},
+            "paper003": paper003_detection(counts["tp"], counts["fp"], counts["fn"],
+                                           self._centre_px, self._ms),
             "pr_curve": pr,
             "images": self._rows,
         }

@@ -34,6 +34,7 @@ from scipy.optimize import linear_sum_assignment
 from fruitloc._geometry import angle_deg
 from fruitloc._names import OCCLUSION_CLASSES
 from fruitloc.errors import InputError, expect
+from fruitloc.metrics._paper003 import markdown_paper003, paper003_stereo
 
 # A reported apple further than this from every true centre is a false positive: well over
 # the errors the pipeline makes (a few mm) and under the distance between touching apples'
@@ -293,7 +294,8 @@ class LocalizationEval:
                    "visible_fraction": {"left": _num(apple["visible_left"], 4),
                                         "right": _num(apple["visible_right"], 4)},
                    "localizable": bool(localizable), "matched": j in matched,
-                   "reported_index": None, "error_3d_mm": None, "depth_error_pct": None,
+                   "reported_index": None, "error_3d_mm": None, "deviation_mm": None,
+                   "depth_error_pct": None,
                    "distance_bin": self._bin(distance), "calyx_in_both": apple["calyx_in_both"],
                    "calyx_visibility": apple["calyx_visibility"],
                    "has_pose": False, "angle_error_deg": None}
@@ -301,6 +303,7 @@ class LocalizationEval:
                 p = reported[matched[j]]
                 row["reported_index"] = int(matched[j])
                 row["error_3d_mm"] = _num(np.linalg.norm(p - center) * 1e3, 4)
+                row["deviation_mm"] = [_num(v * 1e3, 4) for v in p - center]
                 row["depth_error_pct"] = _num((p[2] - center[2]) / distance * 100, 4)
                 pose = poses[matched[j]] if poses is not None else None
                 if pose is not None:
@@ -341,6 +344,19 @@ class LocalizationEval:
                 "error_3d_mm": _stats([r["error_3d_mm"] for r in hit]),
                 "abs_depth_error_pct": _stats([abs(r["depth_error_pct"]) for r in hit]),
                 "depth_error_pct": _stats([r["depth_error_pct"] for r in hit], p95=False)}
+
+    def _paper003(self, rows: list[dict]) -> dict[str, Any]:
+        """Paper 003's figures (:mod:`fruitloc.metrics._paper003`), overall and by occlusion
+        class; a false positive belongs to no class, so a class's RA counts its misses only."""
+        pair_ms = [s["timing_ms"]["total"] for s in self._scenes if "total" in s["timing_ms"]]
+        block = paper003_stereo(rows, self._n_reported, self._n_matched_reported, pair_ms)
+
+        def group(c: str) -> dict[str, Any]:
+            g = [r for r in rows if r["occlusion_class"] == c]
+            n = sum(r["matched"] for r in g)
+            return paper003_stereo(g, n, n, pair_ms)
+
+        return {**block, "by_occlusion": {c: group(c) for c in OCCLUSION_CLASSES}}
 
     @staticmethod
     def _pose(rows: list[dict]) -> dict[str, Any]:
@@ -397,6 +413,8 @@ class LocalizationEval:
                           f"{self.min_visible_fraction:g} in both views)",
                 "precision": "reported matched to any true apple / reported",
                 "error_3d_mm": "||p_reported - p_true||, matched apples",
+                "paper003": "fruitloc.metrics._paper003 (RA, CRR, MCD, E, depth error at "
+                            "0.8-1.1 m, FPS)",
                 "depth_error_pct": "(z_reported - z_true) / ||p_true|| * 100 (optical axis)",
                 "distance_m": "||p_true||, left camera frame",
                 "distance_bins_m": [list(b) for b in self.distance_bins_m],
@@ -414,6 +432,7 @@ class LocalizationEval:
             "by_occlusion": {c: self._group([r for r in rows if r["occlusion_class"] == c])
                              for c in OCCLUSION_CLASSES},
             "dropped": drops,
+            "paper003": self._paper003(rows),
             "pose": self._pose(rows),
             "spread": spread,
             "timing_ms": timing,
@@ -468,6 +487,9 @@ def markdown(report: Mapping[str, Any]) -> str:
         lines += [f"{report['n_outside_bins']} apples lie outside the bins (overall figures only).", ""]
     lines += ["## By occlusion class (paper 002)", ""]
     lines += group_table("occlusion", report["by_occlusion"])
+    if report.get("paper003"):
+        p3 = report["paper003"]
+        lines += markdown_paper003(p3, p3.get("by_occlusion"))
     drops = report["dropped"]
     lines += ["## Dropped and spread", "",
               "Dropped: " + ", ".join(f"{k} {v}" for k, v in drops.items()) + "  ",

@@ -11,6 +11,9 @@ name                    rule (then :func:`split_instances`)
 ``otsu-r``              :func:`otsu_r_mask`, paper 001 s2.3
 ``otsu-a``              :func:`otsu_a_mask`, paper 001 s2.3
 ``chromatic``           :func:`chromatic_mask`, paper 001 Eqs. 2, 3
+``kmeans``              :func:`~._kmeans.kmeans_mask`, paper 003's enhanced K-means and
+                        its colour + texture + shape score (Eq. 4), training-free at run
+                        time (:mod:`._kmeans`)
 ``yolo``                YOLO-seg with onnxruntime (:mod:`._yolo_onnx`), the shipped
                         model or ``yolo:PATH.onnx`` (onnxruntime, a core dependency)
 ``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
@@ -53,6 +56,7 @@ from fruitloc.segmentation._color import (
     otsu_threshold,
 )
 from fruitloc.segmentation._instances import clean_mask, split_instances, split_instances_scaled
+from fruitloc.segmentation._kmeans import kmeans_mask
 from fruitloc.types import Instances
 
 Segmenter = Callable[[np.ndarray], Instances]
@@ -300,6 +304,7 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "otsu-r": _factory(otsu_r_mask),
     "otsu-a": _factory(otsu_a_mask),
     "chromatic": _factory(chromatic_mask),
+    "kmeans": _factory(kmeans_mask),
     "yolo": _yolo,
     "boxes+color": _make_boxes_color,
     "yolo+color": _yolo_color,
@@ -344,6 +349,7 @@ __all__ = [
     "clean_mask",
     "hsv_window_mask",
     "hue_mask",
+    "kmeans_mask",
     "make_segmenter",
     "otsu_a_mask",
     "otsu_r_mask",

@@ -20,9 +20,10 @@ and stated (the supplementary equations are not in the text):
 3. centroid: the centre of mass of the mask (every pixel weighted 1: "the weighted average of
    pixel coordinates within the region"), back-projected at that depth: a point on the
    visible surface, as the paper reports it;
-4. beyond the paper: the depth is moved back by ``r / sqrt(2)``, ``r`` the apple's radius (half
-   the mask's larger side at that depth): the median depth of a sphere's visible cap lies that
-   far in front of its centre, so that ``dense`` reports the centre as every other method.
+4. beyond the paper: the depth is moved back by :data:`CENTRE_OFFSET_RADII` times ``r``, the
+   apple's radius (half the mask's larger side at that depth), since the median depth of an
+   apple's visible cap lies in front of its centre; so ``dense`` reports the centre as every
+   other method does.
 """
 
 from __future__ import annotations
@@ -43,7 +44,12 @@ MAD_K = 3.0
 FILL_WINDOW_PX = 15
 #: A mask needs this many pixels with a disparity (after filling) for a dense position.
 MIN_VALID_PX = 20
-SQRT_HALF = float(np.sqrt(0.5))
+#: The apple's centre lies this many radii behind the median depth of its mask: r / sqrt(2)
+#: for an exact depth map of a sphere's visible cap (its pixels weighted by area: rho^2
+#: uniform, depth Z - r sqrt(1 - rho^2)); 0.52 measured on the stereo development set
+#: (seed 1, 40 pairs, true masks: median, IQR 0.38-0.66), SGBM's smoothing pulling the rim's
+#: disparities toward the background (docs/tuning.md).
+CENTRE_OFFSET_RADII = 0.52
 #: Default block sides (OpenCV's samples/python/stereo_match.py uses 5 for SGBM; BM's own default
 #: is 21, 15 keeps more of a small apple's edge).
 SGBM_BLOCK_PX, BM_BLOCK_PX = 5, 15
@@ -186,9 +192,7 @@ def dense_position(disp: np.ndarray, mask: np.ndarray, rect) -> tuple[np.ndarray
     u, v = float(xs.mean()), float(ys.mean())
     ray = np.array([(u - rect.cx_px) / rect.fx_px, (v - rect.cy_px) / rect.fy_px, 1.0])
     radius_m = 0.5 * max(c1 - c0, r1 - r0) * z / rect.fx_px
-    # The median depth of a sphere's visible cap (its pixels weighted by area: rho^2 uniform,
-    # depth Z - r sqrt(1 - rho^2)) lies r / sqrt(2) in front of the centre.
-    centre_z = z + radius_m * SQRT_HALF
+    centre_z = z + radius_m * CENTRE_OFFSET_RADII
     return ray * centre_z, z, 2 * radius_m
 
 
