@@ -48,7 +48,8 @@ import numpy as np
 from stamp import stamp_line
 
 import fruitloc
-from fruitloc.metrics import DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval, bin_label
+from fruitloc.metrics import (CRR_TOLERANCE_MM, DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval,
+                              bin_label, paper003_stereo)
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.segmentation import SEGMENTERS, split_instances, stereo_segmenter
 from fruitloc.stereo import POINT_METHODS
@@ -290,6 +291,45 @@ def strata_table(reports: dict) -> list[str]:
     return lines
 
 
+def paper003_table(reports: dict) -> list[str]:
+    """Paper 003's figures of every row by variety (its Figure 5: red and green apples) and
+    over all varieties by occlusion class (its Figure 6: fruit overlap)."""
+    def f(v, fmt=".3f"):
+        return "-" if v is None else format(v, fmt)
+
+    lines = ["| segmenter | points | apples | localizable | recall % | RA | "
+             f"CRR (E <= {CRR_TOLERANCE_MM:g} mm) | MCD mm | E mean / median mm "
+             "| depth err % at 0.8-1.1 m (n) | FPS |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for (s, p), r in reports.items():
+        pair_ms = [sc["timing_ms"]["total"] for sc in r["scenes"]]
+        groups = {}
+        for variety in VARIETIES:
+            names = {sc["scene"] for sc in r["scenes"]
+                     if scene_options(_scene_index(sc["scene"]))["variety"] == variety}
+            scenes = [sc for sc in r["scenes"] if sc["scene"] in names]
+            groups[variety] = ([a for a in r["apples"] if a["scene"] in names],
+                               sum(sc["n_reported"] for sc in scenes),
+                               sum(sc["n_matched"] for sc in scenes))
+        groups["all"] = (r["apples"], sum(sc["n_reported"] for sc in r["scenes"]),
+                         sum(sc["n_matched"] for sc in r["scenes"]))
+        for cls in ("slight", "moderate", "severe"):
+            # a false positive has no occlusion class: such a row's RA counts misses only
+            rows = [a for a in r["apples"] if a["occlusion_class"] == cls]
+            n = sum(a["matched"] for a in rows)
+            groups[f"all, {cls} overlap"] = (rows, n, n)
+        for name, (rows, n_reported, n_matched) in groups.items():
+            b = paper003_stereo(rows, n_reported, n_matched, pair_ms)
+            n_loc = sum(a["localizable"] for a in rows)
+            recall = sum(a["localizable"] and a["matched"] for a in rows) / n_loc if n_loc else None
+            lines.append(
+                f"| {s} | {p} | {name} | {n_loc} | {_pct(recall)} | {f(b['ra'])} | {f(b['crr'])} "
+                f"| {f(b['mcd_mm'], '.2f')} | {f(b['e_mm']['mean'], '.2f')} / "
+                f"{f(b['e_mm']['median'], '.2f')} | {f(b['depth_error_pct_800_1100'], '.2f')} "
+                f"({b['n_800_1100']}) | {f(b['fps'], '.1f')} |")
+    return lines
+
+
 def plot(reports: dict, segmenters: list[str], points: list[str], path: Path) -> None:
     """One panel per segmenter: median 3D error per distance bin, one line per point method,
     matched apples as faint dots."""
@@ -403,6 +443,9 @@ def main(argv: list[str] | None = None) -> int:
         f"![error vs distance]({png.name})", "",
         "By variety x lighting stratum (`night` is a flash at the left camera):", "",
         *strata_table(reports), "",
+        "Paper 003's figures (definitions: docs/results.md) by variety and, over every variety, "
+        "by occlusion class; FPS is of every pair:", "",
+        *paper003_table(reports), "",
         f"Rendering {render_s:.0f} s (0 when cached), evaluation {eval_s:.0f} s, "
         f"wall {time.perf_counter() - wall:.0f} s.",
     ]

@@ -15,13 +15,17 @@ are not in its text):
    of ``1 / (||F(i) - F(j)|| + eps)``; the centres are the most homogeneous pixels, each at
    least :data:`MIN_CENTRE_DISTANCE` from those taken.
 5. K-means (Lloyd: the within-cluster variance falls at each step; the paper's text cites its
-   Eq. 5 for it, a slip) with :data:`N_CLUSTERS` clusters until no pixel changes cluster.
+   Eq. 5 for it, a slip) with :data:`N_CLUSTERS` clusters until almost no pixel changes
+   cluster. The paper does not give K; 8, since with 4 a green apple shares its cluster with
+   the leaves around it (docs/tuning.md).
 6. Each cluster's mask opened and closed (Supp. Eq. 3), its connected regions (Supp. Eq. 4).
 7. Each region's score ``T = a1 H + a2 GLCM + a3 Shape`` (Eq. 4), each term in [0, 1]:
    ``H`` the mean over its pixels of the apple-vs-background colour probability (a mixture of
    Gaussians in ``F`` for each class, fitted on training tiles), ``GLCM`` the
-   homogeneity of its grey levels (:func:`glcm_props`: apple skin is smooth, leaves are
-   veined and edged), ``Shape`` its circularity times its solidity. Regions with ``T`` above
+   homogeneity of its grey levels (:func:`glcm_props`, on the grey image before the
+   filtering of step 1, which would smooth the texture away: apple skin is smooth, leaves are
+   veined and edged), ``Shape`` its circularity x solidity x axis ratio (a leaf is round
+   enough and solid, but elongated). Regions with ``T`` above
    the threshold are apples; their union is split into instances as the colour rules' masks
    are (:func:`fruitloc.segmentation.split_instances`).
 
@@ -208,7 +212,7 @@ def colour_probability(features: np.ndarray, params: dict) -> np.ndarray:
 def region_terms(region: np.ndarray, p_colour: np.ndarray, grey_levels: np.ndarray
                  ) -> tuple[float, float, float]:
     """Eq. 4's three terms of one region (bool mask), each in [0, 1]: colour, texture (GLCM
-    homogeneity), shape (circularity x solidity)."""
+    homogeneity), shape (circularity x solidity x axis ratio)."""
     ys, xs = np.nonzero(region)
     r0, r1, c0, c1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
     crop = region[r0:r1, c0:c1]
