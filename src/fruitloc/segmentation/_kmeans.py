@@ -5,7 +5,7 @@ Steps, with the choices fruitloc makes where the paper is vague (its supplementa
 are not in its text):
 
 1. Gaussian (5x5) then median (5 px) filtering (Supp. Eq. 2), at the work resolution
-   (:data:`WORK_SIDE_PX` on the long side).
+   (:data:`WORK_SCALE`, at most :data:`WORK_SIDE_PX` on the long side).
 2. HSI: ``H`` by Eq. 1, as ``atan2`` so that it covers the whole circle; ``S = 1 - min / I``;
    ``I`` the mean of R, G, B (0-1).
 3. Each pixel's features ``F = (S cos H, S sin H, I)`` (hue on the circle, weighted by
@@ -49,9 +49,11 @@ from fruitloc.errors import ModelError, expect
 from fruitloc.segmentation._color import check_image_bgr
 
 PARAMS_PATH = Path(__file__).resolve().parent.parent / "models" / "kmeans_003.json"
-#: Clustering runs at most this long side (the 640 px tiles the weights were fitted on,
-#: halved: K-means on colour needs no more detail; the mask is scaled back up).
-WORK_SIDE_PX = 320
+#: Clustering runs at half resolution, at most WORK_SIDE_PX on the long side (the mask is
+#: scaled back up): the 640 px tiles the weights were fitted on at 320; a 1280x960 view at
+#: 640, which on the stereo development set found more apples than 320 or 960 (docs/tuning.md).
+WORK_SCALE = 0.5
+WORK_SIDE_PX = 640
 N_CLUSTERS = 8
 #: Eq. 3's w_m for (S cos H, S sin H, I): hue counts twice intensity (shading on a round
 #: apple changes I across it, not its hue).
@@ -97,14 +99,12 @@ def initial_centres(features: np.ndarray, k: int = N_CLUSTERS,
             if dy or dx:
                 nb = pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
                 score += 1.0 / (np.linalg.norm(features - nb, axis=-1) + 1e-3)
-    flat = features.reshape(-1, c)
+    # greedy in order of homogeneity: take the first pixel left, drop those near it
+    left = features.reshape(-1, c)[np.argsort(-score.ravel(), kind="stable")]
     centres: list[np.ndarray] = []
-    for i in np.argsort(-score.ravel(), kind="stable"):
-        f = flat[i]
-        if all(np.linalg.norm(f - x) >= min_distance for x in centres):
-            centres.append(f)
-            if len(centres) == k:
-                break
+    while len(left) and len(centres) < k:
+        centres.append(left[0])
+        left = left[np.linalg.norm(left - left[0], axis=1) >= min_distance]
     return np.array(centres, np.float32)
 
 
@@ -201,8 +201,8 @@ def colour_probability(features: np.ndarray, params: dict) -> np.ndarray:
         for c in components:
             cov = np.asarray(c["cov"], np.float64)
             diff = flat - np.asarray(c["mean"], np.float64)
-            logs.append(-0.5 * (np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff)
-                                + np.log(np.linalg.det(cov))))
+            mahalanobis = ((diff @ np.linalg.inv(cov)) * diff).sum(axis=1)
+            logs.append(-0.5 * (mahalanobis + np.log(np.linalg.det(cov))))
         return np.logaddexp.reduce(np.array(logs), axis=0) - np.log(len(logs))
 
     llr = log_mixture(params["apple"]) - log_mixture(params["background"])
@@ -236,7 +236,7 @@ def candidate_regions(image_bgr: np.ndarray) -> tuple[list[np.ndarray], np.ndarr
     """Steps 1-6 at the work resolution: ``(regions, features, grey levels, scale)``, each
     region a bool mask of the work image."""
     h, w = image_bgr.shape[:2]
-    scale = min(1.0, WORK_SIDE_PX / max(h, w))
+    scale = min(WORK_SCALE, WORK_SIDE_PX / max(h, w))
     small = cv2.resize(image_bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
                        interpolation=cv2.INTER_AREA) if scale < 1 else image_bgr
     grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)  # texture before the filtering smooths it
@@ -244,7 +244,7 @@ def candidate_regions(image_bgr: np.ndarray) -> tuple[list[np.ndarray], np.ndarr
     features = hsi_features(small)
     weighted = features * np.asarray(FEATURE_WEIGHTS, np.float32)
     sub = weighted[::CLUSTER_STEP, ::CLUSTER_STEP]
-    _, centres = kmeans(sub.reshape(-1, 3), initial_centres(sub))
+    _, centres = kmeans(sub.reshape(-1, 3), initial_centres(sub, N_CLUSTERS))
     flat = weighted.reshape(-1, 3).astype(np.float64)
     labels = np.argmin((centres.astype(np.float64) ** 2).sum(axis=1)
                        - 2 * flat @ centres.T.astype(np.float64), axis=1)
