@@ -70,6 +70,17 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         assert {"rectify", "segment", "match", "localize", "total"} <= set(doc["timing_ms"])
 
 
+def test_locate_with_paper_003s_route(scenes, tmp_path):
+    """`--segmenter kmeans --points dense` through the CLI: apples located near true ones."""
+    code, out = _locate(scenes[0], tmp_path, "--segmenter", "kmeans", "--points", "dense")
+    assert code == 0
+    doc = json.loads(out.read_text())
+    truth = np.array([a["center_m"] for a in load_scene(scenes[0]).truth["apples"]])
+    assert doc["fruits"], "no apple located"
+    errors_m = [np.linalg.norm(truth - f["position_m"], axis=1).min() for f in doc["fruits"]]
+    assert np.median(errors_m) < 0.03 and {f["method"] for f in doc["fruits"]} == {"dense"}
+
+
 def test_locate_pose_and_its_method_reach_the_json(scenes, tmp_path, capsys):
     from fruitloc.segmentation import DEFAULT_CALYX_MODEL
 
