@@ -413,7 +413,7 @@ class LocalizationEval:
                           f"{self.min_visible_fraction:g} in both views)",
                 "precision": "reported matched to any true apple / reported",
                 "error_3d_mm": "||p_reported - p_true||, matched apples",
-                "paper003": "fruitloc.metrics._paper003 (RA, CRR, MCD, E, depth error at "
+                "paper003": "fruitloc.metrics.paper003_stereo (RA, CRR, MCD, E, depth error at "
                             "0.8-1.1 m, FPS)",
                 "depth_error_pct": "(z_reported - z_true) / ||p_true|| * 100 (optical axis)",
                 "distance_m": "||p_true||, left camera frame",
