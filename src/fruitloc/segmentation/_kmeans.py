@@ -58,6 +58,8 @@ N_CLUSTERS = 8
 #: Eq. 3's w_m for (S cos H, S sin H, I): hue counts twice intensity (shading on a round
 #: apple changes I across it, not its hue).
 FEATURE_WEIGHTS = (1.0, 1.0, 0.5)
+#: Initial centres at least this far apart in F (a choice, not measured: about a twelfth of
+#: the distance between saturated red and saturated green, 1.73).
 MIN_CENTRE_DISTANCE = 0.15
 MAX_ITERATIONS = 20
 #: K-means stops when fewer labels than this share change in a step.
