@@ -87,6 +87,7 @@ import numpy as np  # noqa: E402
 from fruitloc.camera import StereoRig  # noqa: E402
 from fruitloc.camera import _calibrate as C  # noqa: E402
 from fruitloc.camera._camera_info import write_camera_info  # noqa: E402
+from board_helpers import render_checkerboard  # noqa: E402
 
 K_TRUE = np.array([[700.0, 0, 330], [0, 700, 235], [0, 0, 1]])
 R_TRUE = cv2.Rodrigues(np.array([0.01, -0.03, 0.004]))[0]
@@ -94,20 +95,8 @@ T_TRUE = np.array([-0.08, 0.002, 0.001])
 BOARD, SQUARE = (9, 6), 0.03
 
 
-def _render(camera_from_board: np.ndarray) -> np.ndarray:
-    """A 640x480 grey view of the checkerboard (inner corner 0 at the board's origin)."""
-    px, margin = 40, 40
-    cols, rows = BOARD[0] + 1, BOARD[1] + 1
-    tex = np.full((rows * px + 2 * margin, cols * px + 2 * margin), 255, np.uint8)
-    for r in range(rows):
-        for c in range(cols):
-            if (r + c) % 2 == 0:
-                tex[margin + r * px: margin + (r + 1) * px, margin + c * px: margin + (c + 1) * px] = 0
-    s, o = SQUARE / px, (margin + px - 0.5) * SQUARE / px
-    A = np.array([[s, 0, -o], [0, s, -o], [0, 0, 1]])
-    R, t = camera_from_board[:3, :3], camera_from_board[:3, 3]
-    H = K_TRUE @ np.column_stack([R[:, 0], R[:, 1], t]) @ A
-    return cv2.warpPerspective(tex, H, (640, 480), flags=cv2.INTER_LINEAR, borderValue=128)
+def _render(camera_from_board: np.ndarray):
+    return render_checkerboard(K_TRUE, camera_from_board, BOARD, SQUARE)
 
 
 def _board_pairs(tmp_path, n=10, seed=3, shift_right_px=None):

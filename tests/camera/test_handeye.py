@@ -12,6 +12,7 @@ from fruitloc.camera import RigidTransform
 from fruitloc.camera._handeye import hand_eye
 from fruitloc.camera._transform import rotation_from_quaternion
 from fruitloc.errors import CalibrationError, InputError
+from board_helpers import render_checkerboard
 
 K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
 BOARD, SQUARE_M = (9, 6), 0.025
@@ -95,21 +96,7 @@ def test_bad_input_is_refused():
 
 
 def _render_board(camera_from_target):
-    """A 640x480 grey image of the checkerboard seen from ``camera_from_target``."""
-    px, margin = 40, 40
-    cols, rows = BOARD[0] + 1, BOARD[1] + 1
-    tex = np.full((rows * px + 2 * margin, cols * px + 2 * margin), 255, np.uint8)
-    for r in range(rows):
-        for c in range(cols):
-            if (r + c) % 2 == 0:
-                tex[margin + r * px: margin + (r + 1) * px, margin + c * px: margin + (c + 1) * px] = 0
-    s = SQUARE_M / px                     # texture pixel -> board metres, origin at corner 0
-    # texture pixel centres are at integers: the first inner corner at margin + px - 0.5
-    o = (margin + px - 0.5) * s
-    A = np.array([[s, 0, -o], [0, s, -o], [0, 0, 1]])
-    R, t = camera_from_target[:3, :3], camera_from_target[:3, 3]
-    H = K @ np.column_stack([R[:, 0], R[:, 1], t]) @ A
-    return cv2.warpPerspective(tex, H, (640, 480), flags=cv2.INTER_LINEAR, borderValue=128)
+    return render_checkerboard(K, camera_from_target, BOARD, SQUARE_M)
 
 
 def test_handeye_command_on_rendered_boards(tmp_path, capsys):
