@@ -9,8 +9,11 @@ For each scene of the stereo benchmark (1280x960; rectified and rotated + distor
 rectified pair's whole-frame disparity map is computed over the disparities of 0.4 m to
 infinity and scored by :func:`fruitloc.evaluation.disparity_errors` (end-point error, share
 of pixels off by more than 1 and 3 px, coverage) inside the apples and over every surface;
-times are medians over scenes of the median of ``--repeats`` runs. The 3D positions of
-``--points dense`` are in bench/stereo.py's tables. Writes bench/results/dense.md.
+times are medians over scenes of the median of ``--repeats`` runs. Then the matching as
+``locate --points dense`` runs it (the band of rows the matched apples span, the disparities
+their matches found; the true masks): the localize stage's time less that of ``--points
+four``, which it starts from. The 3D positions of ``--points dense`` are in bench/stereo.py's
+tables. Writes bench/results/dense.md.
 """
 
 from __future__ import annotations
@@ -24,7 +27,10 @@ from pathlib import Path
 import numpy as np
 from stamp import stamp_line, write_report
 
+from stereo import ORACLE, segment_scene
+
 from fruitloc.evaluation import disparity_errors, find_scene_dirs
+from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.stereo import DenseConfig, disparity_px
 from fruitloc.synth import load_scene
 
@@ -36,6 +42,19 @@ CONFIGS = {"sgbm, full resolution": DenseConfig(matcher="sgbm", scale=1.0),
            "bm, half resolution": DenseConfig(matcher="bm", scale=0.5)}
 
 
+def locate_dense_ms(scene, config: DenseConfig, repeats: int) -> float:
+    """Median ms that ``--points dense`` adds to the localize stage of one pair (true masks)."""
+    views = segment_scene(ORACLE, scene, None)
+
+    def localize_ms(points: str) -> float:
+        locator = StereoLocator(scene.rig, StereoConfig(points=points, dense=config),
+                                segmenter=views)
+        return statistics.median(locator.locate(scene.left, scene.right).timing_ms["localize"]
+                                 for _ in range(repeats))
+
+    return localize_ms("dense") - localize_ms("four")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--set", type=Path, default=REPO / "bench" / "out" / "stereo_set")
@@ -45,6 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     dirs = find_scene_dirs(args.set)[:args.count]
     rows = {name: {"ms": [], "apples": [], "all": []} for name in CONFIGS}
+    in_locate = {name: [] for name in CONFIGS if name.startswith("sgbm")}
     for d in dirs:
         scene = load_scene(d)
         if scene.left_depth_m is None:
@@ -62,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             errors = disparity_errors(scene, disp)
             rows[name]["apples"].append(errors["apples"])
             rows[name]["all"].append(errors["all"])
+            if name in in_locate:
+                in_locate[name].append(locate_dense_ms(scene, config, args.repeats))
 
     def pooled(items: list[dict], key: str) -> str:
         # medians over scenes, weighted alike (each scene's own figure)
@@ -84,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
                      f"| {pooled(r['apples'], 'epe_px_median')} | {pooled(r['apples'], 'bad1')} "
                      f"| {pooled(r['apples'], 'bad3')} | {pooled(r['all'], 'coverage')} "
                      f"| {pooled(r['all'], 'epe_px_median')} | {pooled(r['all'], 'bad3')} |")
+    lines += ["", "As `locate --points dense` matches (the matched apples' rows and disparities, "
+              "the true masks), ms per pair:", "", "| matcher | ms per pair in locate |",
+              "|---|---:|"]
+    lines += [f"| {name} | {statistics.median(ms):.0f} |" for name, ms in in_locate.items()]
     write_report(args.md, lines)
     return 0
 
