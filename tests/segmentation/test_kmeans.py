@@ -99,3 +99,20 @@ def test_rendered_apples_of_both_colours_are_found(variety, floor):
         true_all += len(ids)
     assert found_all >= floor * true_all
     assert reported <= 2 * true_all
+
+
+@pytest.mark.parametrize("image", [np.zeros((1, 1, 3), np.uint8), np.full((2, 3, 3), 200, np.uint8),
+                                   np.zeros((480, 640, 3), np.uint8),
+                                   np.full((120, 160, 3), 255, np.uint8)],
+                         ids=["1x1", "2x3", "black", "white"])
+def test_degenerate_images_give_no_apples(image):
+    found = make_segmenter("kmeans")(image)
+    assert len(found) == 0 and found.image_hw == image.shape[:2]
+
+
+def test_bad_input_is_refused():
+    from fruitloc.errors import InputError
+
+    for bad in (np.zeros((10, 10), np.uint8), np.zeros((10, 10, 3), np.float32)):
+        with pytest.raises(InputError):
+            make_segmenter("kmeans")(bad)
