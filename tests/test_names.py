@@ -25,6 +25,9 @@ def test_names_match_their_registries():
 
     assert {m.value for m in PoseMethod} == set(_names.POSE_METHOD_NAMES)
     assert PoseConfig().method.value == _names.POSE_METHOD_NAMES[0]
+    from fruitloc.segmentation._maskrcnn import Backbone
+
+    assert tuple(b.value for b in Backbone) == _names.MASKRCNN_BACKBONES
 
 
 def test_import_fruitloc_stereo_loads_no_dataset_reader():

@@ -35,4 +35,6 @@ LIGHTINGS: tuple[str, ...] = ("day", "overcast", "night", "sun", "backlight")
 POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture",
                                         "dense")
 #: RGB-D pose methods (``fruitloc pose --method``; :class:`fruitloc.rgbd.PoseMethod`), the default first.
+#: Mask R-CNN backbones (:class:`fruitloc.segmentation._maskrcnn.Backbone`), the first the default.
+MASKRCNN_BACKBONES: tuple[str, ...] = ("resnet50-fpn", "resnet-densenet")
 POSE_METHOD_NAMES: tuple[str, ...] = ("robust", "paper004")

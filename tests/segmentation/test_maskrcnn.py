@@ -173,3 +173,50 @@ def test_bad_parameters_raise_input_error(weights_path, seg):
         MaskRCNNSegmenter(weights_path, score_threshold=1.5)
     with pytest.raises(InputError, match="uint8"):
         seg(np.zeros((8, 8, 3), np.float32))
+
+
+def test_resnet_densenet_backbone_shapes(torch):
+    """Paper 002's backbone: a dense block after every ResNet-50 stage (3 layers, growth 4),
+    the FPN's levels at strides 4-64 with 256 channels, and an untrained block the identity."""
+    from fruitloc.segmentation._maskrcnn import (DENSE_GROWTH, DENSE_LAYERS,
+                                                 RESNET50_STAGE_CHANNELS, _dense_unit,
+                                                 _resnet_densenet_fpn)
+
+    unit = _dense_unit(torch, 64).eval()
+    assert [layer[2].in_channels for layer in unit.layers] == [64 + i * DENSE_GROWTH
+                                                               for i in range(DENSE_LAYERS)]
+    assert all(layer[2].out_channels == DENSE_GROWTH == 4 for layer in unit.layers)
+    assert unit.transition.in_channels == 64 + 3 * 4 and unit.transition.out_channels == 64
+    x = torch.randn(1, 64, 9, 11)
+    with torch.no_grad():
+        assert torch.equal(unit(x), x)                       # zero-initialised transition
+        torch.nn.init.normal_(unit.transition.weight)
+        assert not torch.equal(unit(x), x)
+    backbone = _resnet_densenet_fpn(torch).eval()
+    with torch.no_grad():
+        levels = backbone(torch.zeros(1, 3, 512, 512))
+    assert list(levels) == ["0", "1", "2", "3", "pool"]
+    assert [tuple(v.shape[1:]) for v in levels.values()] == [
+        (256, 512 // s, 512 // s) for s in (4, 8, 16, 32, 64)]
+    stages = [getattr(backbone.body, f"layer{k}") for k in range(1, 5)]
+    assert [s[1].transition.out_channels for s in stages] == list(RESNET50_STAGE_CHANNELS)
+
+
+def test_resnet_densenet_round_trips_through_a_file(tmp_path, torch, image):
+    """A single-class (paper 002) ResNet-DenseNet file loads with its backbone from the file;
+    read as the other backbone it is refused by name."""
+    torch.manual_seed(0)
+    model = build_maskrcnn(num_classes=2, backbone="resnet-densenet", min_size=96, max_size=128)
+    path = tmp_path / "rd.pth"
+    torch.save({"model": model.state_dict(), "backbone": "resnet-densenet",
+                "class_names": ["background", "apple"]}, path)
+    seg = make_segmenter("maskrcnn:" + str(path), score_threshold=0.0, max_det=2,
+                         max_proposals=FEW_PROPOSALS)
+    assert seg.backbone.value == "resnet-densenet" and "resnet-densenet" in repr(seg)
+    found = seg(image)
+    check_instances(found, IMAGE_HW)
+    assert set(found.labels.tolist()) <= {0}                 # apples only
+    with pytest.raises(ModelError, match="resnet50-fpn Mask R-CNN"):
+        MaskRCNNSegmenter(path, backbone="resnet50-fpn")
+    with pytest.raises(InputError, match="backbone among"):
+        build_maskrcnn(num_classes=2, backbone="vgg")

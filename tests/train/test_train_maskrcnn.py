@@ -83,3 +83,25 @@ def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
     assert seg.anchors.value == "paper002"
     instances = seg(np.zeros((96, 96, 3), np.uint8))
     assert instances.label_names == ("apple", "calyx")
+
+
+@needs_torch
+def test_paper002_backbone_trains_and_loads_with_it(tmp_path, capsys):
+    from fruitloc.segmentation import make_segmenter
+
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 2\n  tile_px: 96\n"
+                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 2\n"
+                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    out = tmp_path / "out"
+    assert main(["train", "--backend", "maskrcnn", "--backbone", "resnet-densenet", "--data",
+                 str(recipe), "--out", str(out), "--device", "cpu"]) == 0
+    summary = json.loads((out / "train.json").read_text())
+    assert summary["backbone"] == "resnet-densenet" and np.isfinite(summary["history"][0]["loss"])
+    seg = make_segmenter(f"maskrcnn:{out / 'model.pth'}")          # its backbone from the file
+    assert seg.backbone.value == "resnet-densenet"
+    assert seg(np.zeros((96, 96, 3), np.uint8)).label_names == ("apple", "calyx")
+    capsys.readouterr()
+    assert main(["train", "--backend", "yolo", "--backbone", "resnet-densenet", "--data",
+                 str(recipe), "--out", str(tmp_path / "y")]) == 2
+    assert "--backbone with --backend maskrcnn" in capsys.readouterr().err

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from fruitloc import _names
+
 #: ``--backend`` choices (:class:`fruitloc.train._yolo.TrainBackend`: a test checks they agree)
 BACKENDS = ("yolo", "maskrcnn")
 
@@ -28,6 +30,9 @@ def add_parser(sub) -> None:
                     "imgsz_cpu on the CPU)")
     tr.add_argument("--batch", type=int, help="override the recipe's batch size")
     tr.add_argument("--device", help="cpu or a CUDA index such as 0 (default: the GPU if any)")
+    tr.add_argument("--backbone", choices=_names.MASKRCNN_BACKBONES,
+                    help="maskrcnn only: torchvision's ResNet-50-FPN or paper 002's "
+                    "ResNet-DenseNet (default: the recipe's, resnet50-fpn)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,8 +42,16 @@ def run(args: argparse.Namespace) -> int:
 
     backend = TrainBackend.parse(args.backend, "backend")
     overrides = {k: v for k, v in (("epochs", args.epochs), ("batch", args.batch)) if v is not None}
+    if args.backbone is not None and backend is not TrainBackend.MASKRCNN:
+        from fruitloc.errors import InputError
+
+        raise InputError(f"expected --backbone with --backend maskrcnn, got --backend "
+                         f"{backend.value}")
     if backend is TrainBackend.MASKRCNN:
         from fruitloc.train._maskrcnn import load_recipe, train_maskrcnn
+
+        if args.backbone is not None:
+            overrides["backbone"] = args.backbone
 
         config = dataclasses.replace(load_recipe(args.data), **overrides)
         result = train_maskrcnn(config, args.out, device=args.device, imgsz=args.imgsz)

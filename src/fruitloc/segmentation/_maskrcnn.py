@@ -1,4 +1,5 @@
-"""Mask R-CNN (torchvision ``maskrcnn_resnet50_fpn``) with local weights: paper 002 s2.3.
+"""Mask R-CNN (torchvision's, or with paper 002's ResNet-DenseNet backbone) with local
+weights: paper 002 s2.3.
 
 Paper 002 segments apples with Mask R-CNN whose RPN uses three anchor scales (16, 64, 128 px)
 and three aspect ratios (1:1, 1:2, 2:1). This module runs torchvision's ResNet-50-FPN Mask R-CNN
@@ -23,6 +24,22 @@ the gaps at the same doubling per level as torchvision's default (half its sizes
 are 0.5, 1, 2, the paper's 1:2, 1:1, 2:1. That keeps 3 anchors per location, so the RPN head has
 the same shape as with the default anchors and a COCO file still loads (its RPN was trained on
 the default sizes, so fine-tune before relying on it).
+
+Backbones (:class:`Backbone`): ``resnet50-fpn`` is torchvision's. ``resnet-densenet`` is paper
+002 s2.3.1's hybrid: after each of ResNet-50's four stages (C2-C5) a 3-layer dense block
+(each layer BN + ReLU + Conv 3x3 with growth rate k = 4 channels, fed the concatenation of the
+stage's output and every earlier layer's) and a transition (a 1x1 convolution); the FPN then
+reads the transitions' outputs. Where the paper leaves it open, fruitloc chooses and says so
+here: the blocks sit after every stage, so that each FPN level gets the densely reused
+features (the paper gives no position); the transition maps back to the stage's own width
+(256, 512, 1024, 2048), so the FPN, the heads and their shapes are torchvision's (the paper's
+"1x1 convolution with 4k channels" would leave 16 channels for a pyramid of 256: read here as
+DenseNet-B's bottleneck width, which a 3-layer block of k = 4 does not need); and the
+transition is zero-initialised and added to the stage's output, so that an untrained block
+starts as the identity and ResNet weights (a COCO file's) still start the network sensibly.
+Paper 002's single class (its classification branch removed) is ``num_classes=2``: background
+and apple, whose box score is then the apple's confidence; its 512 x 512 input is
+``min_size=max_size=512``.
 
 Input size: torchvision resizes every image so that its short side is 800 px (capped at 1333 px
 on the long side), which makes small images about 4x slower on a CPU. Here ``min_size=None``
@@ -94,6 +111,62 @@ class AnchorPreset(enum.Enum):
         return ((0.5, 1.0, 2.0),) * len(self.sizes)
 
 
+class Backbone(enum.Enum):
+    """The feature extractor under the FPN."""
+
+    RESNET50_FPN = "resnet50-fpn"
+    """torchvision's ``maskrcnn_resnet50_fpn``."""
+    RESNET_DENSENET = "resnet-densenet"
+    """Paper 002 s2.3.1: ResNet-50 with a dense block and transition after each stage."""
+
+
+#: Paper 002 s2.3.1: 3-layer dense blocks, growth rate k = 4.
+DENSE_LAYERS = 3
+DENSE_GROWTH = 4
+#: ResNet-50's stage widths (C2..C5), the FPN's inputs.
+RESNET50_STAGE_CHANNELS = (256, 512, 1024, 2048)
+
+
+def _dense_unit(torch: Any, channels: int) -> Any:
+    """A dense block of :data:`DENSE_LAYERS` BN + ReLU + Conv 3x3 layers (growth
+    :data:`DENSE_GROWTH`) and its 1x1 transition back to ``channels``, added to the input."""
+    nn = torch.nn
+
+    class DenseUnit(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.layers = nn.ModuleList(
+                nn.Sequential(nn.BatchNorm2d(channels + i * DENSE_GROWTH), nn.ReLU(inplace=False),
+                              nn.Conv2d(channels + i * DENSE_GROWTH, DENSE_GROWTH, 3, padding=1,
+                                        bias=False))
+                for i in range(DENSE_LAYERS))
+            self.transition = nn.Conv2d(channels + DENSE_LAYERS * DENSE_GROWTH, channels, 1)
+            nn.init.zeros_(self.transition.weight)
+            nn.init.zeros_(self.transition.bias)
+
+        def forward(self, x):
+            features = [x]
+            for layer in self.layers:
+                features.append(layer(torch.cat(features, 1)))
+            return x + self.transition(torch.cat(features, 1))
+
+    return DenseUnit()
+
+
+def _resnet_densenet_fpn(torch: Any) -> Any:
+    """ResNet-50 (random weights) with a :func:`_dense_unit` after each stage, under an FPN
+    (torchvision's ``BackboneWithFPN``: 256 channels, levels '0'-'3' and 'pool')."""
+    from torchvision.models import resnet50
+    from torchvision.models.detection.backbone_utils import BackboneWithFPN
+
+    body = resnet50(weights=None)
+    for k, channels in enumerate(RESNET50_STAGE_CHANNELS, start=1):
+        name = f"layer{k}"
+        setattr(body, name, torch.nn.Sequential(getattr(body, name), _dense_unit(torch, channels)))
+    return BackboneWithFPN(body, return_layers={f"layer{k}": str(k - 1) for k in range(1, 5)},
+                           in_channels_list=list(RESNET50_STAGE_CHANNELS), out_channels=256)
+
+
 def _import_torchvision() -> tuple[Any, Any]:
     try:
         import torch
@@ -106,13 +179,16 @@ def _import_torchvision() -> tuple[Any, Any]:
 def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPreset.DEFAULT,
                    min_size: int = TORCHVISION_MIN_SIZE, max_size: int = TORCHVISION_MAX_SIZE,
                    score_threshold: float = 0.05, nms_iou: float = 0.5,
-                   max_det: int = 100, max_proposals: int = TORCHVISION_PROPOSALS) -> Any:
-    """A randomly initialised torchvision ``maskrcnn_resnet50_fpn`` (nothing downloads).
+                   max_det: int = 100, max_proposals: int = TORCHVISION_PROPOSALS,
+                   backbone: Backbone | str = Backbone.RESNET50_FPN) -> Any:
+    """A randomly initialised torchvision Mask R-CNN (nothing downloads).
 
     Parameters
     ----------
-    num_classes : int, including the background (3 for background, apple, calyx)
+    num_classes : int, including the background (3 for background, apple, calyx; 2 for paper
+        002's single class)
     anchors : AnchorPreset or its value (``"default"``, ``"paper002"``)
+    backbone : Backbone or its value (``"resnet50-fpn"``, ``"resnet-densenet"``)
     min_size, max_size : int, pixels, torchvision's ``GeneralizedRCNNTransform`` resize
     score_threshold : float, ``box_score_thresh``
     nms_iou : float, ``box_nms_thresh`` (per class)
@@ -128,17 +204,22 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
            repr(anchors))
     expect(int(num_classes) >= 2, "num_classes >= 2 (background and at least one class)",
            num_classes)
+    backbones = [b.value for b in Backbone]
+    expect(isinstance(backbone, Backbone) or backbone in backbones,
+           f"backbone among {backbones}", repr(backbone))
     preset = AnchorPreset(anchors)
-    _, torchvision = _import_torchvision()
-    from torchvision.models.detection import maskrcnn_resnet50_fpn
+    torch, torchvision = _import_torchvision()
+    from torchvision.models.detection import MaskRCNN, maskrcnn_resnet50_fpn
     from torchvision.models.detection.anchor_utils import AnchorGenerator
 
     generator = AnchorGenerator(sizes=preset.sizes, aspect_ratios=preset.aspect_ratios)
-    return maskrcnn_resnet50_fpn(
-        weights=None, weights_backbone=None, num_classes=int(num_classes),
-        rpn_anchor_generator=generator, min_size=min_size, max_size=max_size,
-        box_score_thresh=float(score_threshold), box_nms_thresh=float(nms_iou),
-        box_detections_per_img=int(max_det), rpn_post_nms_top_n_test=int(max_proposals))
+    options = dict(num_classes=int(num_classes), rpn_anchor_generator=generator,
+                   min_size=min_size, max_size=max_size, box_score_thresh=float(score_threshold),
+                   box_nms_thresh=float(nms_iou), box_detections_per_img=int(max_det),
+                   rpn_post_nms_top_n_test=int(max_proposals))
+    if Backbone(backbone) is Backbone.RESNET_DENSENET:
+        return MaskRCNN(_resnet_densenet_fpn(torch), **options)
+    return maskrcnn_resnet50_fpn(weights=None, weights_backbone=None, **options)
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -179,7 +260,8 @@ def load_state_dict(path: str | os.PathLike) -> dict[str, Any]:
 
 
 class MaskRCNNSegmenter:
-    """torchvision Mask R-CNN (ResNet-50-FPN) from a local weights file: ``image_bgr -> Instances``.
+    """torchvision Mask R-CNN (either :class:`Backbone`) from a local weights file:
+    ``image_bgr -> Instances``.
 
     Parameters
     ----------
@@ -194,6 +276,8 @@ class MaskRCNNSegmenter:
         None (default): when the file has 91 classes and no ``class_names`` are given.
     anchors : AnchorPreset or its value, ``"default"`` (torchvision's) or ``"paper002"``; None:
         the file's own (``fruitloc train`` records them), else ``"default"``
+    backbone : Backbone or its value, ``"resnet50-fpn"`` or ``"resnet-densenet"``; None: the
+        file's own (``fruitloc train`` records it), else ``"resnet50-fpn"``
     score_threshold : float in [0, 1], keep detections scoring at least this
     nms_iou : float in [0, 1], per-class NMS IoU of the box head
     max_det : int, most detections per image
@@ -220,7 +304,7 @@ class MaskRCNNSegmenter:
     def __init__(self, model_path: str | os.PathLike, *, num_classes: int | None = None,
                  class_names: Sequence[str] | None = None, coco: bool | None = None,
                  anchors: AnchorPreset | str | None = None,
-                 score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
+                 backbone: Backbone | str | None = None, score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
                  max_proposals: int = TORCHVISION_PROPOSALS, min_size: int | None = None,
                  max_size: int = TORCHVISION_MAX_SIZE, device: str = "cpu") -> None:
         expect(0.0 <= score_threshold <= 1.0, "score_threshold in [0, 1]", score_threshold)
@@ -232,6 +316,8 @@ class MaskRCNNSegmenter:
         state, meta = load_checkpoint(model_path)
         if anchors is None:
             anchors = meta.get("anchors", AnchorPreset.DEFAULT.value)
+        if backbone is None:
+            backbone = meta.get("backbone", Backbone.RESNET50_FPN.value)
         file_classes = int(state[_NUM_CLASSES_KEY].shape[0])
         expect(num_classes is None or int(num_classes) == file_classes,
                f"num_classes matching the {file_classes} classes in {str(model_path)!r}",
@@ -262,7 +348,8 @@ class MaskRCNNSegmenter:
             model = build_maskrcnn(num_classes=file_classes, anchors=anchors,
                                    min_size=self.min_size or TORCHVISION_MIN_SIZE,
                                    max_size=self.max_size, score_threshold=score_threshold,
-                                   nms_iou=nms_iou, max_det=max_det, max_proposals=max_proposals)
+                                   nms_iou=nms_iou, max_det=max_det, max_proposals=max_proposals,
+                                   backbone=backbone)
         # torchvision's COCO file comes from a FrozenBatchNorm2d model, which has no
         # num_batches_tracked; the BatchNorm2d built here (weights_backbone=None) needs one
         # (unused in eval mode).
@@ -272,11 +359,12 @@ class MaskRCNNSegmenter:
         try:
             model.load_state_dict(state, strict=True, assign=True)
         except RuntimeError as exc:
-            raise ModelError(f"expected a state_dict of maskrcnn_resnet50_fpn with "
-                             f"{file_classes} classes and {AnchorPreset(anchors).value!r} "
-                             f"anchors, got {str(model_path)!r}: "
+            raise ModelError(f"expected a state_dict of a {Backbone(backbone).value} Mask "
+                             f"R-CNN with {file_classes} classes and "
+                             f"{AnchorPreset(anchors).value!r} anchors, got {str(model_path)!r}: "
                              f"{str(exc).strip().splitlines()[0][:300]}") from exc
         self.anchors = AnchorPreset(anchors)
+        self.backbone = Backbone(backbone)
         self.device = torch.device(device)
         self.model = model.eval().to(self.device)
         self._torch = torch
@@ -284,6 +372,7 @@ class MaskRCNNSegmenter:
     def __repr__(self) -> str:
         return (f"MaskRCNNSegmenter({str(self.model_path)!r}, class_names={self.class_names[:4]}"
                 f"{'...' if len(self.class_names) > 4 else ''}, anchors={self.anchors.value!r}, "
+                f"backbone={self.backbone.value!r}, "
                 f"min_size={self.min_size}, max_size={self.max_size})")
 
     def _set_input_size(self, image_hw: tuple[int, int]) -> None:
@@ -343,6 +432,6 @@ def make_maskrcnn_segmenter(**params: Any) -> MaskRCNNSegmenter:
     return MaskRCNNSegmenter(params.pop("model_path"), **params)
 
 
-__all__ = ["AnchorPreset", "COCO_APPLE_ID", "DEFAULT_CLASS_NAMES", "MASK_THRESHOLD",
+__all__ = ["AnchorPreset", "Backbone", "COCO_APPLE_ID", "DEFAULT_CLASS_NAMES", "MASK_THRESHOLD",
            "MaskRCNNSegmenter", "build_maskrcnn", "load_checkpoint", "load_state_dict",
            "make_maskrcnn_segmenter"]

@@ -8,15 +8,16 @@ fields of :class:`MaskRCNNTrainConfig`). :func:`train_maskrcnn` then, in ``OUT``
 1. writes ``OUT/recipe.yaml`` and builds (or reuses) the dataset in ``OUT/dataset``: YOLO-seg
    polygons, drawn back into masks here (``cv2.fillPoly``), class ``k`` -> torchvision label
    ``k + 1`` (0 is the background);
-2. builds :func:`fruitloc.segmentation._maskrcnn.build_maskrcnn` (ResNet-50-FPN, 3 classes,
-   the recipe's anchors; nothing downloads) and copies in every tensor of ``init_weights``
+2. builds :func:`fruitloc.segmentation._maskrcnn.build_maskrcnn` (the recipe's ``backbone``:
+   ResNet-50-FPN or paper 002's ResNet-DenseNet; 3 classes, the recipe's anchors; nothing
+   downloads) and copies in every tensor of ``init_weights``
    whose name and shape match (a local file: your own weights, or torchvision's COCO file,
    whose 91-class heads are then left random);
 3. trains with SGD (momentum 0.9, linear warm-up, cosine decay), random horizontal flips,
    shuffled by ``seed``, a progress bar per epoch on a terminal, and ``OUT/run/last.pth``
    (weights, optimizer, epoch) after every epoch; a second call resumes from it;
-4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "class_names"}``), which
-   ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors, and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
+4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "backbone", "class_names"}``),
+   which ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors and backbone, and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
 
 Needs the ``train`` extra (torch, torchvision); imported only by ``fruitloc train``.
 """
@@ -59,6 +60,7 @@ class MaskRCNNTrainConfig:
     weight_decay: float = 1e-4
     warmup_iters: int = 200
     anchors: str = "paper002"
+    backbone: str = "resnet50-fpn"
     imgsz: int = 640
     imgsz_cpu: int = 416
     seed: int = 0
@@ -76,10 +78,12 @@ class MaskRCNNTrainConfig:
                    f"{name} as an integer >= {low}", repr(v))
         expect(self.lr > 0 and self.weight_decay >= 0, "lr > 0 and weight_decay >= 0",
                (self.lr, self.weight_decay))
-        from fruitloc.segmentation._maskrcnn import AnchorPreset
+        from fruitloc.segmentation._maskrcnn import AnchorPreset, Backbone
 
         valid = [a.value for a in AnchorPreset]
         expect(self.anchors in valid, f"anchors among {valid}", repr(self.anchors))
+        backbones = [b.value for b in Backbone]
+        expect(self.backbone in backbones, f"backbone among {backbones}", repr(self.backbone))
         if self.init_weights is not None:
             expect(str(self.init_weights).endswith((".pt", ".pth")), "init_weights as a local "
                    ".pt/.pth state_dict", self.init_weights)
@@ -273,7 +277,7 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
 
     torch.manual_seed(config.seed)
     model = build_maskrcnn(num_classes=len(CLASS_NAMES) + 1, anchors=config.anchors,
-                           min_size=imgsz, max_size=imgsz)
+                           min_size=imgsz, max_size=imgsz, backbone=config.backbone)
     copied = _copy_matching(model, config.init_weights) if config.init_weights else 0
     model.to(torch_device).train()
     params = [p for p in model.parameters() if p.requires_grad]
@@ -319,12 +323,14 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                     "history": history}, last.with_suffix(".tmp"))
         os.replace(last.with_suffix(".tmp"), last)
     weights = out / "model.pth"
-    # the anchors and class names go with the weights, so `maskrcnn:model.pth` needs no options
+    # the anchors, backbone and class names go with the weights: `maskrcnn:model.pth` needs
+    # no options
     torch.save({"model": model.state_dict(), "anchors": config.anchors,
-                "class_names": ["background", *CLASS_NAMES]}, weights.with_suffix(".tmp"))
+                "backbone": config.backbone, "class_names": ["background", *CLASS_NAMES]}, weights.with_suffix(".tmp"))
     os.replace(weights.with_suffix(".tmp"), weights)
-    summary = {"backend": "maskrcnn", "model": "maskrcnn_resnet50_fpn", "device": device,
-               "imgsz": imgsz, "anchors": config.anchors, "data_yaml": str(data_yaml),
+    summary = {"backend": "maskrcnn", "model": f"maskrcnn {config.backbone}", "device": device,
+               "imgsz": imgsz, "anchors": config.anchors, "backbone": config.backbone,
+               "data_yaml": str(data_yaml),
                "train_images": len(pairs), "init_tensors_copied": copied,
                "epochs_run": len(history), "history": history, "weights": str(weights),
                "class_names": ["background", *CLASS_NAMES]}

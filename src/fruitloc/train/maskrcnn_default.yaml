@@ -22,6 +22,7 @@ train:
   weight_decay: 0.0001
   warmup_iters: 200              # linear warm-up, then cosine decay to 0
   anchors: paper002              # paper 002's 16/64/128 px, 1:2 1:1 2:1 (or: default)
+  backbone: resnet50-fpn         # torchvision's (or: resnet-densenet, paper 002 s2.3.1)
   imgsz: 640                     # short side on a GPU (the tiles are 640)
   imgsz_cpu: 416                 # on the CPU
   seed: 0
