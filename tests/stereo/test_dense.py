@@ -9,21 +9,23 @@ import pytest
 from fruitloc.camera import StereoRig
 from fruitloc.errors import InputError
 from fruitloc.stereo import DenseConfig, dense_position, disparity_px
+from scene_helpers import small_scene
 
 FX, B = 800.0, 0.1
 RIG = StereoRig.rectified((320, 240), FX, 160.0, 120.0, B)
 
 
-def _textured_disc(depth_m: float, radius_px: int = 50, seed: int = 0):
+def _textured_disc(depth_m: float, radius_px: int = 50, seed: int = 0, width_px: int = 320):
     """A fronto-parallel textured disc at ``depth_m`` before a far textured wall (disparity
-    4 px): left and right rectified views and the disc's mask in the left one."""
+    4 px): left and right rectified views and the disc's mask in the left one (its centre
+    150 px from the right edge)."""
     rng = np.random.default_rng(seed)
-    h, w = 240, 320
+    h, w = 240, width_px
     wall = (rng.random((h, w + 64)) * 255).astype(np.uint8)
     disc_tex = (rng.random((h, w + 400)) * 255).astype(np.uint8)
     d = int(round(FX * B / depth_m))
     yy, xx = np.mgrid[0:h, 0:w]
-    mask = (xx - 170) ** 2 + (yy - 120) ** 2 <= radius_px ** 2
+    mask = (xx - (w - 150)) ** 2 + (yy - 120) ** 2 <= radius_px ** 2
     left = wall[:, 4:4 + w].copy()
     left[mask] = disc_tex[:, 200:200 + w][mask]
     right = wall[:, 0:w].copy()        # the wall 4 px to the left in the right view
@@ -31,15 +33,6 @@ def _textured_disc(depth_m: float, radius_px: int = 50, seed: int = 0):
     shifted[:, :w - d] = mask[:, d:]   # the disc d px to the left
     right[shifted] = disc_tex[:, 200 + d:200 + d + w][shifted]
     return left, right, mask, d
-
-
-def _small_scene(out, *, rectified: bool):
-    """One 320x240 rendered scene: three unoccluded apples 0.5-0.7 m away, overcast."""
-    from fruitloc.synth import synth_stereo
-
-    return synth_stereo(out, 1, 11, image_wh=(320, 240), progress=False, n_apples=3,
-                        rectified=rectified, occluders=False, lighting="overcast",
-                        distance_range_m=(0.5, 0.7))[0]
 
 
 def test_disc_at_a_known_depth_gives_that_depth():
@@ -71,6 +64,29 @@ def test_half_scale_and_bm_give_the_same_depth_roughly():
         assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
 
 
+def test_pairs_without_a_match_disparity_search_the_whole_range():
+    """Pairs made by hand (no template match, so no disparity hint) still get dense depths:
+    the default range, 256 px, needs the apple that far from the left edge."""
+    from fruitloc.stereo import StereoPair, localize_pairs
+    from fruitloc.types import boxes_from_masks
+
+    left, right, mask, d = _textured_disc(1.0, width_px=640)
+    right_mask = np.roll(mask, -d, axis=1)
+    box = boxes_from_masks(mask[None])
+    pair = StereoPair(0, 0, tuple(boxes_from_masks(right_mask[None])[0]), 0.0, 1.0)
+    [loc] = localize_pairs([pair], mask[None], right_mask[None], box,
+                           boxes_from_masks(right_mask[None]), RIG.rectification,
+                           method="dense", left_image=left, right_image=right,
+                           dense=DenseConfig(scale=1.0))
+    assert loc.method == "dense"
+    from fruitloc.stereo._dense import CENTRE_OFFSET_RADII
+
+    z = FX * B / d
+    radius_m = 0.5 * (box[0, 2] - box[0, 0]) * z / FX
+    assert loc.position_in_rect_m[2] == pytest.approx(z + CENTRE_OFFSET_RADII * radius_m,
+                                                      rel=0.003)
+
+
 def test_bad_configs_are_refused():
     for kwargs in ({"matcher": "elas"}, {"scale": 0}, {"block_size_px": 4},
                    {"matcher": "bm", "block_size_px": 3}, {"num_disparities_px": 8}):
@@ -83,7 +99,7 @@ def test_disparity_errors_of_the_truth_itself_are_zero(tmp_path):
     from fruitloc.evaluation import disparity_errors
     from fruitloc.synth import load_scene
 
-    scene = load_scene(_small_scene(tmp_path, rectified=True))
+    scene = load_scene(small_scene(tmp_path, rectified=True))
     rect = scene.rig.rectification
     truth = rect.fx_px * rect.baseline_m / scene.left_depth_m
     exact = disparity_errors(scene, truth)
@@ -98,7 +114,7 @@ def test_dense_points_locate_rendered_apples(tmp_path):
     from fruitloc.pipeline import StereoConfig, StereoLocator
     from fruitloc.synth import load_scene
 
-    scene = load_scene(_small_scene(tmp_path, rectified=False))
+    scene = load_scene(small_scene(tmp_path, rectified=False))
     truth = np.array([a["center_m"] for a in scene.truth["apples"]])
     result = StereoLocator(scene.rig, StereoConfig(segmenter="color", points="dense",
                                                    parallel_views=False)).locate(

@@ -11,7 +11,7 @@ it): SGBM's cost grows with width x height x disparities, so 0.5 is about 8x che
 and stated (the supplementary equations are not in the text):
 
 1. holes: the mask's pixels without a disparity (occlusion edges, texture-less skin) are
-   filled by morphological closing of the valid region and, inside the mask, by the median
+   filled by morphological closing of the valid region and, inside the mask, by the mean
    of the valid disparities within a window (:data:`FILL_WINDOW_PX`) -- "morphological
    techniques combined with depth interpolation";
 2. depth: the median disparity over the filled mask, after dropping disparities more than
@@ -40,7 +40,7 @@ from fruitloc.errors import expect
 DISPARITY_SCALE = 16
 #: Disparities further than this many MADs from an apple's median are not the apple.
 MAD_K = 3.0
-#: Window (pixels) of valid disparities whose median fills a hole inside the mask.
+#: Window (pixels) of valid disparities whose mean fills a hole inside the mask.
 FILL_WINDOW_PX = 15
 #: A mask needs this many pixels with a disparity (after filling) for a dense position.
 MIN_VALID_PX = 20
@@ -69,8 +69,9 @@ class DenseConfig:
     matcher : ``sgbm`` or ``bm``.
     scale : match at this fraction of the image size (1: full resolution).
     min_disparity_px, num_disparities_px : the searched range at full resolution (the number
-        is rounded up to a multiple of 16 at the matching scale); None: from 0 to the
-        disparity of the nearest depth the pipeline searches (``StereoConfig.min_depth_m``).
+        is rounded up to a multiple of 16 at the matching scale); None: ``locate`` searches
+        the disparities the apples' template matches found, :func:`disparity_px` from
+        ``min_disparity_px`` to its ``max_disparity_px``.
     block_size_px : matching block side (odd); None: 5 for SGBM, 15 for BM (whose local
         windows need more texture: at 5 px it leaves most apple pixels without a disparity).
     uniqueness_ratio, speckle_window_size, speckle_range : OpenCV's filters.
@@ -99,14 +100,16 @@ class DenseConfig:
                "num_disparities_px >= 16 or None", self.num_disparities_px)
 
 
-def _matcher(config: DenseConfig, min_disp: int, num_disp: int, channels: int):
+def _matcher(config: DenseConfig, min_disp: int, num_disp: int):
+    """OpenCV's matcher for grey images (SGBM's smoothness penalties as OpenCV's sample sets
+    them: 8 and 32 x the block's area)."""
     bm = DenseMatcher(config.matcher) is DenseMatcher.BM
     block = config.block_size_px or (BM_BLOCK_PX if bm else SGBM_BLOCK_PX)
     if bm:
         m = cv2.StereoBM_create(num_disp, block)
         m.setMinDisparity(min_disp)
     else:
-        area = channels * block * block
+        area = block * block
         m = cv2.StereoSGBM_create(min_disp, num_disp, block, P1=8 * area, P2=32 * area,
                                   mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     m.setUniquenessRatio(config.uniqueness_ratio)
@@ -142,7 +145,7 @@ def disparity_px(left_rect: np.ndarray, right_rect: np.ndarray, config: DenseCon
               else (256 if max_disparity_px is None else max_disparity_px - config.min_disparity_px))
     num = max(16, int(np.ceil(wanted * s / 16)) * 16)
     min_disp = int(np.floor(config.min_disparity_px * s))
-    raw = _matcher(config, min_disp, num, 1).compute(grey[0], grey[1])
+    raw = _matcher(config, min_disp, num).compute(grey[0], grey[1])
     disp = raw.astype(np.float32) / DISPARITY_SCALE
     disp[raw < (min_disp * DISPARITY_SCALE)] = np.nan   # OpenCV marks "none" below the range
     if s != 1.0:
@@ -158,7 +161,7 @@ def _filled(disp: np.ndarray, mask: np.ndarray) -> np.ndarray:
     holes = mask & ~valid
     out = np.where(valid, disp, np.nan)
     if holes.any() and valid.sum() >= MIN_VALID_PX:
-        # local median of the valid disparities (a median filter ignores NaN only this way)
+        # the local mean of the valid disparities: box sums of the values over box counts
         vals = np.where(valid, disp, 0).astype(np.float32)
         k = FILL_WINDOW_PX
         sums = cv2.boxFilter(vals, -1, (k, k), normalize=False)

@@ -170,9 +170,10 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
                    right_image: np.ndarray | None = None,
                    dense: DenseConfig | None = None) -> list[PairLocation]:
     """:func:`localize_pair` of every :class:`~fruitloc.stereo.StereoPair` of one image pair,
-    in their order. ``method="dense"`` needs both rectified images; ``dense`` sets its block
-    matching (default :class:`~fruitloc.stereo._dense.DenseConfig`). ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by ``pair.left``,
-    the right ones by ``pair.right``.
+    in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by
+    ``pair.left``, the right ones by ``pair.right``. ``method="dense"`` needs both rectified
+    images; ``dense`` sets its block matching (default
+    :class:`~fruitloc.stereo._dense.DenseConfig`).
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
     (:func:`fruitloc.stereo._fit_kernels.locate_pairs`), on two threads where there are enough
@@ -209,14 +210,15 @@ def _dense_locations(four: list[PairLocation], left_masks, left_idx, left_boxes,
     """The ``four`` locations with each position replaced by :func:`dense_position`'s (kept
     where it has none). One disparity map for the pair, on the band of rows the matched apples
     span and over the disparities their matches found (plus :data:`DENSE_MARGIN_PX`), unless
-    ``config`` fixes the range."""
+    ``config`` fixes the range or no pair has a match's disparity (pairs made by hand)."""
     rows = left_boxes[left_idx][:, [1, 3]]
     r0 = max(0, int(rows[:, 0].min()) - DENSE_MARGIN_PX)
     r1 = min(left_image.shape[0], int(np.ceil(rows[:, 1].max())) + DENSE_MARGIN_PX)
-    if config.num_disparities_px is None:
-        low = max(0, int(np.nanmin(hints)) - DENSE_MARGIN_PX)
+    found = hints[np.isfinite(hints)]
+    if config.num_disparities_px is None and len(found):
+        low = max(0, int(found.min()) - DENSE_MARGIN_PX)
         config = dataclasses.replace(config, min_disparity_px=low, num_disparities_px=int(
-            np.nanmax(hints)) + DENSE_MARGIN_PX - low)
+            found.max()) + DENSE_MARGIN_PX - low)
     band = np.full(left_image.shape[:2], np.nan, np.float32)
     band[r0:r1] = disparity_px(left_image[r0:r1], right_image[r0:r1], config)
     out = []
