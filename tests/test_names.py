@@ -26,6 +26,10 @@ def test_names_match_their_registries():
     assert {m.value for m in PoseMethod} == set(_names.POSE_METHOD_NAMES)
     assert PoseConfig().method.value == _names.POSE_METHOD_NAMES[0]
     from fruitloc.segmentation._maskrcnn import Backbone
+    from fruitloc.stereo import DenseConfig, DenseMatcher
+
+    assert tuple(m.value for m in DenseMatcher) == _names.DENSE_MATCHER_NAMES
+    assert DenseConfig().matcher == _names.DENSE_MATCHER_NAMES[0]
 
     assert tuple(b.value for b in Backbone) == _names.MASKRCNN_BACKBONES
 

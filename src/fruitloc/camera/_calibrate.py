@@ -227,8 +227,8 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         left_corners = [left_corners[k] for k in keep]
         right_corners = [right_corners[k] for k in keep]
         fit = _fit(objects, left_corners, right_corners, size_wh)
-    rig = StereoRig(tuple(int(v) for v in size_wh), fit.K1, fit.D1, fit.K2, fit.D2, fit.R, fit.T)
-    problems += _problems(fit.rms_px, float(np.linalg.norm(fit.T)), len(used), square_m)
+    rig = fit.rig
+    problems += _problems(fit.rms_px, float(np.linalg.norm(rig.T)), len(used), square_m)
     report = CalibrationReport(fit.rms_px, tuple(used), tuple(skipped),
                                tuple(tuple(map(float, e)) for e in fit.pair_errors_px),
                                tuple(dropped), rectified_vertical_offset_px(
@@ -242,12 +242,7 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
 @dataclass(frozen=True)
 class _Fit:
     rms_px: float
-    K1: np.ndarray
-    D1: np.ndarray
-    K2: np.ndarray
-    D2: np.ndarray
-    R: np.ndarray
-    T: np.ndarray
+    rig: StereoRig
     pair_errors_px: np.ndarray  # (N, 2): each pair's left and right RMS reprojection error
 
 
@@ -266,7 +261,8 @@ def _fit(object_points: list, left_corners: list, right_corners: list, size_wh) 
         raise CalibrationError(f"expected views of the board OpenCV can calibrate from, got "
                                f"an OpenCV failure ({reason})") from None
     rms, K1, D1, K2, D2, R, T = out[:7]
-    return _Fit(float(rms), K1, D1, K2, D2, R, T, np.asarray(out[-1], np.float64).reshape(-1, 2))
+    return _Fit(float(rms), StereoRig(tuple(int(v) for v in size_wh), K1, D1, K2, D2, R, T),
+                np.asarray(out[-1], np.float64).reshape(-1, 2))
 
 
 def _problems(rms_px: float, baseline_m: float, n_pairs: int, square_m: float) -> list[str]:
@@ -304,9 +300,10 @@ def rectified_vertical_offset_px(rig: StereoRig, left_corners: Sequence[np.ndarr
     return float(np.median(np.concatenate(offsets)))
 
 
-def _error_chart(report: CalibrationReport, threshold_px: float) -> np.ndarray:
+def _error_chart(report: CalibrationReport) -> np.ndarray:
     """A bar chart (BGR image) of each pair's left and right RMS error, dropped pairs in red,
     the outlier threshold as a line: drawn with OpenCV's own fonts (nothing to download)."""
+    threshold_px = report.outlier_threshold_px
     names = [p.split(" + ")[0].rsplit("/", 1)[-1] for p in report.used + report.dropped]
     errors = list(report.pair_errors_px) + list(report.dropped_errors_px)
     top = max([threshold_px, *(max(e) for e in errors)]) * 1.15
@@ -358,7 +355,7 @@ def write_calibration_report(folder: str | os.PathLike, rig: StereoRig,
            "image_wh": list(rig.image_wh)}
     written = [folder / "report.json", folder / "pair_errors.png"]
     write_json(written[0], doc)
-    write_image(written[1], _error_chart(report, report.outlier_threshold_px))
+    write_image(written[1], _error_chart(report))
     for n, k in enumerate(report.used_index):
         left, right = (read_image(p, as_grey=True) for p in (left_paths[k], right_paths[k]))
         path = folder / f"rectified_{n:02d}.jpg"

@@ -40,9 +40,7 @@ def run(args: argparse.Namespace) -> int:
     import glob
 
     from fruitloc.camera import calibrate_stereo
-    from fruitloc.camera._calibrate import write_calibration_report
-
-    from fruitloc.camera._calibrate import CharucoBoard
+    from fruitloc.camera._calibrate import CharucoBoard, write_calibration_report
     from fruitloc.errors import InputError
 
     lefts, rights = sorted(glob.glob(args.left)), sorted(glob.glob(args.right))

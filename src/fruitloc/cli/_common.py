@@ -67,9 +67,9 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
                    "row, as the papers do)")
-    p.add_argument("--dense-matcher", default="sgbm", choices=("sgbm", "bm"),
+    p.add_argument("--dense-matcher", choices=_names.DENSE_MATCHER_NAMES,
                    help="with --points dense: OpenCV's block matcher (default sgbm)")
-    p.add_argument("--dense-scale", type=float, default=0.5, metavar="S",
+    p.add_argument("--dense-scale", type=float, metavar="S",
                    help="with --points dense: match at this fraction of the image size "
                    "(default 0.5; 1 for full resolution)")
     p.add_argument("--pose", action="store_true", help="also each apple's pose (unit vector "
@@ -117,8 +117,10 @@ def stereo_config(args: argparse.Namespace):
     """The :class:`~fruitloc.pipeline.StereoConfig` of :func:`stereo_options`' arguments."""
     from fruitloc.pipeline import StereoConfig
     from fruitloc.stereo import DenseConfig
-    dense = DenseConfig(matcher=getattr(args, "dense_matcher", "sgbm"),
-                        scale=getattr(args, "dense_scale", 0.5))
+
+    given = {"matcher": getattr(args, "dense_matcher", None),
+             "scale": getattr(args, "dense_scale", None)}
+    dense = DenseConfig(**{k: v for k, v in given.items() if v is not None})
     return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth,
                         dense=dense, pose=bool(getattr(args, "pose", False)),
                         pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))

@@ -13,6 +13,6 @@ from fruitloc.evaluation._pose import evaluate_pose, find_frame_dirs, write_pose
 from fruitloc.evaluation._stereo import (evaluate_stereo, find_scene_dirs, report_paths,
                                          write_eval_report, write_report)
 
-__all__ = ["disparity_errors", "evaluate_detection", "evaluate_pose", "evaluate_stereo", "find_frame_dirs",
-           "find_scene_dirs", "markdown_detection", "plot_detection", "report_paths",
+__all__ = ["disparity_errors", "evaluate_detection", "evaluate_pose", "evaluate_stereo",
+           "find_frame_dirs", "find_scene_dirs", "markdown_detection", "plot_detection", "report_paths",
            "write_detection_report", "write_eval_report", "write_pose_report", "write_report"]

@@ -27,9 +27,9 @@ from fruitloc.errors import FruitlocError, FruitlocWarning, ModelError, expect
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
-    DenseConfig,
     DEFAULT_MIN_IOU,
     DEFAULT_RELAXED_MAX_COST,
+    DenseConfig,
     StereoMatches,
     localize_pairs,
     match_apples,
