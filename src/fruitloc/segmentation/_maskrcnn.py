@@ -208,7 +208,7 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
     expect(isinstance(backbone, Backbone) or backbone in backbones,
            f"backbone among {backbones}", repr(backbone))
     preset = AnchorPreset(anchors)
-    torch, torchvision = _import_torchvision()
+    torch, _ = _import_torchvision()
     from torchvision.models.detection import MaskRCNN, maskrcnn_resnet50_fpn
     from torchvision.models.detection.anchor_utils import AnchorGenerator
 

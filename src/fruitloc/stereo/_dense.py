@@ -44,11 +44,9 @@ MAD_K = 3.0
 FILL_WINDOW_PX = 15
 #: A mask needs this many pixels with a disparity (after filling) for a dense position.
 MIN_VALID_PX = 20
-#: The apple's centre lies this many radii behind the median depth of its mask: r / sqrt(2)
-#: for an exact depth map of a sphere's visible cap (its pixels weighted by area: rho^2
-#: uniform, depth Z - r sqrt(1 - rho^2)); 0.52 measured on the stereo development set
-#: (seed 1, 40 pairs, true masks: median, IQR 0.38-0.66), SGBM's smoothing pulling the rim's
-#: disparities toward the background (docs/tuning.md).
+#: The apple's centre lies this many radii behind the median depth of its mask: 1 / sqrt(2)
+#: in an exact depth map of a sphere's cap, 0.52 in SGBM's (measured on the stereo
+#: development set with true masks, docs/tuning.md).
 CENTRE_OFFSET_RADII = 0.52
 #: Default block sides (OpenCV's samples/python/stereo_match.py uses 5 for SGBM; BM's own default
 #: is 21, 15 keeps more of a small apple's edge).
