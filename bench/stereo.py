@@ -303,23 +303,21 @@ def paper003_table(reports: dict) -> list[str]:
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for (s, p), r in reports.items():
         pair_ms = [sc["timing_ms"]["total"] for sc in r["scenes"]]
-        groups = {}
+        groups = {}   # name: (apple rows, paper 003 block)
         for variety in VARIETIES:
-            names = {sc["scene"] for sc in r["scenes"]
-                     if scene_options(_scene_index(sc["scene"]))["variety"] == variety}
-            scenes = [sc for sc in r["scenes"] if sc["scene"] in names]
-            groups[variety] = ([a for a in r["apples"] if a["scene"] in names],
-                               sum(sc["n_reported"] for sc in scenes),
-                               sum(sc["n_matched"] for sc in scenes))
-        groups["all"] = (r["apples"], sum(sc["n_reported"] for sc in r["scenes"]),
-                         sum(sc["n_matched"] for sc in r["scenes"]))
-        for cls in ("slight", "moderate", "severe"):
-            # a false positive has no occlusion class: such a row's RA counts misses only
-            rows = [a for a in r["apples"] if a["occlusion_class"] == cls]
-            n = sum(a["matched"] for a in rows)
-            groups[f"all, {cls} overlap"] = (rows, n, n)
-        for name, (rows, n_reported, n_matched) in groups.items():
-            b = paper003_stereo(rows, n_reported, n_matched, pair_ms)
+            scenes = [sc for sc in r["scenes"]
+                      if scene_options(_scene_index(sc["scene"]))["variety"] == variety]
+            names = {sc["scene"] for sc in scenes}
+            rows = [a for a in r["apples"] if a["scene"] in names]
+            groups[variety] = (rows, paper003_stereo(
+                rows, sum(sc["n_reported"] for sc in scenes),
+                sum(sc["n_matched"] for sc in scenes), pair_ms))
+        groups["all"] = (r["apples"], r["paper003"])
+        for cls in ("slight", "moderate", "severe"):   # "complete": never localizable
+            groups[f"all, {cls} overlap"] = (
+                [a for a in r["apples"] if a["occlusion_class"] == cls],
+                r["paper003"]["by_occlusion"][cls])
+        for name, (rows, b) in groups.items():
             n_loc = sum(a["localizable"] for a in rows)
             recall = sum(a["localizable"] and a["matched"] for a in rows) / n_loc if n_loc else None
             lines.append(
