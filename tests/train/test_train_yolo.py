@@ -7,11 +7,12 @@ import dataclasses
 import json
 import subprocess
 import sys
+import warnings
 
 import pytest
 
 from fruitloc.cli import main
-from fruitloc.errors import InputError
+from fruitloc.errors import FruitlocWarning, InputError
 from fruitloc.train._yolo import (DEFAULT_RECIPE, YoloTrainConfig, load_recipe, recipe_for_data,
                                   recipe_from_dict, recipe_to_dict, ultralytics_available)
 
@@ -62,6 +63,16 @@ def test_bad_recipes_raise(doc, match):
         recipe_from_dict(doc)
 
 
+def test_lr0_without_an_optimizer_warns():
+    # Ultralytics' optimizer 'auto' ignores lr0: a recipe that sets one alone is told so
+    with pytest.warns(FruitlocWarning, match="optimizer 'auto'"):
+        recipe_from_dict({"data": {"synthetic_count": 1}, "train": {"extra": {"lr0": 0.002}}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        recipe_from_dict({"data": {"synthetic_count": 1},
+                          "train": {"extra": {"lr0": 0.002, "optimizer": "AdamW"}}})
+
+
 def test_init_weights_must_be_a_local_file(tmp_path):
     from fruitloc.train._yolo import _init_weights
 
@@ -79,9 +90,11 @@ def test_init_weights_must_be_a_local_file(tmp_path):
 
 def test_shipped_recipes_load():
     for name in ("yolo_default.yaml", "yolo_cpu.yaml", "yolo_cpu_stage2.yaml",
-                 "yolo_cpu_stage3.yaml", "yolo_varieties.yaml"):
+                 "yolo_cpu_stage3.yaml", "yolo_varieties.yaml", "yolo_varieties_stage4.yaml"):
         config = load_recipe(DEFAULT_RECIPE.with_name(name))
         assert config.data is not None
+    stage4 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage4.yaml"))
+    assert stage4.init_weights.endswith(".onnx") and stage4.extra["optimizer"] == "AdamW"
     stage2 = load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml"))
     assert stage2.init_weights.endswith("best.pt") and stage2.export_weights == "last"
     assert recipe_from_dict(recipe_to_dict(stage2)) == stage2

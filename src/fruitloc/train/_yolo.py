@@ -34,12 +34,13 @@ import os
 import shutil
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
-from fruitloc.errors import InputError, ModelError, expect
+from fruitloc.errors import FruitlocWarning, InputError, ModelError, expect
 from fruitloc.types import Choice
 from fruitloc.train._data import YoloSegDataConfig, build_yolo_seg_dataset
 
@@ -107,6 +108,12 @@ class YoloTrainConfig:
             expect(str(self.init_weights).endswith((".pt", ".onnx")), "init_weights as a local "
                    ".pt checkpoint of an earlier run or a shipped .onnx model",
                    self.init_weights)
+        if "lr0" in self.extra and str(self.extra.get("optimizer", "auto")).lower() == "auto":
+            # Ultralytics' 'auto' picks the optimizer and its rate itself (AdamW at
+            # 0.002 * 5 / (4 + classes) for short runs), so the recipe's lr0 never reaches it.
+            warnings.warn(f"train.extra lr0 {self.extra['lr0']} is ignored by Ultralytics' "
+                          "optimizer 'auto': name one (e.g. optimizer: AdamW) to set the rate",
+                          FruitlocWarning, stacklevel=3)
 
 
 def _section(doc: dict, key: str) -> dict:

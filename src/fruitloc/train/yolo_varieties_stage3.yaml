@@ -1,8 +1,10 @@
 # fruitloc YOLO-seg recipe, stage 3 of yolo_varieties.yaml (every variety; CPU budget):
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root,
 # after yolo_varieties_stage2.yaml ran into out/yolo_var2: its dataset as built, going on from
-# its last epoch with a small learning rate decaying to a tenth on a cosine (a fine-tuning
-# tail: stages 1 and 2 each ran at the full rate). Local weights only: nothing is downloaded.
+# its last epoch with the learning rate decaying to a tenth on a cosine, no warm-up (stages 1
+# and 2: a linear decay to a hundredth). Its lr0 was ignored: Ultralytics' `optimizer: auto`
+# picks AdamW at 0.001667 for runs this short, as in stages 1-2 (stage 4 names the optimizer).
+# Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".
 
@@ -20,7 +22,7 @@ train:
   patience: 30
   init_weights: out/yolo_var2/run/weights/last.pt   # stage 2's final epoch
   extra:                         # any other Ultralytics train() argument, passed as it is
-    lr0: 0.002                   # a fifth of stages 1-2's rate
+    lr0: 0.002                   # ignored (optimizer: auto, above); kept as it ran
     lrf: 0.1
     cos_lr: true
     warmup_epochs: 0             # the weights are trained already

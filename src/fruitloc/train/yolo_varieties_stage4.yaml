@@ -1,0 +1,51 @@
+# fruitloc YOLO-seg recipe, stage 4 of yolo_varieties.yaml (every variety; CPU budget):
+# `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root.
+# Goes on from the shipped model (stage 3; its ONNX file is turned into a trainable checkpoint
+# by fruitloc.train._warm_start) on stage 1's data, rebuilt as stage 1 built it, at a third of
+# the learning rate stages 1-3 ran at, decaying to a tenth on a cosine (a fine-tuning tail).
+# The optimizer is named: Ultralytics' `optimizer: auto` ignores lr0 and picks AdamW at
+# 0.001667 for runs this short, which is what stages 1-3 ran. Local weights only: nothing is
+# downloaded. Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
+# "AppleBBCH76, LatHort / CC BY 4.0".
+
+model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralytics), 2 classes
+
+data:
+  real_root: ../shared/data/applebbch81      # ripe red apples: train.txt -> train
+  more_real_roots: [../shared/data/applebbch76]   # green apples among green leaves
+  real_train_limit: null         # null: every train.txt tile
+  real_val_limit: 60             # a fixed subset of each val.txt, for monitoring only
+  synthetic_count: 400           # renders: 5 lights x 4 varieties, cycled
+  synthetic_val_count: 20
+  synthetic_seed: 1000           # other scenes than the earlier stages' (seed 0)
+  tile_px: 640
+  pseudo_mask_method: grabcut
+  lightings: [day, overcast, night, sun, backlight]
+  varieties: [red, bicolour, yellow, green]
+  camera_effects: true
+
+train:
+  epochs: 5                      # 12-14 min an epoch at 416 px on the 2 cores
+  imgsz: 640                     # on a GPU
+  imgsz_cpu: 416                 # on the CPU
+  batch: 16
+  seed: 0
+  deterministic: true
+  workers: 2
+  patience: 30
+  init_weights: src/fruitloc/models/apple_yolo11n_seg.onnx   # the shipped model (stage 3)
+  extra:                         # any other Ultralytics train() argument, passed as it is
+    optimizer: AdamW             # named, so that lr0 holds (auto would ignore it)
+    lr0: 0.0005                  # a third of stages 1-3's 0.001667
+    lrf: 0.1
+    cos_lr: true
+    warmup_epochs: 0             # the weights are trained already
+    close_mosaic: 2              # mosaic off for the last 2 epochs
+    hsv_h: 0.1                   # hue jitter of +-36 degrees: red, orange, yellow, green skins
+    hsv_s: 0.6
+    hsv_v: 0.5                   # exposure: shade to sun
+    scale: 0.5
+
+export:
+  opset: 17
+  weights: last                  # the final epoch (the monitoring set holds val.txt tiles)
