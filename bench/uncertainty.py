@@ -4,13 +4,14 @@ between the predicted standard deviation and the true error, on the stereo bench
 Usage (from the repository root; bench/stereo.py renders the sets):
 
     .venv/bin/python bench/uncertainty.py [--set bench/out/stereo_set] [--md bench/results/uncertainty.md]
-    .venv/bin/python bench/uncertainty.py --set bench/out/stereo_dev --fit   # development only
+    .venv/bin/python bench/uncertainty.py --set bench/out/stereo_dev --set bench/out/stereo_dev2 --fit
+        # development sets only (stereo_dev2: bench/stereo.py --set bench/out/stereo_dev2 --seed 2)
 
 Runs ``locate`` (default configuration) on every scene, pairs each reported apple with the true
 one within 30 mm, and reports: the share of true centres inside the reported 95 % ellipsoid
 (``d^2 = e^T C^-1 e <= chi2_3(0.95)``; target 0.90-0.98), Spearman's rank correlation between
 ``sqrt(trace C)`` and the error (target >= 0.5), the same for the papers' ``sd_m``, and the mean
-``confidence`` against the share of apples truly within 5 mm. ``--fit`` (on the development set
+``confidence`` against the share of apples truly within 5 mm. ``--fit`` (on development sets
 only) prints the constants of :mod:`fruitloc.stereo._uncertainty` that these apples give.
 """
 
@@ -68,10 +69,11 @@ def figures(rows: list[dict]) -> dict:
             "sigma_median_mm": float(np.median(sigma) * 1e3)}
 
 
-def fit(rows: list[dict]) -> tuple[float, float]:
+def fit(rows: list[dict]) -> tuple[float, float, float]:
     """K_RAY, K_ACROSS for these apples: the ratio from the medians of the squared errors
     along and across the ray (each over its chi-square median), the scale so that 95 % of the
-    true centres lie inside the 95 % ellipsoid."""
+    true centres lie inside the 95 % ellipsoid; and G_UNKNOWN, the 90th percentile of their
+    spreads ``g``."""
     along, across, g_ray, g_across = [], [], [], []
     for r in rows:
         # the covariance's own axes: undo the current constants to get g z^2/(fB), g z/f
@@ -92,28 +94,36 @@ def fit(rows: list[dict]) -> tuple[float, float]:
     cover = [np.mean((along / (s * k_ray * g_ray)) ** 2 + (across / (s * k_across * g_across)) ** 2
                      <= limit) for s in scales]
     s = scales[int(np.argmin(np.abs(np.array(cover) - 0.95)))]
-    return float(s * k_ray), float(s * k_across)
+    g = g_ray * np.array([r["fb"] for r in rows]) / np.array([r["position"][2] ** 2 for r in rows])
+    return float(s * k_ray), float(s * k_across), float(np.percentile(g, 90))
+
+
+def _shown(path: Path) -> Path:
+    path = path.resolve()
+    return path.relative_to(REPO) if path.is_relative_to(REPO) else path
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--set", type=Path, default=REPO / "bench" / "out" / "stereo_set")
+    p.add_argument("--set", type=Path, action="append",
+                   help="scene folder (repeat to pool sets; default bench/out/stereo_set)")
     p.add_argument("--md", type=Path, default=REPO / "bench" / "results" / "uncertainty.md")
     p.add_argument("--fit", action="store_true", help="print the constants these apples give")
     args = p.parse_args(argv)
-    shown = args.set.resolve()
-    shown = shown.relative_to(REPO) if shown.is_relative_to(REPO) else shown
-    rows = matched_apples(find_scene_dirs(args.set))
+    sets = args.set or [REPO / "bench" / "out" / "stereo_set"]
+    shown = " ".join(f"--set {_shown(s)}" for s in sets)
+    scene_dirs = [d for s in sets for d in find_scene_dirs(s)]
+    rows = matched_apples(scene_dirs)
     f = figures(rows)
     if args.fit:
-        k_ray, k_across = fit(rows)
-        print(f"K_RAY = {k_ray:.1f}, K_ACROSS = {k_across:.1f} (now {U.K_RAY}, {U.K_ACROSS}); "
-              f"figures with the current ones: {f}")
+        k_ray, k_across, g_unknown = fit(rows)
+        print(f"K_RAY = {k_ray:.1f}, K_ACROSS = {k_across:.1f}, G_UNKNOWN = {g_unknown:.4f} "
+              f"(now {U.K_RAY}, {U.K_ACROSS}, {U.G_UNKNOWN}); figures with the current ones: {f}")
         return 0
     lines = ["# Per-apple uncertainty", "",
-             f"Command: `.venv/bin/python bench/uncertainty.py --set {shown}`  ",
+             f"Command: `.venv/bin/python bench/uncertainty.py {shown}`  ",
              stamp_line(), "",
-             f"{f['n']} reported apples within 30 mm of a true one ({len(find_scene_dirs(args.set))} "
+             f"{f['n']} reported apples within 30 mm of a true one ({len(scene_dirs)} "
              "pairs, default configuration). Targets (issue 19): coverage 0.90-0.98, rank "
              "correlation >= 0.5.", "",
              "| figure | value |", "|---|---:|",

@@ -149,6 +149,12 @@ def test_view_cone_reads_the_cone_of_a_circle_of_rays_and_says_why_it_fails():
     np.testing.assert_allclose(view[3], np.sin(alpha), rtol=1e-9)
     assert view[4] == 1.0 and view[5] == 0.0
     np.testing.assert_allclose(view[2], fx * np.tan(alpha), rtol=1e-9)
+    assert view[6] < 1e-6                     # every ray on the cone: no outline noise
+    # rays moved off the cone by +-0.3 px in turn: the inliers' RMS is that
+    wobble = alpha + np.where(np.arange(len(phi)) % 2, 0.3, -0.3)[:, None] / fx
+    noisy = np.cos(wobble) * axis + np.sin(wobble) * (np.cos(phi) * e1 + np.sin(phi) * e2)
+    view = _kernels.view_cone(noisy, triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)
+    assert view[6] == pytest.approx(0.3, rel=0.05)
     few = _kernels.view_cone(rays[:5], triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)
     assert few[5] == 1.0 and np.isnan(few[:4]).all()
     behind = _kernels.view_cone(-rays, triples, fx, fx, cx, cy, 1.0, 12, 0.9, 200)

@@ -34,6 +34,21 @@ def test_the_spread_follows_the_fit():
     assert U.fit_spread([0.9, 0.5], [400, 100]) == pytest.approx((1 - 0.5 + U.C_INLIER) / 10)
     assert U.fit_spread([np.nan, 0.5], [400, 100]) == U.G_UNKNOWN
     assert U.fit_spread([1.0, 1.0], [0, 0]) == U.G_UNKNOWN
+    plain = U.fit_spread([0.9, 0.5], [400, 100])
+    # the noisier view's inlier RMS and the scene's brightness scale it, about their references
+    assert U.fit_spread([0.9, 0.5], [400, 100], [0.1, 2 * U.RMS_REF_PX]) == pytest.approx(2 * plain)
+    assert U.fit_spread([0.9, 0.5], [400, 100], [np.nan, np.nan]) == pytest.approx(plain)
+    assert U.fit_spread([0.9, 0.5], [400, 100], grey=U.GREY_REF / 3) == pytest.approx(3 * plain)
+    assert U.fit_spread([0.9, 0.5], [400, 100], grey=0.0) == pytest.approx(
+        plain * U.GREY_REF / U.MIN_GREY)                     # a black frame stays bounded
+
+
+def test_mean_grey_is_opencvs_grey_level():
+    import cv2
+
+    image = np.random.default_rng(0).integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).mean() / 255
+    assert U.mean_grey(image) == pytest.approx(grey, abs=2e-3)     # (OpenCV rounds per pixel)
 
 
 @pytest.mark.parametrize("sigma_mm", [1.0, 2.5, 5.0, 10.0])

@@ -19,6 +19,9 @@ import math
 import numpy as np
 from numba import njit
 
+#: Columns of a view row (:func:`view_cone`).
+VIEW_COLUMNS = 7
+
 
 @njit(cache=True)
 def _ray_angle(params, rays, origins, i, f_px, jacobian):
@@ -398,11 +401,13 @@ def view_cone(rays, triples, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points, 
               score_points):
     """``_centre.fit_view`` for ``model="sphere"``: the cone of one outline's rays
     (:func:`fit_cone`, scored on every ``max(1, N // score_points)``-th ray) read as a view,
-    ``(u, v, radius_px, sin_half_angle, inlier_fraction, failure)`` (6,): the image of its axis,
-    its outline's radius, ``sin alpha``, and ``failure`` 0 (fitted), 1 (under ``min_points``
-    rays), 2 (every RANSAC triple degenerate) or 3 (no cone in front of the camera); NaN but
-    the fraction and failure where it failed."""
-    view = np.full(6, np.nan)
+    ``(u, v, radius_px, sin_half_angle, inlier_fraction, failure, inlier_rms_px)`` (7,): the
+    image of its axis, its outline's radius, ``sin alpha``, ``failure`` 0 (fitted), 1 (under
+    ``min_points`` rays), 2 (every RANSAC triple degenerate) or 3 (no cone in front of the
+    camera), and the RMS of the inliers' distances to the cone (pixels: the outline's own
+    noise, which the per-apple uncertainty reads); NaN but the fraction and failure where it
+    failed."""
+    view = np.full(VIEW_COLUMNS, np.nan)
     view[4], view[5] = 0.0, 1.0
     n = rays.shape[0]
     if n < min_points:
@@ -421,6 +426,13 @@ def view_cone(rays, triples, fx_px, fy_px, cx_px, cy_px, inlier_px, min_points, 
     sin_a = math.sqrt(1 - cos_a ** 2)
     view[0], view[1] = cx_px + fx_px * ax / az, cy_px + fy_px * ay / az
     view[2], view[3], view[5] = fx_px * math.tan(math.asin(sin_a)), sin_a, 0.0
+    res = cone_residual_px(rays, w, fx_px)
+    total, count = 0.0, 0
+    for i in range(n):
+        if abs(res[i]) <= inlier_px:
+            total += res[i] * res[i]
+            count += 1
+    view[6] = math.sqrt(total / count) if count else np.nan
     return view
 
 
@@ -463,15 +475,15 @@ def sphere_pair(points_l, points_r, draws, n_triples, fx_px, fy_px, cx_px, cy_px
     ``disparity_hint_px`` (when finite) and everything between, the start with more inliers in
     both views kept, then :func:`joint_refine` on both views' outlines.
 
-    Returns ``(views (2, 6), position (3,), joint_radius, radii (2,), ok)``: each view's row is
-    ``(u, v, radius_px, sin_half_angle, inlier_fraction, failure)`` with ``failure`` 0 (fitted),
-    1 (too few points), 2 (degenerate outline) or 3 (no cone in front of the camera); ``ok``
+    Returns ``(views (2, 7), position (3,), joint_radius, radii (2,), ok)``: each view's row is
+    :func:`view_cone`'s (``failure`` 0 fitted, 1 too few points, 2 a degenerate outline, 3 no
+    cone in front of the camera); ``ok``
     False where a view failed or the disparity is <= 0 (position NaN), else ``radii`` are the
     joint sphere's distance times each view's ``sin_half_angle``.
     """
     rays = (rays_of(points_l, fx_px, fy_px, cx_px, cy_px),
             rays_of(points_r, fx_px, fy_px, cx_px, cy_px))
-    views = np.empty((2, 6))
+    views = np.empty((2, VIEW_COLUMNS))
     for k in range(2):
         n = rays[k].shape[0]
         triples = ransac_triples(n if n >= min_points else 0, draws, n_triples)
@@ -613,7 +625,7 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
 
     Returns, one row per entry of ``rows``: ``points`` (R, 2, n_points, 2) ``(u, v)`` of the
     left and right view; ``empty`` (R, 2) bool, a view with no mask pixel in its box (its points
-    NaN); ``n_edges`` (R, 2); and :func:`sphere_pair`'s ``views`` (R, 2, 6), ``position``
+    NaN); ``n_edges`` (R, 2); and :func:`sphere_pair`'s ``views`` (R, 2, 7), ``position``
     (R, 3), ``joint_radius`` (R,), ``radii`` (R, 2) and ``ok`` (R,) (NaN / False unless
     ``sphere``).
     """
@@ -621,7 +633,7 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
     points = np.full((n, 2, n_points, 2), np.nan)
     empty = np.zeros((n, 2), np.bool_)
     n_edges = np.zeros((n, 2), np.int64)
-    views = np.full((n, 2, 6), np.nan)
+    views = np.full((n, 2, VIEW_COLUMNS), np.nan)
     position = np.full((n, 3), np.nan)
     joint_radius = np.full(n, np.nan)
     radii = np.full((n, 2), np.nan)

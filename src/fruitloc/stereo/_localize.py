@@ -144,7 +144,8 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         sphere fit's depth is checked against the apple's texture
         (:mod:`fruitloc.stereo._photo`) and replaced where they disagree by more than
         :data:`TEXTURE_OVERRIDE_PX` of disparity (``method`` then says ``"sphere+texture"``,
-        else ``"sphere"``).
+        else ``"sphere"``); the left one also scales the covariance by the
+        scene's brightness (:func:`fruitloc.stereo._uncertainty.fit_spread`).
 
     Returns
     -------
@@ -173,7 +174,8 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by
     ``pair.left``, the right ones by ``pair.right``. ``method="dense"`` needs both rectified
     images; ``dense`` sets its block matching (default
-    :class:`~fruitloc.stereo._dense.DenseConfig`).
+    :class:`~fruitloc.stereo._dense.DenseConfig`). The left image, where given, also scales the
+    silhouette fits' covariances by the scene's brightness (as :func:`localize_pair`).
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
     (:func:`fruitloc.stereo._fit_kernels.locate_pairs`), on two threads where there are enough
@@ -341,8 +343,9 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         located.append(estimate)
     in_left = rect_to_left(np.array([e.position_in_rect_m for e in located]).reshape(-1, 3),
                            np.asarray(rect.left_from_rect))
-    spreads = [_uncertainty.fit_spread(views[p, :, 4], n_edges[p]) if sphere
-               else _uncertainty.G_UNKNOWN for p in range(len(located))]
+    grey = None if left_image is None else _uncertainty.mean_grey(left_image)
+    spreads = [_uncertainty.fit_spread(views[p, :, 4], n_edges[p], views[p, :, 6], grey)
+               if sphere else _uncertainty.G_UNKNOWN for p in range(len(located))]
     return [PairLocation(position, e.position_in_rect_m, e.diameter_m, e.points_left,
                          e.points_right, e.depths_m, *(float(v) for v in spread[p, 1:]),
                          float(costs[p]), e.triangulation, e.method,
