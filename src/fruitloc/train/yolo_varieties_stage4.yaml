@@ -25,7 +25,7 @@ data:
   camera_effects: true
 
 train:
-  epochs: 5                      # 12-14 min an epoch at 416 px on the 2 cores
+  epochs: 3                      # 15-20 min an epoch at 416 px on the 2 cores beside other work
   imgsz: 640                     # on a GPU
   imgsz_cpu: 416                 # on the CPU
   batch: 16
@@ -40,7 +40,7 @@ train:
     lrf: 0.1
     cos_lr: true
     warmup_epochs: 0             # the weights are trained already
-    close_mosaic: 2              # mosaic off for the last 2 epochs
+    close_mosaic: 1              # mosaic off for the last epoch
     hsv_h: 0.1                   # hue jitter of +-36 degrees: red, orange, yellow, green skins
     hsv_s: 0.6
     hsv_v: 0.5                   # exposure: shade to sun
