@@ -1,4 +1,5 @@
-# fruitloc YOLO-seg recipe, stage 4 of yolo_varieties.yaml (every variety; CPU budget):
+# fruitloc YOLO-seg recipe, stage 4 of yolo_varieties.yaml (every variety; CPU budget; trained and not
+# shipped: docs/model-cards.md says why).
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root.
 # Goes on from the shipped model (stage 3; its ONNX file is turned into a trainable checkpoint
 # by fruitloc.train._warm_start) on stage 1's data, rebuilt as stage 1 built it, at a third of
