@@ -15,6 +15,7 @@ nav:
   - Segmentation: segmentation.md
   - Apple pose (RGB-D, stereo): pose.md
   - Service (fruitloc serve): service.md
+  - Picking in simulation: simulation.md
   - Model cards: model-cards.md
   - Results: results.md
   - Datasets: datasets.md

@@ -1,5 +1,6 @@
 """Command line: ``fruitloc locate | pose | serve | track | synth stereo|rgbd|sequence |
-calibrate | handeye | demo | eval stereo|detect|pose | data convert|show | segment | train``.
+calibrate | handeye | demo | eval stereo|detect|pose | data convert|show | segment | train |
+simulate picking``.
 
 A thin layer, one module per command (``add_parser(sub)`` and ``run(args)``): arguments become
 frozen config dataclasses at once and go to the pipelines. A
@@ -20,7 +21,7 @@ from contextlib import contextmanager
 
 from fruitloc import __version__
 from fruitloc.cli import (_calibrate, _data, _demo, _eval, _handeye, _locate, _pose, _segment,
-                          _serve, _synth, _track, _train)
+                          _serve, _simulate, _synth, _track, _train)
 from fruitloc.cli._common import EXIT_BAD_INPUT
 from fruitloc.cli._locate import find_pairs
 from fruitloc.errors import FruitlocError, FruitlocWarning
@@ -28,7 +29,7 @@ from fruitloc.errors import FruitlocError, FruitlocWarning
 #: command name -> its module (``add_parser``, ``run``), in the order ``--help`` lists them
 COMMANDS = {"locate": _locate, "pose": _pose, "serve": _serve, "track": _track, "synth": _synth,
             "calibrate": _calibrate, "handeye": _handeye, "demo": _demo, "eval": _eval, "data": _data,
-            "segment": _segment, "train": _train}
+            "segment": _segment, "train": _train, "simulate": _simulate}
 
 
 def build_parser() -> argparse.ArgumentParser:

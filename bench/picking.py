@@ -1,0 +1,83 @@
+"""Picking trials in simulation (issue 21): success per occlusion class for the default centre
+method and for the papers' four points, on the same trials, with paper 002's class mix and a
+uniform one; APF-A* against the straight baseline on the paper mix.
+
+Usage (from the repository root):
+
+    .venv/bin/python bench/picking.py [--trials 70] [--segmenter yolo+refine] [--image-size 640x480]
+        [--md bench/results/picking.md]
+
+Each trial is prepared once (scene, render, target: :func:`fruitloc.sim.prepare_trial`) and
+run for every configuration, so the rows of a table differ only in what the configuration
+changes. The paper mix runs from seed 0, the uniform mix from seed 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from stamp import stamp_line, write_report
+
+from fruitloc.pipeline import StereoConfig, StereoLocator
+from fruitloc.sim import (PickingWorld, Planner, TrialOptions, prepare_trial, run_trial,
+                          summarize, summary_markdown, trial_classes)
+
+REPO = Path(__file__).resolve().parents[1]
+TARGETS = "success >= 95 % for slight and moderate, >= 80 % for severe (default method)"
+
+
+def run_mix(world, mix: str, seed: int, n: int, segmenter: str, baseline: bool,
+            image_wh: tuple[int, int]) -> dict:
+    """Rows per configuration name for ``n`` trials of ``mix``."""
+    configs = {f"points={p}": StereoConfig(segmenter=segmenter, points=p, pose=True,
+                                           parallel_views=False) for p in ("sphere", "four")}
+    rows: dict[str, list[dict]] = {name: [] for name in configs}
+    if baseline:
+        rows["points=sphere, planner=straight"] = []
+    for i, occlusion in enumerate(trial_classes(n, mix)):
+        setup = prepare_trial(seed, i, occlusion, image_wh=image_wh)
+        if setup is None:
+            continue
+        for name, config in configs.items():
+            locator = StereoLocator(setup.scene.rig, config)
+            rows[name].append(run_trial(world, locator, setup))
+            if baseline and name == "points=sphere":
+                rows["points=sphere, planner=straight"].append(
+                    run_trial(world, locator, setup, TrialOptions(planner=Planner.STRAIGHT)))
+        print(f"{mix} {i + 1}/{n}", file=sys.stderr, flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--trials", type=int, default=70)
+    p.add_argument("--segmenter", default="yolo+refine")
+    p.add_argument("--image-size", default="640x480", help="rendered WxH (default 640x480)")
+    p.add_argument("--md", type=Path, default=REPO / "bench" / "results" / "picking.md")
+    args = p.parse_args(argv)
+    image_wh = tuple(int(v) for v in args.image_size.split("x"))
+    t0 = time.perf_counter()
+    sections = []
+    with PickingWorld() as world:
+        for mix, seed, baseline in (("paper", 0, True), ("uniform", 1, False)):
+            rows = run_mix(world, mix, seed, args.trials, args.segmenter, baseline,
+                           image_wh)
+            for name, rs in rows.items():
+                sections += summary_markdown(summarize(rs), f"{mix} mix (seed {seed}), {name}")
+                sections.append("")
+    minutes = (time.perf_counter() - t0) / 60
+    lines = ["# Picking trials in simulation", "",
+             f"Command: `.venv/bin/python bench/picking.py --trials {args.trials} --segmenter "
+             f"{args.segmenter} --image-size {args.image_size}`  ", stamp_line(), "",
+             f"{args.trials} trials per mix, images {args.image_size}, pose on, APF-A* unless named; "
+             f"{minutes:.1f} min in all. Targets (issue 21): {TARGETS}. Definitions: "
+             "docs/simulation.md.", "", *sections]
+    write_report(args.md, lines)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

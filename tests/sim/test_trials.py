@@ -1,0 +1,118 @@
+"""Trials end to end through the CLI (a short run in CI time), mixes, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fruitloc.cli import main
+from fruitloc.errors import InputError
+from fruitloc.sim import PAPER_MIX, trial_classes
+
+ARGS = ["simulate", "picking", "--trials", "3", "--seed", "0", "--mix", "uniform",
+        "--segmenter", "color", "--image-size", "320x240"]
+
+
+def test_trial_classes_follow_the_mix():
+    classes = trial_classes(70, "paper")
+    assert {c: classes.count(c) for c in PAPER_MIX} == PAPER_MIX
+    assert trial_classes(8, "uniform").count("complete") == 2
+    assert len(trial_classes(3, "paper")) == 3
+    with pytest.raises(InputError, match="mix"):
+        trial_classes(3, "mostly")
+    with pytest.raises(InputError, match="n_trials"):
+        trial_classes(0, "paper")
+
+
+@pytest.fixture(scope="module")
+def run_twice(tmp_path_factory):
+    outs = []
+    for k in range(2):
+        out = tmp_path_factory.mktemp(f"run{k}")
+        assert main([*ARGS, "--out", str(out)]) == 0
+        outs.append(out)
+    return outs
+
+
+def _outcomes(out):
+    rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
+    return [(r["scene_seed"], r["target_id"], r["occlusion_class"], r["outcome"], r["failure"],
+             r["located_error_mm"], r["grasp_lateral_mm"]) for r in rows]
+
+
+def test_cli_run_writes_trials_and_summary(run_twice):
+    out = run_twice[0]
+    rows = [json.loads(line) for line in (out / "trials.jsonl").read_text().splitlines()]
+    assert len(rows) == 3
+    for r in rows:
+        assert r["outcome"] in ("success", "failure")
+        assert (r["failure"] is None) == (r["outcome"] == "success")
+        assert r["occlusion_class"] in PAPER_MIX
+    # seed 0's slight apple is picked: the run goes through locate, IK, plan and grasp
+    success = [r for r in rows if r["outcome"] == "success"]
+    assert success and success[0]["planning_ms"] is not None
+    assert success[0]["grasp_lateral_mm"] <= 15
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["schema_version"] == 1 and summary["trials"] == 3
+    assert set(summary["by_class"]) == set(PAPER_MIX)
+    assert sum(summary["failures"].values()) + summary["successes"] == 3
+    assert "| occlusion |" in (out / "summary.md").read_text()
+
+
+def test_cli_run_is_deterministic(run_twice):
+    assert _outcomes(run_twice[0]) == _outcomes(run_twice[1])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--trials", "0"], "--trials"),
+    (["--mix", "mostly"], "--mix"),
+    (["--planner", "rrt"], "--planner"),
+    (["--segmenter", "nope"], "--segmenter"),
+])
+def test_bad_arguments_exit_2(tmp_path, capsys, extra, message):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "picking", "--out", str(tmp_path / "o"), *extra])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and "Traceback" not in "\n".join(err)
+
+
+def test_out_that_is_a_file_is_one_line_exit_2(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main([*ARGS[:4], "--out", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fruitloc: error: expected --out as a folder")
+
+
+def test_candidate_axes_start_with_the_axis_and_tilt_25_then_45_degrees():
+    import numpy as np
+
+    from fruitloc.sim._trials import N_TILT_AZIMUTHS, candidate_axes
+
+    axis = np.array([1.0, 0.0, 0.0])
+    axes = candidate_axes(axis)
+    assert len(axes) == 1 + 2 * N_TILT_AZIMUTHS
+    np.testing.assert_allclose(axes[0], axis)
+    tilts = np.degrees(np.arccos(np.clip([a @ axis for a in axes], -1, 1)))
+    np.testing.assert_allclose(tilts[1:1 + N_TILT_AZIMUTHS], 25.0, atol=1e-9)
+    np.testing.assert_allclose(tilts[1 + N_TILT_AZIMUTHS:], 45.0, atol=1e-9)
+    np.testing.assert_allclose([np.linalg.norm(a) for a in axes], 1.0)
+
+
+def test_approach_axis_follows_a_pose_that_faces_the_robot_else_the_ray():
+    import numpy as np
+
+    from fruitloc.sim._trials import approach_axis
+
+    camera = np.zeros(3)
+    centre = np.array([0.6, 0.0, 0.0])
+    facing = np.array([-0.8, 0.0, -0.6])       # calyx toward the camera and down
+    axis, source = approach_axis(centre, facing, camera)
+    assert source == "pose"
+    np.testing.assert_allclose(axis, -facing)
+    axis, source = approach_axis(centre, np.array([0.0, 1.0, 0.0]), camera)  # sideways
+    assert source == "ray"
+    np.testing.assert_allclose(axis, [1.0, 0.0, 0.0])
+    assert approach_axis(centre, None, camera)[1] == "ray"
