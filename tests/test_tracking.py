@@ -8,7 +8,7 @@ import pytest
 
 from fruitloc.camera import RigidTransform
 from fruitloc.errors import InputError
-from fruitloc.tracking import AppleTracker
+from fruitloc.tracking import GATE_FLOOR_M, AppleTracker
 
 SIGMA_M = 0.003
 
@@ -85,3 +85,15 @@ def test_an_observation_without_covariance_or_position_and_a_bad_pose():
     assert np.allclose(tracker.tracks[0].cov_m2, np.eye(3) * 1e-4)
     with pytest.raises(InputError, match="4x4"):
         tracker.update(np.eye(3), [])
+
+
+def test_the_gate_floor_keeps_an_overconfident_track():
+    # a track fused surer than its errors are independent: a 4 mm later sighting, of 0.1 mm
+    # covariances, is the same apple with the floor and a new one without it
+    tiny = (np.eye(3) * 1e-8).tolist()
+    first = [{"position_m": [0.0, 0.0, 1.0], "position_cov_m2": tiny}]
+    later = [{"position_m": [0.004, 0.0, 1.0], "position_cov_m2": tiny}]
+    for floor_m, same in ((GATE_FLOOR_M, True), (0.0, False)):
+        tracker = AppleTracker(gate_floor_m=floor_m)
+        tracker.update(np.eye(4), first)
+        assert (tracker.update(np.eye(4), later)[0].id == 0) is same

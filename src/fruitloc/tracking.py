@@ -6,7 +6,8 @@ at a time: the camera's pose in the base frame for that frame (``base_from_camer
 arm's kinematics or odometry) and the frame's located apples (``Fruit`` records or a
 ``locate`` document's ``fruits``, with their ``position_cov_m2``). Each observation goes into
 the base frame (``p = R p_cam + t``, ``C = R C_cam R^T``) and is paired with the tracks by the
-Hungarian method on the Mahalanobis distance ``d^2 = (p - x)^T (C + P)^-1 (p - x)``, gated at
+Hungarian method on the Mahalanobis distance ``d^2 = (p - x)^T (C + P + f^2 I)^-1 (p - x)``
+(``f`` :data:`GATE_FLOOR_M`), gated at
 :data:`GATE_CHI2` and at :data:`GATE_M` (two apples cannot be closer than their radii); a
 paired track is fused with the observation (the information form: ``P' = (P^-1 + C^-1)^-1``,
 ``x' = P' (P^-1 x + C^-1 p)``: apples on a tree do not move), an unpaired observation starts
@@ -38,6 +39,10 @@ GATE_CHI2 = float(chi2.ppf(0.9999, 3))
 #: Pairing gate on the distance: apples are at least 40 mm across, so two centres are at least
 #: that far apart; half of it leaves room for the observations' errors.
 GATE_M = 0.02
+#: Added to the pairing's covariance in every direction (metres, as a standard deviation): an
+#: apple's errors in successive frames are not independent (the same occluder biases its
+#: outline), so a fused track is surer of itself than it should be (docs/tuning.md).
+GATE_FLOOR_M = 0.003
 #: Covariance of an observation that has none (1 cm in each direction).
 DEFAULT_COV_M2 = np.eye(3) * 1e-4
 
@@ -94,10 +99,12 @@ def _observation(fruit) -> tuple[np.ndarray, np.ndarray, float, float, np.ndarra
 
 class AppleTracker:
     """Persistent apple ids across frames (see the module docstring). ``gate_chi2`` and
-    ``gate_m`` bound a pairing."""
+    ``gate_m`` bound a pairing; ``gate_floor_m`` widens its covariance (:data:`GATE_FLOOR_M`)."""
 
-    def __init__(self, gate_chi2: float = GATE_CHI2, gate_m: float = GATE_M) -> None:
+    def __init__(self, gate_chi2: float = GATE_CHI2, gate_m: float = GATE_M,
+                 gate_floor_m: float = GATE_FLOOR_M) -> None:
         self.gate_chi2, self.gate_m = float(gate_chi2), float(gate_m)
+        self.gate_floor_m = float(gate_floor_m)
         self.tracks: list[Track] = []
         self.frame = -1
 
@@ -160,7 +167,7 @@ class AppleTracker:
         p = np.array([o[0] for o in obs])                              # (N, 3)
         C = np.array([o[1] for o in obs])                              # (N, 3, 3)
         diff = p[:, None, :] - x[None, :, :]                           # (N, T, 3)
-        S = C[:, None] + P[None, :]                                    # (N, T, 3, 3)
+        S = C[:, None] + P[None, :] + self.gate_floor_m ** 2 * np.eye(3)   # (N, T, 3, 3)
         d2 = np.einsum("nti,nti->nt", diff, np.linalg.solve(S, diff[..., None])[..., 0])
         far = (d2 > self.gate_chi2) | (np.linalg.norm(diff, axis=2) > self.gate_m)
         cost = np.where(far, 1e9, d2)
@@ -168,4 +175,4 @@ class AppleTracker:
         return {int(r): int(c) for r, c in zip(rows, cols) if not far[r, c]}
 
 
-__all__ = ["AppleTracker", "DEFAULT_COV_M2", "GATE_CHI2", "GATE_M", "Track"]
+__all__ = ["AppleTracker", "DEFAULT_COV_M2", "GATE_CHI2", "GATE_FLOOR_M", "GATE_M", "Track"]
