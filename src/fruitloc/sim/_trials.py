@@ -90,7 +90,7 @@ def trial_classes(n_trials: int, mix: Mix | str) -> list[str]:
     remainder, interleaved (so a short run sees every class).
 
     >>> trial_classes(7, "paper")
-    ['severe', 'moderate', 'slight', 'severe', 'moderate', 'severe', 'severe']
+    ['severe', 'moderate', 'severe', 'slight', 'severe', 'moderate', 'severe']
     """
     mix = Mix.parse(mix, "mix")
     expect(isinstance(n_trials, (int, np.integer)) and not isinstance(n_trials, bool)
