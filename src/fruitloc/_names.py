@@ -13,8 +13,8 @@ DATA_FORMATS: tuple[str, ...] = ("labelme", "via", "voc", "coco", "yolo")
 OCCLUSION_CLASSES: tuple[str, ...] = ("slight", "moderate", "severe", "complete")
 #: The segmentation registry's names (:data:`fruitloc.segmentation.SEGMENTERS`).
 SEGMENTER_NAMES: tuple[str, ...] = ("color", "hue", "otsu-r", "otsu-a", "chromatic", "kmeans",
-                                    "yolo", "boxes+color", "yolo+color", "yolo+refine",
-                                    "maskrcnn")
+                                    "kmeans+refine", "yolo", "boxes+color", "yolo+color",
+                                    "yolo+refine", "maskrcnn")
 #: Those with a learned model and a score threshold (``--conf``, ``--ap-conf``).
 LEARNED_SEGMENTERS: tuple[str, ...] = ("yolo", "boxes+color", "yolo+color", "yolo+refine",
                                        "maskrcnn")

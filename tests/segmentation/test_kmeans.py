@@ -101,6 +101,34 @@ def test_rendered_apples_of_both_colours_are_found(variety, floor):
     assert reported <= 2 * true_all
 
 
+@pytest.mark.parametrize("variety", ["red", "green"])
+def test_kmeans_refine_puts_the_outlines_on_the_edges(variety):
+    """``kmeans+refine`` keeps K-means' apples and moves each outline onto the apple's edge:
+    the found apples' median mask IoU with the truth rises (when written: red 0.88 -> 0.97,
+    green 0.92 -> 0.99 on these renders) and is at least 0.95."""
+    from fruitloc.synth import render_stereo, sample_stereo_scene
+
+    medians = {}
+    for name in ("kmeans", "kmeans+refine"):
+        segmenter, ious = make_segmenter(name), []
+        for seed in (3, 4):
+            scene = sample_stereo_scene(seed, image_wh=(640, 480), n_apples=6,
+                                        lighting="overcast", variety=variety, rectified=True,
+                                        distance_range_m=(0.5, 1.0))
+            render = render_stereo(scene, seed)
+            found = segmenter(render.left)
+            for i in range(len(scene.apples)):
+                truth = render.left_visible == i + 1
+                if truth.sum() > 400 and len(found):
+                    best = ((found.masks & truth).sum(axis=(1, 2))
+                            / (found.masks | truth).sum(axis=(1, 2))).max()
+                    if best >= 0.5:
+                        ious.append(best)
+        assert ious
+        medians[name] = float(np.median(ious))
+    assert medians["kmeans+refine"] >= max(0.95, medians["kmeans"] + 0.03)
+
+
 @pytest.mark.parametrize("image", [np.zeros((1, 1, 3), np.uint8), np.full((2, 3, 3), 200, np.uint8),
                                    np.zeros((480, 640, 3), np.uint8),
                                    np.full((120, 160, 3), 255, np.uint8)],

@@ -14,6 +14,9 @@ name                    rule (then :func:`split_instances`)
 ``kmeans``              :func:`~._kmeans.kmeans_mask`, paper 003's enhanced K-means and
                         its colour + texture + shape score (Eq. 4), training-free at run
                         time (:mod:`._kmeans`)
+``kmeans+refine``       ``kmeans``'s apples, each outline redrawn by GrabCut as
+                        ``yolo+refine`` does (:mod:`._refine`): training-free, no
+                        fixed colour window
 ``yolo``                YOLO-seg with onnxruntime (:mod:`._yolo_onnx`), the shipped
                         model or ``yolo:PATH.onnx`` (onnxruntime, a core dependency)
 ``boxes+color``         any detector's boxes (``detector="yolo"``), then a colour rule
@@ -291,6 +294,13 @@ def _make_refined(**params: Any) -> Segmenter:
 
 
 
+def _make_kmeans_refined(**params: Any) -> Segmenter:
+    """``yolo+refine`` with paper 003's K-means as the detector (its regions' edges stop
+    inside the apples, where shading splits them: docs/tuning.md, *K-means*); the same
+    parameters, ``detector`` defaulting to ``"kmeans"``."""
+    return _make_refined(**{"detector": "kmeans", **params})
+
+
 def _make_maskrcnn(**params: Any) -> Segmenter:
     """torchvision Mask R-CNN from a local state_dict (:mod:`._maskrcnn`)."""
     from fruitloc.segmentation._maskrcnn import make_maskrcnn_segmenter
@@ -305,6 +315,7 @@ SEGMENTERS: dict[str, Callable[..., Segmenter]] = {
     "otsu-a": _factory(otsu_a_mask),
     "chromatic": _factory(chromatic_mask),
     "kmeans": _factory(kmeans_mask),
+    "kmeans+refine": _make_kmeans_refined,
     "yolo": _yolo,
     "boxes+color": _make_boxes_color,
     "yolo+color": _yolo_color,
