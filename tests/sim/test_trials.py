@@ -116,3 +116,15 @@ def test_approach_axis_follows_a_pose_that_faces_the_robot_else_the_ray():
     assert source == "ray"
     np.testing.assert_allclose(axis, [1.0, 0.0, 0.0])
     assert approach_axis(centre, None, camera)[1] == "ray"
+
+
+def test_cli_choices_are_the_enums_values():
+    # the parser lists them by hand (building it must not import fruitloc.sim)
+    from fruitloc.cli import build_parser
+    from fruitloc.sim import Mix, Planner
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["simulate"]
+    picking = next(a for a in sub._actions if a.dest == "action").choices["picking"]
+    choices = {a.dest: set(a.choices) for a in picking._actions if a.choices}
+    assert choices["mix"] == {m.value for m in Mix}
+    assert choices["planner"] == {p.value for p in Planner}

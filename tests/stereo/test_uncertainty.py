@@ -38,6 +38,8 @@ def test_the_spread_follows_the_fit():
     # the noisier view's inlier RMS and the scene's brightness scale it, about their references
     assert U.fit_spread([0.9, 0.5], [400, 100], [0.1, 2 * U.RMS_REF_PX]) == pytest.approx(2 * plain)
     assert U.fit_spread([0.9, 0.5], [400, 100], [np.nan, np.nan]) == pytest.approx(plain)
+    assert U.fit_spread([0.9, 0.5], [400, 100], [0.0, 0.0]) == pytest.approx(
+        plain * U.MIN_RMS_PX / U.RMS_REF_PX)                 # a perfect outline stays bounded
     assert U.fit_spread([0.9, 0.5], [400, 100], grey=U.GREY_REF / 3) == pytest.approx(3 * plain)
     assert U.fit_spread([0.9, 0.5], [400, 100], grey=0.0) == pytest.approx(
         plain * U.GREY_REF / U.MIN_GREY)                     # a black frame stays bounded

@@ -293,7 +293,6 @@ def _make_refined(**params: Any) -> Segmenter:
                                              calyx=True))
 
 
-
 def _make_kmeans_refined(**params: Any) -> Segmenter:
     """``yolo+refine`` with paper 003's K-means as the detector (its regions' edges stop
     inside the apples, where shading splits them: docs/tuning.md, *K-means*); the same

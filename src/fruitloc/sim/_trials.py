@@ -222,10 +222,10 @@ def plan_grasp(world: PickingWorld, center_m: np.ndarray, radius_m: float, axis:
 
 
 def _near_arm(world: PickingWorld, obstacles: list[Obstacle]) -> list[Obstacle]:
-    p = world._p
+    """The obstacles whose box comes within :data:`ARM_REACH_M` of the shoulder."""
     out = []
     for o in obstacles:
-        lo, hi = (np.array(v) for v in p.getAABB(o.body, physicsClientId=world.client))
+        lo, hi = world.aabb_m(o)
         if np.linalg.norm(np.clip(SHOULDER_IN_BASE_M, lo, hi) - SHOULDER_IN_BASE_M) < ARM_REACH_M:
             out.append(o)
     return out

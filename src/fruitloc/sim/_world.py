@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fruitloc.camera._transform import quaternion_from_rotation
 from fruitloc.errors import expect
 from fruitloc.synth import StereoScene, moved_scene
 
@@ -24,12 +25,11 @@ ARM_URDF = "xarm/xarm6_with_gripper.urdf"   # in pybullet_data
 ARM_JOINTS = (1, 2, 3, 4, 5, 6)             # joint1..joint6 of the URDF
 FINGER_JOINTS = (8, 9, 10, 11, 12, 13)      # the gripper's mimic joints, driven together
 FLANGE_LINK = 6                             # link6: the tool flange, +z out of the flange
-FINGER_OPEN_RAD, FINGER_CLOSED_RAD = 0.0, 0.85   # the URDF's drive_joint limits
+FINGER_OPEN_RAD = 0.0                       # the URDF's drive_joint lower limit (closed: 0.85)
 # The grasp point (TCP) on the flange's z axis, at the middle of the finger pads: measured on
 # the URDF, the pads span 0.105-0.177 m from the flange (closed fingers' AABB).
 TCP_OFFSET_M = 0.145
-# Inner faces of the open fingers, measured: 82 mm apart; they close along the flange's y.
-XARM_FINGER_OPENING_M = 0.082
+# (The open fingers' inner faces are 82 mm apart, measured; they close along the flange's y.)
 # The camera on a mast behind the arm's shoulder, level, looking forward (base +x).
 CAMERA_POSITION_IN_BASE_M = (-0.10, 0.0, 0.45)
 # Optical axes in the base frame: x_cam = -y_base (right), y_cam = -z_base (down), z_cam = +x.
@@ -83,12 +83,6 @@ def scene_in_base(scene: StereoScene, base_from_camera: np.ndarray = BASE_FROM_C
            "base_from_camera as a 4x4 rigid transform", getattr(T, "shape", T))
     # moved_scene applies "camera_from_base" to base-frame objects: the same map, any frames
     return moved_scene(scene, T)
-
-
-def _quaternion_xyzw(rotation: np.ndarray) -> list[float]:
-    from scipy.spatial.transform import Rotation
-
-    return [float(v) for v in Rotation.from_matrix(rotation).as_quat()]
 
 
 def frame_with_z(z: np.ndarray, hint: np.ndarray) -> np.ndarray:
@@ -179,7 +173,7 @@ class PickingWorld:
     def _add(self, shape: int, position_m, rotation, kind: str, index: int) -> None:
         body = self._p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
                                        basePosition=[float(v) for v in position_m],
-                                       baseOrientation=_quaternion_xyzw(rotation),
+                                       baseOrientation=quaternion_from_rotation(rotation).tolist(),
                                        physicsClientId=self.client)
         self.obstacles.append(Obstacle(body, kind, index))
 
@@ -190,9 +184,14 @@ class PickingWorld:
         R = np.array(self._p.getMatrixFromQuaternion(quat)).reshape(3, 3)
         return np.array(pos), R
 
-    def hard_obstacles(self, skip: tuple[Obstacle, ...] = ()) -> list[Obstacle]:
+    def hard_obstacles(self) -> list[Obstacle]:
         """Branches and apples (a leaf bends out of the way: soft)."""
-        return [o for o in self.obstacles if o.kind != "leaf" and o not in skip]
+        return [o for o in self.obstacles if o.kind != "leaf"]
+
+    def aabb_m(self, obstacle: Obstacle) -> tuple[np.ndarray, np.ndarray]:
+        """The (lower, upper) corners of ``obstacle``'s axis-aligned box in the base frame."""
+        lo, hi = self._p.getAABB(obstacle.body, physicsClientId=self.client)
+        return np.array(lo), np.array(hi)
 
     def obstacle(self, kind: str, index: int) -> Obstacle:
         return next(o for o in self.obstacles if o.kind == kind and o.index == index)
@@ -206,10 +205,6 @@ class PickingWorld:
     def set_fingers(self, angle_rad: float) -> None:
         for j in FINGER_JOINTS:
             self._p.resetJointState(self.robot, j, float(angle_rad), physicsClientId=self.client)
-
-    def q(self) -> np.ndarray:
-        return np.array([self._p.getJointState(self.robot, j, physicsClientId=self.client)[0]
-                         for j in ARM_JOINTS])
 
     def tcp_pose(self, q_rad) -> tuple[np.ndarray, np.ndarray]:
         """(TCP position (3,), flange rotation (3, 3)) in the base frame at ``q_rad``; the
@@ -228,7 +223,7 @@ class PickingWorld:
         and the joint limits (PyBullet's damped least squares, re-seeded with its own answer)."""
         p, c = self._p, self.client
         flange_m = tcp_m - TCP_OFFSET_M * rotation[:, 2]
-        quat = _quaternion_xyzw(rotation)
+        quat = quaternion_from_rotation(rotation).tolist()
         q = np.array(seed_q_rad, dtype=float)
         for _ in range(iterations):
             self.set_q(q)
@@ -272,6 +267,6 @@ class PickingWorld:
                     self.robot, o.body, max(margin_m, 0.0) + 1e-4, physicsClientId=self.client))]
 
 
-__all__ = ["ARM_URDF", "BASE_FROM_CAMERA", "FINGER_CLOSED_RAD", "FINGER_OPEN_RAD", "HOME_Q_RAD",
-           "Obstacle", "PickingWorld", "TCP_OFFSET_M", "XARM_FINGER_OPENING_M", "frame_with_z",
+__all__ = ["ARM_URDF", "BASE_FROM_CAMERA", "FINGER_OPEN_RAD", "HOME_Q_RAD",
+           "Obstacle", "PickingWorld", "TCP_OFFSET_M", "frame_with_z",
            "pybullet_module", "scene_in_base"]

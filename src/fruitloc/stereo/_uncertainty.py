@@ -11,7 +11,7 @@ scene is (in a dark scene, a flash at night, an apple's limb fades into the back
 the outline errs the most). So, with
 
     g = (1 - min inlier share + C) / sqrt(min outline points)
-        * (max inlier RMS / RMS_REF_PX) * (GREY_REF / mean grey of the left view),
+        * (max(max inlier RMS, MIN_RMS_PX) / RMS_REF_PX) * (GREY_REF / mean grey of the left view),
 
     sigma_ray = K_RAY * g * z^2 / (f B),   sigma_across = K_ACROSS * g * z / f
 
@@ -41,6 +41,9 @@ RMS_REF_PX = 0.4
 GREY_REF = 0.27
 #: The darkest scene the brightness term counts (a black frame would give no bound).
 MIN_GREY = 0.05
+#: The least outline noise the RMS term counts: a pixel grid's rounding, 1/sqrt(12) px (a
+#: short clean arc can fit its cone better than the pixels it came from allow).
+MIN_RMS_PX = 1 / math.sqrt(12)
 #: Fitted on the stereo development sets (docs/tuning.md): the ratio from the medians of the
 #: squared errors along and across the ray, the scale for 95 % coverage of the 95 % ellipsoid.
 K_RAY = 29.7
@@ -68,7 +71,7 @@ def fit_spread(inlier_fractions, n_edges, inlier_rms_px=None, grey: float | None
     if not (math.isfinite(inl) and n >= 1):
         return G_UNKNOWN
     rms = math.nan if inlier_rms_px is None else float(np.max(inlier_rms_px))
-    rms_term = rms / RMS_REF_PX if math.isfinite(rms) and rms > 0 else 1.0
+    rms_term = max(rms, MIN_RMS_PX) / RMS_REF_PX if math.isfinite(rms) else 1.0
     grey_term = 1.0 if grey is None else GREY_REF / max(float(grey), MIN_GREY)
     return (1.0 - inl + C_INLIER) / math.sqrt(n) * rms_term * grey_term
 
