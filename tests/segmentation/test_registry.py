@@ -130,3 +130,22 @@ def test_stereo_segmenter_runs_the_shipped_model_at_the_stereo_scale():
     assert stereo_segmenter("yolo+color").detector.input_scale == STEREO_INPUT_SCALE
     assert make_segmenter("yolo").apples.input_scale == DEFAULT_YOLO_INPUT_SCALE  # tiles
     assert stereo_segmenter("yolo", input_scale=0.5).input_scale == 0.5
+
+
+def test_stereo_segmenter_caps_the_models_threads():
+    from fruitloc.pipeline import shared_apple_segmenter
+    from fruitloc.segmentation import stereo_segmenter
+
+    pytest.importorskip("onnxruntime")
+
+    def threads(segmenter):
+        return segmenter._session.get_session_options().intra_op_num_threads
+
+    assert threads(stereo_segmenter("yolo", threads=1)) == 1
+    assert threads(stereo_segmenter("yolo+refine", threads=1).detector) == 1
+    assert threads(stereo_segmenter("boxes+color", threads=1).detector) == 1
+    assert threads(stereo_segmenter("yolo")) == 0            # onnxruntime's default
+    assert stereo_segmenter("color", threads=1) is not None  # no model: nothing to cap
+    # the locator's shared segmenters: one per name and cap
+    assert shared_apple_segmenter("yolo", 1) is shared_apple_segmenter("yolo", 1)
+    assert shared_apple_segmenter("yolo", 1) is not shared_apple_segmenter("yolo")

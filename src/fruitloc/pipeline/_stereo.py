@@ -49,9 +49,10 @@ def _apples_of(instances: Instances) -> Instances:
 
 
 @functools.lru_cache(maxsize=8)
-def shared_apple_segmenter(name: str) -> Segmenter:
-    """One segmenter per registry name, shared by every locator (a model is loaded once)."""
-    return stereo_segmenter(name)
+def shared_apple_segmenter(name: str, threads: int | None = None) -> Segmenter:
+    """One segmenter per registry name and thread cap (:func:`stereo_segmenter`), shared by
+    every locator (a model is loaded once)."""
+    return stereo_segmenter(name, threads=threads)
 
 
 @dataclass(frozen=True)
@@ -181,12 +182,14 @@ class StereoLocator:
                  segmenter: Segmenter | Callable[[np.ndarray], Instances] | None = None) -> None:
         self.rig = rig
         self.config = config
-        self.segmenter = (segmenter if segmenter is not None
-                          else shared_apple_segmenter(config.segmenter))
         # started now, so that its imports overlap with whatever the caller does next
         # (imported here: the child runs that module as __main__, which must not be imported
         # before it by this package's __init__)
-        from fruitloc.pipeline._view_process import view_process
+        from fruitloc.pipeline._view_process import VIEW_THREADS, view_process
+
+        # the views side by side (the child, or a thread until it is ready): a core each
+        self.segmenter = (segmenter if segmenter is not None else shared_apple_segmenter(
+            config.segmenter, VIEW_THREADS if config.parallel_views else None))
 
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)

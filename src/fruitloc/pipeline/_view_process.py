@@ -35,6 +35,9 @@ from fruitloc import errors
 from fruitloc.types import Instances
 
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
+#: Threads of each view's segmenter (its model, OpenCV, BLAS) while the two views run side by
+#: side: one core each (docs/tuning.md, *Speed*).
+VIEW_THREADS = 1
 
 
 def _pack(instances: Instances) -> tuple:
@@ -82,6 +85,10 @@ class ViewProcess:
         package_root = str(Path(__file__).resolve().parents[2])   # the folder holding fruitloc/
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+        # One BLAS thread: OpenBLAS's idle threads spin for a while after a large product, and
+        # on two cores that spinning takes the parent's core.
+        env.update(dict.fromkeys(("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"),
+                                 str(VIEW_THREADS)))
         try:
             self._child = subprocess.Popen(
                 [sys.executable, "-m", "fruitloc.pipeline._view_process", str(req_read),
@@ -224,14 +231,15 @@ def _serve(read_fd: int, write_fd: int) -> None:
         replies.flush()
 
     name = pickle.load(requests)
-    # One OpenCV thread: the other core is this process's parent's, segmenting the left view.
+    # One OpenCV and onnxruntime thread: the other core is this process's parent's, segmenting
+    # the left view.
     import cv2
 
-    cv2.setNumThreads(1)
+    cv2.setNumThreads(VIEW_THREADS)
     try:
         from fruitloc.segmentation import stereo_segmenter
 
-        segmenter = stereo_segmenter(name)
+        segmenter = stereo_segmenter(name, threads=VIEW_THREADS)
     except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
         reply("error", type(exc).__name__, str(exc))
         return

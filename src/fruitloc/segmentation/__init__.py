@@ -209,16 +209,25 @@ STEREO_INPUT_SCALE = 0.4
 _SHIPPED_DETECTOR_ENTRIES = ("yolo+refine", "yolo+color", "boxes+color")
 
 
-def stereo_segmenter(name: str, **params: Any) -> Segmenter:
+def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) -> Segmenter:
     """:func:`apple_segmenter` for rectified stereo views (:mod:`fruitloc.pipeline`): the
     shipped YOLO model runs at :data:`STEREO_INPUT_SCALE` unless a model file, another
-    detector or an ``input_scale`` is given."""
+    detector or an ``input_scale`` is given. ``threads`` caps the onnxruntime threads of the
+    YOLO model an entry runs (None: one per core; the pipeline segments its two views side by
+    side on one core each: docs/tuning.md, *Speed*); entries without one ignore it."""
     base, _, model = name.partition(":")
+    detector = base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
     if not model and "model_path" not in params:
         if base == "yolo":
             params.setdefault("input_scale", STEREO_INPUT_SCALE)
-        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+        elif detector:
             params["detector_params"] = {"input_scale": STEREO_INPUT_SCALE,
+                                         **(params.get("detector_params") or {})}
+    if threads is not None:
+        if base == "yolo":
+            params.setdefault("threads", threads)
+        elif detector:
+            params["detector_params"] = {"threads": threads,
                                          **(params.get("detector_params") or {})}
     return apple_segmenter(name, **params)
 

@@ -338,7 +338,10 @@ def masks_in_image(coeffs: np.ndarray, protos: np.ndarray, boxes_in_image: np.nd
     masks = np.zeros((len(coeffs), h, w), bool)
     if not len(coeffs):
         return masks
-    prob = np.asarray(coeffs, np.float32) @ protos.reshape(nm, -1).astype(np.float32)
+    # einsum, not @: a product this size wakes OpenBLAS's threads, which then spin idle for a
+    # while, taking the other core from the stereo pipeline's second view (docs/tuning.md, *Speed*)
+    prob = np.einsum("nk,kp->np", np.asarray(coeffs, np.float32),
+                     protos.reshape(nm, -1).astype(np.float32))
     if interpolation is MaskInterpolation.PROBABILITY:
         prob = expit(prob)
     else:
