@@ -135,3 +135,17 @@ def test_grabcut_gives_one_outline_whatever_ran_before(views):
     cv2.setRNGSeed(12345)
     cv2.randu(np.zeros((4, 4)), 0, 1)          # other OpenCV work moves the random state
     assert np.array_equal(refine_masks(image, coarse), first)
+
+
+@pytest.mark.parametrize("variety", list(Variety))
+def test_grabcut_started_on_a_sample_gives_the_outline_of_a_full_start(views, variety,
+                                                                       monkeypatch):
+    import fruitloc.segmentation._refine as refine
+
+    image, truth = views[variety]
+    coarse = np.array([_coarse(m, np.random.default_rng(2)) for m in truth])
+    sampled = refine_masks(image, coarse)
+    monkeypatch.setattr(refine, "GMM_INIT_STEP", 10**6)   # a one-pixel sample: a full start
+    full = refine_masks(image, coarse)
+    assert not np.array_equal(sampled, full)              # the two routes did run
+    assert min(_iou(a, b) for a, b in zip(sampled, full)) > 0.97

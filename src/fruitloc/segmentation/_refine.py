@@ -52,6 +52,10 @@ MIN_KEPT_FRACTION = 0.5
 # One iteration: the same outline IoU as three on perturbed truth masks (docs/tuning.md), 1.5x faster.
 GRABCUT_ITERATIONS = 1
 GRABCUT_SEED = 0
+# GrabCut's colour models are started (k-means) on every GMM_INIT_STEP-th pixel of each row and
+# column, then learnt from every pixel in its iteration: GrabCut a third faster, the same 3D
+# errors on the stereo development sets (docs/tuning.md, *Speed*).
+GMM_INIT_STEP = 2
 # A window darker than this mean grey level (0-1) is brightened before GrabCut by the gamma that
 # lifts its mean to it: a flash at night leaves each apple's limb nearly black, and GrabCut then
 # gives the limb to the black background. Chosen on perturbed truth masks (docs/tuning.md).
@@ -143,8 +147,16 @@ def refine_grabcut(crop_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
     # GrabCut starts its colour models with k-means from OpenCV's (thread-local) random state:
     # seeded, so that one image gives one outline whatever ran before (the view process too).
     cv2.setRNGSeed(GRABCUT_SEED)
-    cv2.grabCut(lift_shadows(crop_bgr), gc, None, bgd, fgd, GRABCUT_ITERATIONS,
-                cv2.GC_INIT_WITH_MASK)
+    image = lift_shadows(crop_bgr)
+    sample = np.ascontiguousarray(gc[::GMM_INIT_STEP, ::GMM_INIT_STEP])
+    n_apple = int(np.count_nonzero((sample == cv2.GC_FGD) | (sample == cv2.GC_PR_FGD)))
+    mode = cv2.GC_INIT_WITH_MASK
+    if min(n_apple, sample.size - n_apple) >= MIN_REFINE_AREA_PX // 4:
+        # k-means on the sample only (no iteration); the iteration relearns them from every pixel
+        cv2.grabCut(np.ascontiguousarray(image[::GMM_INIT_STEP, ::GMM_INIT_STEP]), sample,
+                    None, bgd, fgd, 0, cv2.GC_INIT_WITH_MASK)
+        mode = cv2.GC_EVAL
+    cv2.grabCut(image, gc, None, bgd, fgd, GRABCUT_ITERATIONS, mode)
     apple = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     return ndimage.binary_fill_holes(largest_component(apple))
 
