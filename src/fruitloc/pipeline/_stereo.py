@@ -71,10 +71,11 @@ class StereoConfig:
         its box overlaps an untaken right detection by IoU >= ``DEFAULT_RELAXED_MIN_IOU``
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
     parallel_views : segment the right view in a second process while the left one runs
-        here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one on two
-        cores); a segmenter passed to :class:`StereoLocator` as an object runs on a second
-        thread instead, which saves time only where it releases Python's lock (onnxruntime
-        does; the colour rules mostly do not).
+        here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one
+        on two cores, each view's model on one thread); a segmenter passed to
+        :class:`StereoLocator` as an object runs on a second thread instead, which saves
+        time only where it releases Python's lock (onnxruntime does; the colour rules mostly
+        do not).
     window_fallback : silhouette methods only: left apples matched in the right image but not
         paired (``unmatched``, or ``left_only`` at a cost up to ``DEFAULT_RELAXED_MAX_COST``)
         are fitted to the right detections' outline inside the matched box
