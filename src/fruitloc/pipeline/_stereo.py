@@ -183,7 +183,6 @@ class StereoLocator:
                  segmenter: Segmenter | Callable[[np.ndarray], Instances] | None = None) -> None:
         self.rig = rig
         self.config = config
-        # started now, so that its imports overlap with whatever the caller does next
         # (imported here: the child runs that module as __main__, which must not be imported
         # before it by this package's __init__)
         from fruitloc.pipeline._view_process import VIEW_THREADS, view_process
@@ -191,7 +190,7 @@ class StereoLocator:
         # the views side by side (the child, or a thread until it is ready): a core each
         self.segmenter = (segmenter if segmenter is not None else shared_apple_segmenter(
             config.segmenter, VIEW_THREADS if config.parallel_views else None))
-
+        # started now, so that its imports overlap with whatever the caller does next
         self._view_process = (view_process(config.segmenter)
                               if segmenter is None and config.parallel_views else None)
         _ = self.rig.rectification  # compute remap tables once, not on the first pair

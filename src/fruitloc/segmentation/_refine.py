@@ -152,7 +152,8 @@ def refine_grabcut(crop_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
     n_apple = int(np.count_nonzero((sample == cv2.GC_FGD) | (sample == cv2.GC_PR_FGD)))
     mode = cv2.GC_INIT_WITH_MASK
     if min(n_apple, sample.size - n_apple) >= MIN_REFINE_AREA_PX // 4:
-        # k-means on the sample only (no iteration); the iteration relearns them from every pixel
+        # the models' k-means on the sample (no iteration); the iteration below relearns them
+        # from every pixel of the window
         cv2.grabCut(np.ascontiguousarray(image[::GMM_INIT_STEP, ::GMM_INIT_STEP]), sample,
                     None, bgd, fgd, 0, cv2.GC_INIT_WITH_MASK)
         mode = cv2.GC_EVAL
