@@ -121,3 +121,20 @@ def test_close_twice_and_submit_after_close(pair):
     process.close()
     with pytest.raises(RuntimeError):
         process.submit(render.right).result(timeout=60)
+
+
+def test_the_views_split_the_cores_only_when_side_by_side():
+    from fruitloc.camera import StereoRig
+    from fruitloc.pipeline._view_process import VIEW_THREADS, _cores
+
+    pytest.importorskip("onnxruntime")
+    K = np.array([[300.0, 0, 160], [0, 300, 120], [0, 0, 1]])
+    rig = StereoRig((320, 240), K, np.zeros(5), K, np.zeros(5), np.eye(3), [-0.06, 0, 0])
+
+    def threads(config):
+        session = StereoLocator(rig, config).segmenter._session
+        return session.get_session_options().intra_op_num_threads
+
+    assert VIEW_THREADS == max(1, _cores() // 2)
+    assert threads(StereoConfig(segmenter="yolo")) == VIEW_THREADS
+    assert threads(StereoConfig(segmenter="yolo", parallel_views=False)) == 0  # every core

@@ -149,3 +149,4 @@ def test_stereo_segmenter_caps_the_models_threads():
     # the locator's shared segmenters: one per name and cap
     assert shared_apple_segmenter("yolo", 1) is shared_apple_segmenter("yolo", 1)
     assert shared_apple_segmenter("yolo", 1) is not shared_apple_segmenter("yolo")
+

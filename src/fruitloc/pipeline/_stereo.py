@@ -72,7 +72,7 @@ class StereoConfig:
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
     parallel_views : segment the right view in a second process while the left one runs
         here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one
-        on two cores, each view's model on one thread); a segmenter passed to
+        on two cores, each view's model on half the cores); a segmenter passed to
         :class:`StereoLocator` as an object runs on a second thread instead, which saves
         time only where it releases Python's lock (onnxruntime does; the colour rules mostly
         do not).
@@ -187,7 +187,7 @@ class StereoLocator:
         # before it by this package's __init__)
         from fruitloc.pipeline._view_process import VIEW_THREADS, view_process
 
-        # the views side by side (the child, or a thread until it is ready): a core each
+        # the views side by side (the child, or a thread until it is ready): half the cores each
         self.segmenter = (segmenter if segmenter is not None else shared_apple_segmenter(
             config.segmenter, VIEW_THREADS if config.parallel_views else None))
         # started now, so that its imports overlap with whatever the caller does next

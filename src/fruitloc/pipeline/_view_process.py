@@ -35,9 +35,19 @@ from fruitloc import errors
 from fruitloc.types import Instances
 
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
+
+
+def _cores() -> int:
+    """The cores this process may run on (a container's share, where the OS says so)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 #: Threads of each view's segmenter (its model, OpenCV, BLAS) while the two views run side by
-#: side: one core each (docs/tuning.md, *Speed*).
-VIEW_THREADS = 1
+#: side: half the cores each, one on a 2-core computer (docs/tuning.md, *Speed*).
+VIEW_THREADS = max(1, _cores() // 2)
 
 
 def _pack(instances: Instances) -> tuple:
@@ -85,8 +95,8 @@ class ViewProcess:
         package_root = str(Path(__file__).resolve().parents[2])   # the folder holding fruitloc/
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-        # One BLAS thread: OpenBLAS's idle threads spin for a while after a large product, and
-        # on two cores that spinning takes the parent's core.
+        # The child's BLAS on VIEW_THREADS too: OpenBLAS's idle threads spin for a while after
+        # a large product, and that spinning takes the parent's cores.
         env.update(dict.fromkeys(("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"),
                                  str(VIEW_THREADS)))
         try:
@@ -231,8 +241,8 @@ def _serve(read_fd: int, write_fd: int) -> None:
         replies.flush()
 
     name = pickle.load(requests)
-    # One OpenCV and onnxruntime thread: the other core is this process's parent's, segmenting
-    # the left view.
+    # Half the cores for OpenCV and onnxruntime: the other half is this process's parent's,
+    # segmenting the left view.
     import cv2
 
     cv2.setNumThreads(VIEW_THREADS)

@@ -214,7 +214,7 @@ def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) ->
     shipped YOLO model runs at :data:`STEREO_INPUT_SCALE` unless a model file, another
     detector or an ``input_scale`` is given. ``threads`` caps the onnxruntime threads of the
     YOLO model an entry runs (None: one per core; the pipeline segments its two views side by
-    side on one core each: docs/tuning.md, *Speed*); entries without one ignore it."""
+    side on half the cores each: docs/tuning.md, *Speed*); entries without one ignore it."""
     base, _, model = name.partition(":")
     detector = base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
     if not model and "model_path" not in params:
