@@ -198,8 +198,18 @@ def test_resnet_densenet_backbone_shapes(torch):
     assert list(levels) == ["0", "1", "2", "3", "pool"]
     assert [tuple(v.shape[1:]) for v in levels.values()] == [
         (256, 512 // s, 512 // s) for s in (4, 8, 16, 32, 64)]
-    stages = [getattr(backbone.body, f"layer{k}") for k in range(1, 5)]
-    assert [s[1].transition.out_channels for s in stages] == list(RESNET50_STAGE_CHANNELS)
+    units = [getattr(backbone.body, f"dense{k}") for k in range(1, 5)]
+    assert [u.transition.out_channels for u in units] == list(RESNET50_STAGE_CHANNELS)
+
+
+def test_resnet_densenet_takes_resnet_weights_by_name(torch):
+    """The stages keep ResNet's names, so a torchvision Mask R-CNN's (or COCO file's) backbone
+    tensors reach them (what ``train: init_weights:`` copies by name and shape)."""
+    plain = build_maskrcnn(num_classes=2).state_dict()
+    own = build_maskrcnn(num_classes=2, backbone="resnet-densenet").state_dict()
+    stages = [k for k in plain if k.startswith("backbone.body.layer")]
+    assert len(stages) > 300
+    assert all(k in own and own[k].shape == plain[k].shape for k in stages)
 
 
 def test_resnet_densenet_round_trips_through_a_file(tmp_path, torch, image):

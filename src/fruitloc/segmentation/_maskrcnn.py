@@ -57,6 +57,7 @@ from __future__ import annotations
 import enum
 import inspect
 import os
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -159,11 +160,15 @@ def _resnet_densenet_fpn(torch: Any) -> Any:
     from torchvision.models import resnet50
     from torchvision.models.detection.backbone_utils import BackboneWithFPN
 
-    body = resnet50(weights=None)
+    resnet = resnet50(weights=None)
+    # The stages keep ResNet's names (layer1-4), the units sit beside them (dense1-4), so that
+    # a ResNet or torchvision Mask R-CNN state_dict's tensors load by name.
+    parts = [(name, getattr(resnet, name)) for name in ("conv1", "bn1", "relu", "maxpool")]
     for k, channels in enumerate(RESNET50_STAGE_CHANNELS, start=1):
-        name = f"layer{k}"
-        setattr(body, name, torch.nn.Sequential(getattr(body, name), _dense_unit(torch, channels)))
-    return BackboneWithFPN(body, return_layers={f"layer{k}": str(k - 1) for k in range(1, 5)},
+        parts += [(f"layer{k}", getattr(resnet, f"layer{k}")),
+                  (f"dense{k}", _dense_unit(torch, channels))]
+    body = torch.nn.Sequential(OrderedDict(parts))
+    return BackboneWithFPN(body, return_layers={f"dense{k}": str(k - 1) for k in range(1, 5)},
                            in_channels_list=list(RESNET50_STAGE_CHANNELS), out_channels=256)
 
 
