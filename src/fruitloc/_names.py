@@ -34,9 +34,9 @@ LIGHTINGS: tuple[str, ...] = ("day", "overcast", "night", "sun", "backlight")
 #: The stereo centre / feature-point methods (:data:`fruitloc.stereo.POINT_METHODS`).
 POINT_METHOD_NAMES: tuple[str, ...] = ("two", "four", "sphere", "circle", "sphere+texture",
                                         "dense")
-#: RGB-D pose methods (``fruitloc pose --method``; :class:`fruitloc.rgbd.PoseMethod`), the default first.
 #: ``--points dense``'s block matchers (:class:`fruitloc.stereo.DenseMatcher`), the first the default.
 DENSE_MATCHER_NAMES: tuple[str, ...] = ("sgbm", "bm")
 #: Mask R-CNN backbones (:class:`fruitloc.segmentation._maskrcnn.Backbone`), the first the default.
 MASKRCNN_BACKBONES: tuple[str, ...] = ("resnet50-fpn", "resnet-densenet")
+#: RGB-D pose methods (``fruitloc pose --method``; :class:`fruitloc.rgbd.PoseMethod`), the default first.
 POSE_METHOD_NAMES: tuple[str, ...] = ("robust", "paper004")

@@ -65,8 +65,11 @@ def test_bad_recipes_raise(doc, match):
 
 def test_lr0_without_an_optimizer_warns():
     # Ultralytics' optimizer 'auto' ignores lr0: a recipe that sets one alone is told so
-    with pytest.warns(FruitlocWarning, match="optimizer 'auto'"):
-        recipe_from_dict({"data": {"synthetic_count": 1}, "train": {"extra": {"lr0": 0.002}}})
+    with pytest.warns(FruitlocWarning, match="optimizer 'auto'") as said:
+        recipe = recipe_from_dict({"data": {"synthetic_count": 1},
+                                   "train": {"extra": {"lr0": 0.002}}})
+        dataclasses.replace(recipe, epochs=2)                # --epochs: not said again
+    assert len(said) == 1
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         recipe_from_dict({"data": {"synthetic_count": 1},

@@ -488,8 +488,8 @@ def _plausible(left: ViewFit, right: ViewFit, position: np.ndarray, joint_radius
 
 
 def passes_checks(views: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """For rows of :func:`fruitloc.stereo._fit_kernels.sphere_pair`'s ``views`` (P, 2, 6) and
-    ``radii`` (P, 2), whether :func:`joint_fit` accepts the fit as it is, (P,) bool: both views
+    """For rows of :func:`fruitloc.stereo._fit_kernels.sphere_pair`'s ``views`` (P, 2,
+    ``VIEW_COLUMNS``) and ``radii`` (P, 2), whether :func:`joint_fit` accepts the fit as it is, (P,) bool: both views
     fitted, the centres' disparity > 0 (:func:`_unfitted`), the views' radii in agreement and
     apple-sized (:func:`_plausible`, no rescue needed)."""
     return ((views[:, :, 5] == 0).all(axis=1) & (views[:, 0, 0] - views[:, 1, 0] > 0)

@@ -343,7 +343,7 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         located.append(estimate)
     in_left = rect_to_left(np.array([e.position_in_rect_m for e in located]).reshape(-1, 3),
                            np.asarray(rect.left_from_rect))
-    grey = None if left_image is None else _uncertainty.mean_grey(left_image)
+    grey = None if left_image is None or not sphere else _uncertainty.mean_grey(left_image)
     spreads = [_uncertainty.fit_spread(views[p, :, 4], n_edges[p], views[p, :, 6], grey)
                if sphere else _uncertainty.G_UNKNOWN for p in range(len(located))]
     return [PairLocation(position, e.position_in_rect_m, e.diameter_m, e.points_left,

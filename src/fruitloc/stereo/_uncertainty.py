@@ -11,7 +11,8 @@ scene is (in a dark scene, a flash at night, an apple's limb fades into the back
 the outline errs the most). So, with
 
     g = (1 - min inlier share + C) / sqrt(min outline points)
-        * (max(max inlier RMS, MIN_RMS_PX) / RMS_REF_PX) * (GREY_REF / mean grey of the left view),
+        * (max(max inlier RMS, MIN_RMS_PX) / RMS_REF_PX)
+        * (GREY_REF / max(mean grey of the left view, MIN_GREY)),
 
     sigma_ray = K_RAY * g * z^2 / (f B),   sigma_across = K_ACROSS * g * z / f
 
@@ -39,7 +40,8 @@ C_INLIER = 0.1
 #: ``g`` keeps its scale (docs/tuning.md).
 RMS_REF_PX = 0.4
 GREY_REF = 0.27
-#: The darkest scene the brightness term counts (a black frame would give no bound).
+#: The darkest scene the brightness term counts (a black frame would give no bound); a safety
+#: floor, not tuned: 5 of the 160 development views are darker (the darkest 0.035).
 MIN_GREY = 0.05
 #: The least outline noise the RMS term counts: a pixel grid's rounding, 1/sqrt(12) px (a
 #: short clean arc can fit its cone better than the pixels it came from allow).

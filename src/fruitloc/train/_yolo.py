@@ -108,12 +108,6 @@ class YoloTrainConfig:
             expect(str(self.init_weights).endswith((".pt", ".onnx")), "init_weights as a local "
                    ".pt checkpoint of an earlier run or a shipped .onnx model",
                    self.init_weights)
-        if "lr0" in self.extra and str(self.extra.get("optimizer", "auto")).lower() == "auto":
-            # Ultralytics' 'auto' picks the optimizer and its rate itself (AdamW at
-            # 0.002 * 5 / (4 + classes) for short runs), so the recipe's lr0 never reaches it.
-            warnings.warn(f"train.extra lr0 {self.extra['lr0']} is ignored by Ultralytics' "
-                          "optimizer 'auto': name one (e.g. optimizer: AdamW) to set the rate",
-                          FruitlocWarning, stacklevel=3)
 
 
 def _section(doc: dict, key: str) -> dict:
@@ -137,6 +131,14 @@ def recipe_from_dict(doc: dict) -> YoloTrainConfig:
                                    ("export", export, {"opset", "weights"})):
         bad = set(section) - allowed
         expect(not bad, f"'{name}' keys among {sorted(allowed)}", sorted(bad))
+    extra = train.get("extra") or {}
+    auto = isinstance(extra, dict) and str(extra.get("optimizer", "auto")).lower() == "auto"
+    if auto and "lr0" in extra:
+        # Ultralytics' 'auto' picks the optimizer and its rate itself (AdamW at
+        # 0.002 * 5 / (4 + classes) for short runs), so the recipe's lr0 never reaches it.
+        warnings.warn(f"train.extra lr0 {extra['lr0']} is ignored by Ultralytics' optimizer "
+                      "'auto': name one (e.g. optimizer: AdamW) to set the rate",
+                      FruitlocWarning, stacklevel=2)
     try:
         return YoloTrainConfig(
             model=str(doc.get("model", "yolo11n-seg.yaml")),

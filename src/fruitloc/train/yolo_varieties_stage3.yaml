@@ -2,8 +2,8 @@
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root,
 # after yolo_varieties_stage2.yaml ran into out/yolo_var2: its dataset as built, going on from
 # its last epoch with the learning rate decaying to a tenth on a cosine, no warm-up (stages 1
-# and 2: a linear decay to a hundredth). Its lr0 was ignored: Ultralytics' `optimizer: auto`
-# picks AdamW at 0.001667 for runs this short, as in stages 1-2 (stage 4 names the optimizer).
+# and 2: a linear decay to a hundredth). Its lr0 never applied: `optimizer: auto` ran AdamW
+# at 0.001667, as in stages 1-2.
 # Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".

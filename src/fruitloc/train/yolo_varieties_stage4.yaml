@@ -4,9 +4,8 @@
 # Goes on from the shipped model (stage 3; its ONNX file is turned into a trainable checkpoint
 # by fruitloc.train._warm_start) on stage 1's data, rebuilt as stage 1 built it, at a third of
 # the learning rate stages 1-3 ran at, decaying to a tenth on a cosine (a fine-tuning tail).
-# The optimizer is named: Ultralytics' `optimizer: auto` ignores lr0 and picks AdamW at
-# 0.001667 for runs this short, which is what stages 1-3 ran. Local weights only: nothing is
-# downloaded. Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
+# Local weights only: nothing is downloaded.
+# Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".
 
 model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralytics), 2 classes
