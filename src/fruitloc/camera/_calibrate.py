@@ -227,8 +227,9 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         left_corners = [left_corners[k] for k in keep]
         right_corners = [right_corners[k] for k in keep]
         fit = _fit(objects, left_corners, right_corners, size_wh)
-    rig = fit.rig
-    problems += _problems(fit.rms_px, float(np.linalg.norm(rig.T)), len(used), square_m)
+    # the rig (and its checks) of the final fit only: the first may hold the outlier views
+    rig = StereoRig(tuple(int(v) for v in size_wh), *fit.cameras)
+    problems += _problems(fit.rms_px, rig.baseline_m, len(used), square_m)
     report = CalibrationReport(fit.rms_px, tuple(used), tuple(skipped),
                                tuple(tuple(map(float, e)) for e in fit.pair_errors_px),
                                tuple(dropped), rectified_vertical_offset_px(
@@ -242,7 +243,7 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
 @dataclass(frozen=True)
 class _Fit:
     rms_px: float
-    rig: StereoRig
+    cameras: tuple  # K1, D1, K2, D2, R, T as cv2.stereoCalibrateExtended gives them
     pair_errors_px: np.ndarray  # (N, 2): each pair's left and right RMS reprojection error
 
 
@@ -260,9 +261,7 @@ def _fit(object_points: list, left_corners: list, right_corners: list, size_wh) 
         reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise CalibrationError(f"expected views of the board OpenCV can calibrate from, got "
                                f"an OpenCV failure ({reason})") from None
-    rms, K1, D1, K2, D2, R, T = out[:7]
-    return _Fit(float(rms), StereoRig(tuple(int(v) for v in size_wh), K1, D1, K2, D2, R, T),
-                np.asarray(out[-1], np.float64).reshape(-1, 2))
+    return _Fit(float(out[0]), tuple(out[1:7]), np.asarray(out[-1], np.float64).reshape(-1, 2))
 
 
 def _problems(rms_px: float, baseline_m: float, n_pairs: int, square_m: float) -> list[str]:
