@@ -7,7 +7,7 @@ Usage (from the repository root):
 
 For every trial of those occlusion classes (``bench/picking.py``'s paper mix: the same seed,
 trials and targets), the default :class:`~fruitloc.pipeline.StereoLocator` locates the rendered pair; a
-target with no located apple within ``MATCH_GATE_M`` is put down to: not detected in a view
+target with no located apple within ``TARGET_GATE_M`` is put down to: not detected in a view
 (no box around its projected true centre), refused by the template match (``left_only``),
 matched where the right view has no detection (``unmatched``), not localized, or located
 further off. Prints one line per miss (visible fractions left / right) and the counts.
@@ -21,7 +21,7 @@ import collections
 import numpy as np
 
 from fruitloc.pipeline import StereoConfig, StereoLocator
-from fruitloc.sim._trials import MATCH_GATE_M, prepare_trial, trial_classes
+from fruitloc.sim._trials import TARGET_GATE_M, prepare_trial, trial_classes
 
 
 def _box_around(instances, uv) -> int | None:
@@ -66,7 +66,7 @@ def main() -> None:
                                                                        setup.render.right)
         true_m = setup.scene.apples[setup.target_id].center_m
         errors_mm = [1e3 * np.linalg.norm(f.position_m - true_m) for f in result.fruits]
-        if errors_mm and min(errors_mm) <= MATCH_GATE_M * 1e3:
+        if errors_mm and min(errors_mm) <= TARGET_GATE_M * 1e3:
             counts[occlusion, "found"] += 1
             continue
         reason = why_missed(setup, result)

@@ -39,6 +39,8 @@ name                    rule (then :func:`split_instances`)
 
 from __future__ import annotations
 
+import functools
+
 import inspect
 from pathlib import Path
 from collections.abc import Callable
@@ -180,12 +182,18 @@ def shipped_calyx_stage(apples: Callable[[np.ndarray], Instances]) -> Segmenter 
     if not DEFAULT_CALYX_MODEL.is_file():
         return None
     from fruitloc.segmentation._calyx import CalyxCropSegmenter
+
+    return CalyxCropSegmenter(apples, _shipped_calyx_model(), crop_px=DEFAULT_CALYX_CROP_PX)
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_calyx_model() -> Segmenter:
+    """The shipped calyx model, loaded once (a locator per picking trial, say, shares it)."""
     from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter
 
-    calyx = make_yolo_segmenter(model_path=DEFAULT_CALYX_MODEL, imgsz=DEFAULT_CALYX_CROP_PX,
-                                conf=DEFAULT_CALYX_CONF,
-                                mask_threshold=DEFAULT_CALYX_MASK_THRESHOLD)
-    return CalyxCropSegmenter(apples, calyx, crop_px=DEFAULT_CALYX_CROP_PX)
+    return make_yolo_segmenter(model_path=DEFAULT_CALYX_MODEL, imgsz=DEFAULT_CALYX_CROP_PX,
+                               conf=DEFAULT_CALYX_CONF,
+                               mask_threshold=DEFAULT_CALYX_MASK_THRESHOLD)
 
 
 def apple_segmenter(name: str, **params: Any) -> Segmenter:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -72,7 +72,6 @@ class Plan:
     path_rad: np.ndarray
     expansions: int = 0
     reason: str = ""
-    details: dict = field(default_factory=dict)
 
     def __bool__(self) -> bool:
         return len(self.path_rad) > 0
@@ -135,8 +134,8 @@ def apf_astar(world: PickingWorld, q_start, q_goal, obstacles: list[Obstacle],
         return Plan(np.empty((0, 6)), reason="start in collision")
     if d_goal <= 0:
         return Plan(np.empty((0, 6)), reason="goal in collision")
-    # a start or goal nearer than the margin (a pre-grasp among the leaves of a cluster) is
-    # left through nodes with half its clearance
+    # a start or goal nearer than the margin (a pre-grasp in a cluster of apples and branches)
+    # is left through nodes with half its clearance
     margin_m = min(cfg.margin_m, d_start / 2, d_goal / 2)
     moves = [np.eye(6, dtype=int)[j] * s for j in range(6) for s in (1, -1)]
     counter = itertools.count()   # ties broken by insertion order: deterministic
@@ -145,6 +144,7 @@ def apf_astar(world: PickingWorld, q_start, q_goal, obstacles: list[Obstacle],
     parent: dict[tuple, tuple | None] = {start: None}
     heap = [(cfg.heuristic_weight * float(np.sum(np.abs(q_goal - q_start))), next(counter), start)]
     closed: set[tuple] = set()
+    node_clearance: dict[tuple, float] = {}
     expansions = 0
     while heap and expansions < cfg.max_expansions:
         _, _, key = heapq.heappop(heap)
@@ -155,8 +155,7 @@ def apf_astar(world: PickingWorld, q_start, q_goal, obstacles: list[Obstacle],
         q = q_start + step * np.array(key)
         if np.max(np.abs(q - q_goal)) <= step + 1e-9 and not path_contacts(
                 world, np.array([q, q_goal]), obstacles):
-            return Plan(_walk_back(parent, key, q_start, step, q_goal), expansions,
-                        details={"cost": g[key]})
+            return Plan(_walk_back(parent, key, q_start, step, q_goal), expansions)
         for move in moves:
             nkey = tuple(int(a + b) for a, b in zip(key, move))
             if nkey in closed:
@@ -164,7 +163,9 @@ def apf_astar(world: PickingWorld, q_start, q_goal, obstacles: list[Obstacle],
             qn = q_start + step * np.array(nkey)
             if np.any(qn < world.lower_rad) or np.any(qn > world.upper_rad):
                 continue
-            d = clearance(qn)
+            d = node_clearance.get(nkey)
+            if d is None:   # a node is reached from up to 12 neighbours: its clearance once
+                d = node_clearance[nkey] = clearance(qn)
             if d < margin_m or clearance((q + qn) / 2) < margin_m:
                 continue
             cost = g[key] + step * (1.0 + cfg.k_rep * repulsive_potential(d, cfg.influence_m))

@@ -8,7 +8,7 @@ One trial (:func:`prepare_trial`, then :func:`run_trial`):
    worse view); the target is one of those, drawn from the seed. Render the stereo pair.
 2. Locate with fruitloc (:class:`~fruitloc.pipeline.StereoLocator`), move the apples into the
    base frame. The experimenter names the target, as in the paper's trials; the robot picks
-   the located apple nearest the target's true centre within :data:`MATCH_GATE_M`, and
+   the located apple nearest the target's true centre within :data:`TARGET_GATE_M`, and
    knows nothing else of the truth. No located apple there: ``not_found``.
 3. Approach axis: against the apple's pose (from the calyx side toward the centre) where
    fruitloc gives one that faces the robot (within :data:`MAX_POSE_TILT_RAD` of the view
@@ -51,7 +51,7 @@ from fruitloc.types import Choice
 
 #: paper 002's 70 picking trials by occlusion class
 PAPER_MIX = {"slight": 10, "moderate": 20, "severe": 35, "complete": 5}
-MATCH_GATE_M = 0.05        # the located apple the robot is pointed at: within 50 mm of the target
+TARGET_GATE_M = 0.05        # the located apple the robot is pointed at: within 50 mm of the target
 MAX_POSE_TILT_RAD = np.deg2rad(60.0)
 PREGRASP_CLEARANCE_M = 0.06   # the finger tips reach 0.03 m beyond the TCP: 3 cm to spare
 APPROACH_STEPS = 5
@@ -252,8 +252,8 @@ def run_trial(world: PickingWorld, locator, setup: TrialSetup,
     true_base = _transform(T, apple.center_m)
     located = [_transform(T, f.position_m) for f in fruits]
     dist = [float(np.linalg.norm(p - true_base)) for p in located]
-    if not dist or min(dist) > MATCH_GATE_M:
-        row.update(failure="not_found", detail=f"no located apple within {MATCH_GATE_M * 1e3:.0f} "
+    if not dist or min(dist) > TARGET_GATE_M:
+        row.update(failure="not_found", detail=f"no located apple within {TARGET_GATE_M * 1e3:.0f} "
                    "mm of the target")
         return row
     k = int(np.argmin(dist))
@@ -280,9 +280,11 @@ def run_trial(world: PickingWorld, locator, setup: TrialSetup,
         row.update(failure="unreachable", detail=f"planner: {plan.reason}")
         return row
     leaves = _near_arm(world, [o for o in world.obstacles if o.kind == "leaf"])
-    hits = path_contacts(world, plan.path_rad, hard) + path_contacts(world, approach, others)
-    touched = {o.body for o in path_contacts(world, plan.path_rad, leaves)
-               + path_contacts(world, approach, leaves)}
+    # the approach is clear of every hard obstacle but the target already (plan_grasp)
+    on_path = path_contacts(world, plan.path_rad, hard + leaves)
+    hits = [o for o in on_path if o.kind != "leaf"]
+    touched = {o.body for o in on_path + path_contacts(world, approach, leaves)
+               if o.kind == "leaf"}
     row["leaf_contacts"] = len(touched)
     row["path_waypoints"] = len(plan.path_rad) + len(approach) - 1
     if hits:
