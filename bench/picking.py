@@ -21,6 +21,8 @@ from pathlib import Path
 
 from stamp import stamp_line, write_report
 
+from fruitloc._names import DEFAULT_SEGMENTER
+from fruitloc.cli._common import size_wh
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.sim import (PickingWorld, Planner, TrialOptions, prepare_trial, run_trial,
                           summarize, summary_markdown, trial_classes)
@@ -54,11 +56,13 @@ def run_mix(world, mix: str, seed: int, n: int, segmenter: str, baseline: bool,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=70)
-    p.add_argument("--segmenter", default="yolo+refine")
-    p.add_argument("--image-size", default="640x480", help="rendered WxH (default 640x480)")
+    p.add_argument("--segmenter", default=DEFAULT_SEGMENTER)
+    p.add_argument("--image-size", type=size_wh, default=(640, 480),
+                   help="rendered WxH (default 640x480)")
     p.add_argument("--md", type=Path, default=REPO / "bench" / "results" / "picking.md")
     args = p.parse_args(argv)
-    image_wh = tuple(int(v) for v in args.image_size.split("x"))
+    image_wh = args.image_size
+    size = f"{image_wh[0]}x{image_wh[1]}"
     t0 = time.perf_counter()
     sections = []
     with PickingWorld() as world:
@@ -71,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     minutes = (time.perf_counter() - t0) / 60
     lines = ["# Picking trials in simulation", "",
              f"Command: `.venv/bin/python bench/picking.py --trials {args.trials} --segmenter "
-             f"{args.segmenter} --image-size {args.image_size}`  ", stamp_line(), "",
-             f"{args.trials} trials per mix, images {args.image_size}, pose on, APF-A* unless named; "
+             f"{args.segmenter} --image-size {size}`  ", stamp_line(), "",
+             f"{args.trials} trials per mix, images {size}, pose on, APF-A* unless named; "
              f"{minutes:.1f} min in all. Targets (issue 21): {TARGETS}. Definitions: "
              "docs/simulation.md.", "", *sections]
     write_report(args.md, lines)

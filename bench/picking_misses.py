@@ -8,7 +8,7 @@ Usage (from the repository root):
 For every trial of those occlusion classes (``bench/picking.py``'s paper mix: the same seed,
 trials and targets), the default :class:`~fruitloc.pipeline.StereoLocator` locates the rendered pair; a
 target with no located apple within ``TARGET_GATE_M`` is put down to: not detected in a view
-(no box around its projected true centre), refused by the template match (``left_only``),
+(no detection whose mask is mostly the target), refused by the template match (``left_only``),
 matched where the right view has no detection (``unmatched``), not localized, or located
 further off. Prints one line per miss (visible fractions left / right) and the counts.
 """
@@ -18,26 +18,38 @@ from __future__ import annotations
 import argparse
 import collections
 
+import cv2
 import numpy as np
 
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.sim._trials import TARGET_GATE_M, prepare_trial, trial_classes
 
 
-def _box_around(instances, uv) -> int | None:
-    for k, (x1, y1, x2, y2) in enumerate(instances.boxes_xyxy):
-        if x1 <= uv[0] <= x2 and y1 <= uv[1] <= y2:
+def _rectified_labels(setup) -> tuple[np.ndarray, np.ndarray]:
+    """The truth's visible label images (apple ``i`` is ``i + 1``) in the rectified views."""
+    render, rect = setup.render, setup.scene.rig.rectification
+    if rect.maps is None:
+        return render.left_visible, render.right_visible
+    l1, l2, r1, r2 = rect.maps
+    return (cv2.remap(render.left_visible, l1, l2, cv2.INTER_NEAREST),
+            cv2.remap(render.right_visible, r1, r2, cv2.INTER_NEAREST))
+
+
+def _detection_of(instances, labels: np.ndarray, label: int) -> int | None:
+    """The detection whose mask is mostly this apple (its most common true label), if any."""
+    for k, mask in enumerate(instances.masks):
+        seen = np.bincount(labels[mask].ravel(), minlength=label + 1)[1:]
+        if seen.any() and int(np.argmax(seen)) + 1 == label:
             return k
     return None
 
 
 def why_missed(setup, result) -> str:
     """The reason a trial's target was not located within the gate."""
-    rect = setup.scene.rig.rectification
-    p = rect.left_from_rect.T @ setup.scene.apples[setup.target_id].center_m
-    uv_left = (rect.fx_px * p[0] / p[2] + rect.cx_px, rect.fy_px * p[1] / p[2] + rect.cy_px)
-    uv_right = (uv_left[0] - rect.fx_px * rect.baseline_m / p[2], uv_left[1])
-    left, right = _box_around(result.left, uv_left), _box_around(result.right, uv_right)
+    label = setup.target_id + 1
+    left_labels, right_labels = _rectified_labels(setup)
+    left = _detection_of(result.left, left_labels, label)
+    right = _detection_of(result.right, right_labels, label)
     if left is None or right is None:
         return "not detected in " + " and ".join(
             v for v, k in (("left", left), ("right", right)) if k is None)

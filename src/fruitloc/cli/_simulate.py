@@ -77,14 +77,14 @@ def run(args: argparse.Namespace) -> int:
     from fruitloc._io import write_json, write_text
     from fruitloc.errors import expect
     from fruitloc.pipeline import StereoConfig, StereoLocator
-    from fruitloc.sim import (Mix, PickingWorld, Planner, TrialOptions, prepare_trial,
-                              run_trial, summarize, summary_markdown, trial_classes)
+    from fruitloc.sim import (PickingWorld, Planner, TrialOptions, prepare_trial, run_trial,
+                              summarize, summary_markdown, trial_classes)
 
     expect(not args.out.exists() or args.out.is_dir(), "--out as a folder", str(args.out))
     config = StereoConfig(segmenter=args.segmenter, points=args.points,
                           pose=not args.no_pose, parallel_views=False)
     options = TrialOptions(planner=Planner.parse(args.planner, "planner"))
-    classes = trial_classes(args.trials, Mix.parse(args.mix, "mix"))
+    classes = trial_classes(args.trials, args.mix)
     settings = {"trials": args.trials, "seed": args.seed, "mix": args.mix,
                 "segmenter": args.segmenter, "points": args.points, "pose": not args.no_pose,
                 "planner": args.planner, "image_wh": list(args.image_size)}

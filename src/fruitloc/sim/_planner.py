@@ -40,7 +40,7 @@ DEFAULT_INFLUENCE_M = 0.06      # the repulsion reaches this far from an obstacl
 DEFAULT_MARGIN_M = 0.01         # nodes keep this clearance
 DEFAULT_K_REP = 1.0
 DEFAULT_HEURISTIC_WEIGHT = 1.5
-DEFAULT_MAX_EXPANSIONS = 4000   # about 5-10 s on one core: beyond it the goal counts unreachable
+DEFAULT_MAX_EXPANSIONS = 4000   # beyond it the goal counts unreachable
 DEFAULT_RESOLUTION_RAD = 0.02   # edge checks: about 14 mm of TCP travel at full reach
 
 
