@@ -67,8 +67,9 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
                    "row, as the papers do)")
-    p.add_argument("--dense-matcher", choices=_names.DENSE_MATCHER_NAMES,
-                   help="with --points dense: OpenCV's block matcher (default sgbm)")
+    p.add_argument("--dense-matcher", default=_names.DENSE_MATCHER_NAMES[0],
+                   choices=_names.DENSE_MATCHER_NAMES, help="with --points dense: OpenCV's "
+                   f"block matcher (default {_names.DENSE_MATCHER_NAMES[0]})")
     p.add_argument("--dense-scale", type=float, metavar="S",
                    help="with --points dense: match at this fraction of the image size "
                    "(default 0.5; 1 for full resolution)")
