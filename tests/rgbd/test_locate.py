@@ -15,10 +15,13 @@ CENTRE_M = np.array([0.02, -0.01, 0.6])
 RADIUS_M = 0.04
 AXIS = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])  # towards the camera
 BASIN_RAD = 0.38  # the calyx patch: surface points within this angle of the axis
+BASIN_DEPTH_M = 0.006  # at the patch's centre, nothing at its rim
 
 
-def _sphere_frame(noise_m: float = 0.0, seed: int = 0, radius_m: float = RADIUS_M):
-    """Depth of the sphere's visible cap (NaN elsewhere), its mask and its calyx patch."""
+def _sphere_frame(noise_m: float = 0.0, seed: int = 0, radius_m: float = RADIUS_M,
+                  basin_depth_m: float = BASIN_DEPTH_M):
+    """Depth of the sphere's visible cap (NaN elsewhere), its mask and its calyx patch, sunk
+    by up to ``basin_depth_m`` along the rays (a basin; negative: a bump, a leaf on it)."""
     v, u = np.mgrid[0:CAM.height, 0:CAM.width].astype(float)
     d = np.stack([(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, np.ones_like(u)], -1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
@@ -31,7 +34,9 @@ def _sphere_frame(noise_m: float = 0.0, seed: int = 0, radius_m: float = RADIUS_
     if noise_m:
         depth += np.random.default_rng(seed).normal(0, noise_m, depth.shape) * hit
     normal = (p - CENTRE_M) / radius_m
-    calyx = hit & (np.arccos(np.clip(normal @ AXIS, -1, 1)) < BASIN_RAD)
+    off_axis = np.arccos(np.clip(normal @ AXIS, -1, 1))
+    calyx = hit & (off_axis < BASIN_RAD)
+    depth += np.where(calyx, basin_depth_m * (1 - (off_axis / BASIN_RAD) ** 2), 0.0)
     return depth.astype(np.float32), hit, calyx
 
 
@@ -70,6 +75,19 @@ def test_noisy_cap_robust_fit_beats_the_paper_linear_fit():
             e.append(np.linalg.norm(a.position_m - CENTRE_M))
         errors[method] = np.median(e)
     assert errors["robust"] < 0.004 and errors["robust"] < errors["paper004"], errors
+
+
+@pytest.mark.parametrize("basin_depth_m", [0.0, -0.006])
+def test_a_calyx_that_is_no_depression_gives_no_robust_pose(basin_depth_m):
+    """A calyx patch level with the skin (a spot) or standing off it (a leaf): not a basin."""
+    depth, apple, calyx = _sphere_frame(basin_depth_m=basin_depth_m)
+    robust = PoseLocator(CAM, segmenter=_segmenter(apple, calyx)).locate(
+        np.zeros((240, 320, 3), np.uint8), depth).apples[0]
+    assert robust.pose is None and not robust.calyx_visible
+    assert np.linalg.norm(robust.position_m - CENTRE_M) < 1e-3
+    paper = PoseLocator(CAM, PoseConfig(method="paper004"), segmenter=_segmenter(apple, calyx)
+                        ).locate(np.zeros((240, 320, 3), np.uint8), depth).apples[0]
+    assert paper.pose is not None                      # the paper's steps take any calyx
 
 
 def test_no_calyx_means_no_pose_and_no_depth_is_rejected():

@@ -34,7 +34,8 @@ import numpy as np
 from fruitloc.errors import expect
 from fruitloc.rgbd._cloud import backproject, remove_statistical_outliers, voxel_downsample
 from fruitloc.rgbd._intrinsics import CameraIntrinsics
-from fruitloc.rgbd._pose import calyx_axis_from_rim, calyx_centre, pose_vector
+from fruitloc.rgbd._pose import (MIN_BASIN_DEPTH_M, basin_depth_m, calyx_axis_from_rim,
+                                 calyx_centre, pose_vector)
 from fruitloc.rgbd._sphere import (APPLE_RADIUS_PRIOR_M, SphereFit, fit_sphere_lsq,
                                    fit_sphere_ransac)
 from fruitloc.segmentation._calyx import assign_calyxes
@@ -219,7 +220,8 @@ class PoseLocator:
         too few points with depth. ``paper004``: voxel grid, outlier removal, the points' mean
         and the unit vector to it; ``robust``: the plane of the basin's rim where it borders the
         apple (:func:`~fruitloc.rgbd._pose.calyx_axis_from_rim`), the centre where that axis
-        leaves the sphere."""
+        leaves the sphere; none where the basin's points do not sink below the sphere
+        (:func:`~fruitloc.rgbd._pose.basin_depth_m`: a spot or a leaf, not a basin)."""
         if self.config.method is PoseMethod.PAPER004:
             points = self._cloud(depth_m, calyx_mask, origin)
             if len(points) < MIN_CALYX_POINTS:
@@ -227,7 +229,8 @@ class PoseLocator:
             centre = calyx_centre(points)
             return points, pose_vector(fit.centre_m, centre), centre
         points = backproject(depth_m, calyx_mask, self.intrinsics, origin_px=origin)
-        if len(points) < MIN_CALYX_POINTS:
+        if (len(points) < MIN_CALYX_POINTS
+                or basin_depth_m(points, fit.centre_m, fit.radius_m) <= MIN_BASIN_DEPTH_M):
             return None, None, None
         rim = backproject(depth_m, rim_mask(calyx_mask, apple_mask), self.intrinsics,
                           origin_px=origin)

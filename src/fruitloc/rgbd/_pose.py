@@ -24,6 +24,10 @@ COINCIDENT_M = 1e-9
 # calyx_axis_from_rim: a plane through fewer points than this is not pinned down (3 fix it;
 # the margin is for the noise of a depth camera).
 MIN_RIM_POINTS = 6
+#: ``robust``: a calyx whose points do not sink below the fitted sphere by at least this much
+#: (median) is not a basin but a spot, a leaf or a blob off the apple: no pose. Zero, the
+#: physical line (a basin is a depression), not tuned; dev figures in docs/tuning.md.
+MIN_BASIN_DEPTH_M = 0.0
 
 
 def calyx_centre(calyx_points: np.ndarray) -> np.ndarray:
@@ -84,6 +88,20 @@ def _as_vector(v, what: str) -> np.ndarray:
     arr = arr.astype(np.float64)
     expect(bool(np.isfinite(arr).all()), f"a finite {what}", arr.tolist())
     return arr
+
+
+def basin_depth_m(calyx_points: np.ndarray, apple_centre: np.ndarray, radius_m: float) -> float:
+    """How far the calyx's points lie inside the apple's fitted sphere: the median of
+    ``radius - |p - centre|``, metres; positive for a basin (a depression), about zero for a
+    spot on the skin, negative for something in front of the apple or behind its limb.
+
+    >>> round(basin_depth_m([[0.0, 0.0, 0.47], [0.0, 0.0, 0.48]], [0.0, 0.0, 0.5], 0.03), 6)
+    0.005
+    """
+    pts = as_points(calyx_points, "calyx_points")
+    expect(len(pts) >= 1, "at least one calyx point", "an empty cloud")
+    offset = pts - _as_vector(apple_centre, "apple_centre")
+    return float(np.median(float(radius_m) - np.linalg.norm(offset, axis=1)))
 
 
 def pose_vector(apple_centre: np.ndarray, calyx_centre: np.ndarray) -> np.ndarray | None:
@@ -147,5 +165,6 @@ def angle_error_deg(estimated: np.ndarray, true: np.ndarray) -> float | np.ndarr
     return float(angle) if angle.ndim == 0 else angle
 
 
-__all__ = ["COINCIDENT_M", "MIN_RIM_POINTS", "angle_error_deg", "calyx_axis_from_rim",
+__all__ = ["COINCIDENT_M", "MIN_BASIN_DEPTH_M", "MIN_RIM_POINTS", "angle_error_deg",
+           "basin_depth_m", "calyx_axis_from_rim",
            "calyx_centre", "pose_vector"]
