@@ -31,6 +31,19 @@ REPO = Path(__file__).resolve().parents[1]
 TARGETS = "success >= 95 % for slight and moderate, >= 80 % for severe (default method)"
 
 
+class _LocateOnce:
+    """A locator that locates its trial's pair once and hands the result to every run after:
+    the straight baseline plans from the default's own localisation."""
+
+    def __init__(self, locator) -> None:
+        self.locator, self.result = locator, None
+
+    def locate(self, left, right):
+        if self.result is None:
+            self.result = self.locator.locate(left, right)
+        return self.result
+
+
 def run_mix(world, mix: str, seed: int, n: int, segmenter: str, baseline: bool,
             image_wh: tuple[int, int]) -> dict:
     """Rows per configuration name for ``n`` trials of ``mix``."""
@@ -44,7 +57,7 @@ def run_mix(world, mix: str, seed: int, n: int, segmenter: str, baseline: bool,
         if setup is None:
             continue
         for name, config in configs.items():
-            locator = StereoLocator(setup.scene.rig, config)
+            locator = _LocateOnce(StereoLocator(setup.scene.rig, config))
             rows[name].append(run_trial(world, locator, setup))
             if baseline and name == "points=sphere":
                 rows["points=sphere, planner=straight"].append(

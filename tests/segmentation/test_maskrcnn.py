@@ -228,5 +228,5 @@ def test_resnet_densenet_round_trips_through_a_file(tmp_path, torch, image):
     assert set(found.labels.tolist()) <= {0}                 # apples only
     with pytest.raises(ModelError, match="resnet50-fpn Mask R-CNN"):
         MaskRCNNSegmenter(path, backbone="resnet50-fpn")
-    with pytest.raises(InputError, match="backbone among"):
+    with pytest.raises(InputError, match="backbone in"):
         build_maskrcnn(num_classes=2, backbone="vgg")

@@ -36,7 +36,7 @@ def test_built_dataset_uses_the_default_training(tmp_path):
 
 @pytest.mark.parametrize("doc, match", [
     ({"backend": "yolo", "data": {"synthetic_count": 1}}, "backend: maskrcnn"),
-    ({"data": {"synthetic_count": 1}, "train": {"anchors": "tiny"}}, "anchors among"),
+    ({"data": {"synthetic_count": 1}, "train": {"anchors": "tiny"}}, "anchors in"),
     ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
     ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "state_dict"),
     ({"data": {"synthetic_count": 1}, "train": {"lr": 0}}, "lr > 0"),

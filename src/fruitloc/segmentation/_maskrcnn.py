@@ -54,7 +54,6 @@ the ``train`` extra (``pip install 'fruitloc[train]'`` or ``make train-venv``).
 
 from __future__ import annotations
 
-import enum
 import inspect
 import os
 from collections import OrderedDict
@@ -66,7 +65,7 @@ import numpy as np
 
 from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.segmentation._color import check_image_bgr
-from fruitloc.types import APPLE_LABEL_NAMES, Instances
+from fruitloc.types import APPLE_LABEL_NAMES, Choice, Instances
 
 TRAIN_HINT = "install the train extra: pip install 'fruitloc[train]' (or make train-venv)"
 
@@ -92,7 +91,7 @@ TORCHVISION_PROPOSALS: int = 1000
 _NUM_CLASSES_KEY = "roi_heads.box_predictor.cls_score.weight"
 
 
-class AnchorPreset(enum.Enum):
+class AnchorPreset(Choice):
     """RPN anchor sizes (px, one per FPN level P2..P6) and aspect ratios (h / w)."""
 
     DEFAULT = "default"
@@ -112,7 +111,7 @@ class AnchorPreset(enum.Enum):
         return ((0.5, 1.0, 2.0),) * len(self.sizes)
 
 
-class Backbone(enum.Enum):
+class Backbone(Choice):
     """The feature extractor under the FPN."""
 
     RESNET50_FPN = "resnet50-fpn"
@@ -204,15 +203,10 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
     -------
     torch.nn.Module in train mode (call ``.eval()`` for inference), for training or loading.
     """
-    valid = [a.value for a in AnchorPreset]
-    expect(isinstance(anchors, AnchorPreset) or anchors in valid, f"anchors among {valid}",
-           repr(anchors))
+    preset = AnchorPreset.parse(anchors, "anchors")
+    backbone = Backbone.parse(backbone, "backbone")
     expect(int(num_classes) >= 2, "num_classes >= 2 (background and at least one class)",
            num_classes)
-    backbones = [b.value for b in Backbone]
-    expect(isinstance(backbone, Backbone) or backbone in backbones,
-           f"backbone among {backbones}", repr(backbone))
-    preset = AnchorPreset(anchors)
     torch, _ = _import_torchvision()
     from torchvision.models.detection import MaskRCNN, maskrcnn_resnet50_fpn
     from torchvision.models.detection.anchor_utils import AnchorGenerator
@@ -222,7 +216,7 @@ def build_maskrcnn(*, num_classes: int, anchors: AnchorPreset | str = AnchorPres
                    min_size=min_size, max_size=max_size, box_score_thresh=float(score_threshold),
                    box_nms_thresh=float(nms_iou), box_detections_per_img=int(max_det),
                    rpn_post_nms_top_n_test=int(max_proposals))
-    if Backbone(backbone) is Backbone.RESNET_DENSENET:
+    if backbone is Backbone.RESNET_DENSENET:
         return MaskRCNN(_resnet_densenet_fpn(torch), **options)
     return maskrcnn_resnet50_fpn(weights=None, weights_backbone=None, **options)
 

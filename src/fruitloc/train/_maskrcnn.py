@@ -80,10 +80,8 @@ class MaskRCNNTrainConfig:
                (self.lr, self.weight_decay))
         from fruitloc.segmentation._maskrcnn import AnchorPreset, Backbone
 
-        valid = [a.value for a in AnchorPreset]
-        expect(self.anchors in valid, f"anchors among {valid}", repr(self.anchors))
-        backbones = [b.value for b in Backbone]
-        expect(self.backbone in backbones, f"backbone among {backbones}", repr(self.backbone))
+        AnchorPreset.parse(self.anchors, "anchors")
+        Backbone.parse(self.backbone, "backbone")
         if self.init_weights is not None:
             expect(str(self.init_weights).endswith((".pt", ".pth")), "init_weights as a local "
                    ".pt/.pth state_dict", self.init_weights)
