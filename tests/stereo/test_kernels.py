@@ -214,3 +214,41 @@ def test_block_mask_is_the_majority_of_each_block():
                                   [[True, False, False], [False, False, True]])
     # a window of it, and blocks past the image's edge (their pixels count as False)
     np.testing.assert_array_equal(_match_kernels.block_mask(mask, 1, 2, 2, 4, 4), [[True, False]])
+
+
+def _blurred_disc(centre_uv, radius_px, hw=(80, 100)):
+    """A bright disc on a dark ground, anti-aliased (its edge's true place is known)."""
+    v, u = np.mgrid[:hw[0], :hw[1]].astype(float)
+    r = np.hypot(u - centre_uv[0], v - centre_uv[1])
+    grey = 0.1 + 0.7 * np.clip(radius_px + 0.5 - r, 0.0, 1.0)
+    return cv2.GaussianBlur(grey.astype(np.float32), (5, 5), 0.7)
+
+
+def test_snap_edges_moves_a_mask_one_pixel_short_onto_the_edge():
+    centre, radius = (50.3, 40.6), 25.0
+    grey = _blurred_disc(centre, radius)
+    v, u = np.mgrid[:80, :100]
+    short = np.hypot(u - centre[0], v - centre[1]) < radius - 1.0   # the mask a pixel inside
+    points = _kernels.edge_points(short, 0.0, 0.0)
+
+    def off_px(p):
+        return np.median(np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) - radius)
+
+    snapped = _kernels.snap_edges(points, grey, 1)
+    assert off_px(points) < -0.8 and abs(off_px(snapped)) < 0.25
+    # each point moves along its own axis only, by at most a pixel and a half
+    moved = snapped - points
+    assert np.all(np.abs(moved).max(axis=1) <= 1.5 + 1e-9)
+    assert np.all((moved == 0).any(axis=1))
+
+
+def test_snap_edges_leaves_points_without_an_image_a_flat_one_or_a_border():
+    mask = np.zeros((20, 20), bool)
+    mask[5:15, 0:10] = True                                   # touches the left border
+    points = _kernels.edge_points(mask, 0.0, 0.0)
+    for grey in (np.zeros((0, 0), np.float32), np.full((20, 20), 0.4, np.float32)):
+        np.testing.assert_array_equal(_kernels.snap_edges(points, grey, 1), points)
+    grey = np.where(mask, 0.9, 0.1).astype(np.float32)
+    grey[:, 1] = 0.1                                           # a stronger step beside the border
+    snapped = _kernels.snap_edges(points, grey, 1)
+    np.testing.assert_array_equal(snapped[points[:, 0] < 1.0], points[points[:, 0] < 1.0])

@@ -21,6 +21,9 @@ from numba import njit
 
 #: Columns of a view row (:func:`view_cone`).
 VIEW_COLUMNS = 7
+#: :func:`snap_edges`: a step this many times as strong as the mask's own takes its point
+#: (chosen with ``_centre.SNAP_REACH_PX``).
+SNAP_JUMP = 1.5
 
 
 @njit(cache=True)
@@ -258,6 +261,45 @@ def edge_points(mask, x0, y0):
             if mask[v, u] != mask[v + 1, u]:
                 out[k, 0], out[k, 1] = u + x0, v + 0.5 + y0
                 k += 1
+    return out
+
+
+@njit(cache=True)
+def snap_edges(points, grey, reach_px):
+    """:func:`edge_points` (N, 2) moved onto the image's edge, each midpoint along its own axis
+    (a change along a row moves along the row, one along a column along the column), by the
+    steps of ``grey`` (H, W) at the midpoint and ``reach_px`` pixels either side of it: to the
+    vertex of the parabola through them (where they are concave), at most ``reach_px`` away;
+    or, where a step ``reach_px`` off is :data:`SNAP_JUMP` times as strong as the one at the
+    midpoint, onto that step. A flat profile leaves the point. A copy; points whose pixels
+    would leave the image, and all where ``grey`` is empty (0, 0), stay where they are.
+    ``_centre.SNAP_REACH_PX`` says why."""
+    out = points.copy()
+    h, w = grey.shape
+    if h == 0 or reach_px < 1:
+        return out
+    for i in range(points.shape[0]):
+        along_row = points[i, 0] != math.floor(points[i, 0])
+        axis = 0 if along_row else 1
+        a = int(math.floor(points[i, axis]))      # the pixel before the midpoint
+        if a - reach_px < 0 or a + 1 + reach_px >= (w if along_row else h):
+            continue
+        fixed = int(points[i, 1 - axis])
+        s = np.empty(3)                           # the steps at -reach, 0, +reach
+        for k in range(3):
+            q = a + (k - 1) * reach_px
+            if along_row:
+                s[k] = abs(float(grey[fixed, q + 1]) - float(grey[fixed, q]))
+            else:
+                s[k] = abs(float(grey[q + 1, fixed]) - float(grey[q, fixed]))
+        if max(s[0], s[2]) >= SNAP_JUMP * s[1] and max(s[0], s[2]) > 0:
+            shift = float(reach_px) if s[2] > s[0] else -float(reach_px)
+        else:
+            curve = s[0] - 2 * s[1] + s[2]
+            shift = 0.0
+            if curve < 0:
+                shift = min(1.0, max(-1.0, 0.5 * (s[0] - s[2]) / curve)) * reach_px
+        out[i, axis] += shift
     return out
 
 
@@ -611,7 +653,8 @@ def edge_points_in_box(mask, box):
 
 @njit(cache=True, nogil=True)
 def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
-                 rows, n_points, sphere, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
+                 rows, n_points, sphere, grey_l, grey_r, snap_reach_px, draws, n_triples, fx_px, fy_px,
+                 cx_px, cy_px,
                  baseline_m, inlier_px, min_points, clean_fraction, score_points,
                  anchor_range_px, anchor_step_px, coarse_step_px, iterations):
     """``_localize.localize_pairs``'s compiled part for the pairs ``rows``: the pair ``p``
@@ -619,7 +662,8 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
     ``right_masks[right_idx[p]]`` in ``right_boxes[right_idx[p]]`` (boxes inside the image,
     checked by the caller). For each: the feature points of both views (``n_points`` 4:
     :func:`four_points`, 2: :func:`two_points`), and where ``sphere``, the views' edge points
-    (:func:`edge_points`, inside the box grown by one pixel) and their :func:`sphere_pair`
+    (:func:`edge_points`, inside the box grown by one pixel; :func:`snap_edges` onto
+    ``grey_l`` / ``grey_r``, the views' grey images, unless empty) and their :func:`sphere_pair`
     with ``hints[p]`` as the disparity hint. Releases the interpreter lock, so that two
     threads can each take half of a pair's apples.
 
@@ -651,8 +695,8 @@ def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right
                     points[r, k, i, 0], points[r, k, i, 1] = found[i, 0] + x0, found[i, 1] + y0
         if not sphere or empty[r, 0] or empty[r, 1]:
             continue
-        edges_l = edge_points_in_box(masks[0], boxes[0])
-        edges_r = edge_points_in_box(masks[1], boxes[1])
+        edges_l = snap_edges(edge_points_in_box(masks[0], boxes[0]), grey_l, snap_reach_px)
+        edges_r = snap_edges(edge_points_in_box(masks[1], boxes[1]), grey_r, snap_reach_px)
         n_edges[r, 0], n_edges[r, 1] = edges_l.shape[0], edges_r.shape[0]
         fit = sphere_pair(edges_l, edges_r, draws, n_triples, fx_px, fy_px, cx_px, cy_px,
                           baseline_m, hints[p], inlier_px, min_points, clean_fraction,

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 
 from fruitloc.errors import expect
@@ -140,8 +141,9 @@ def localize_pair(left_mask: np.ndarray, right_mask: np.ndarray, rect, *,
         the silhouette fits: the joint sphere is also searched around it, which finds the
         apple where one view's mask merges it with a neighbour and its own cone fits the wrong
         arcs (NaN: no hint).
-    left_image, right_image : the rectified images, needed by ``"sphere+texture"``: the
-        sphere fit's depth is checked against the apple's texture
+    left_image, right_image : the rectified images: the silhouette fits' edge points snap to
+        their edges (:data:`~fruitloc.stereo._centre.SNAP_REACH_PX`); needed by
+        ``"sphere+texture"``: the sphere fit's depth is checked against the apple's texture
         (:mod:`fruitloc.stereo._photo`) and replaced where they disagree by more than
         :data:`TEXTURE_OVERRIDE_PX` of disparity (``method`` then says ``"sphere+texture"``,
         else ``"sphere"``); the left one also scales the covariance by the
@@ -174,8 +176,10 @@ def localize_pairs(pairs, left_masks: np.ndarray, right_masks: np.ndarray,
     in their order. ``left_masks`` (N, H, W) and the boxes (N, 4) are indexed by
     ``pair.left``, the right ones by ``pair.right``. ``method="dense"`` needs both rectified
     images; ``dense`` sets its block matching (default
-    :class:`~fruitloc.stereo._dense.DenseConfig`). The left image, where given, also scales the
-    silhouette fits' covariances by the scene's brightness (as :func:`localize_pair`).
+    :class:`~fruitloc.stereo._dense.DenseConfig`). Given both images, the silhouette fits'
+    edge points snap to the images' edges (:data:`~fruitloc.stereo._centre.SNAP_REACH_PX`);
+    the left image also scales their covariances by the scene's brightness (as
+    :func:`localize_pair`).
 
     The per-apple work (points, edge points, sphere fits) is one compiled call
     (:func:`fruitloc.stereo._fit_kernels.locate_pairs`), on two threads where there are enough
@@ -279,15 +283,15 @@ def _checked_boxes(boxes: np.ndarray, used: np.ndarray, hw: tuple[int, int]) -> 
 
 
 def _compiled(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
-              n_points: int, sphere: bool, rect) -> tuple:
+              n_points: int, sphere: bool, greys: tuple[np.ndarray, np.ndarray], rect) -> tuple:
     """:func:`fruitloc.stereo._fit_kernels.locate_pairs` of every pair, in pair order, on two
     threads from :data:`~fruitloc.stereo._threads.THREADED_ITEMS` pairs up: the outline's
     length (the boxes' width plus height in both views) taken as each pair's work, which
     balances the two halves (docs/tuning.md)."""
     def run(rows: np.ndarray) -> tuple:
         return _fit_kernels.locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes,
-                                     right_boxes, hints, rows, n_points, sphere,
-                                     *_centre.fit_settings(rect))
+                                     right_boxes, hints, rows, n_points, sphere, *greys,
+                                     _centre.SNAP_REACH_PX, *_centre.fit_settings(rect))
 
     lb, rb = left_boxes[left_idx], right_boxes[right_idx]
     return run_split(run, (lb[:, 2:] - lb[:, :2] + rb[:, 2:] - rb[:, :2]).sum(axis=1))
@@ -311,9 +315,10 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
         np.ascontiguousarray(a) for a in (left_masks, right_masks, left_boxes, right_boxes))
     sphere = kind in (PointMethod.SPHERE, PointMethod.SPHERE_TEXTURE)
     n_points = 2 if kind is PointMethod.TWO else 4
+    greys = _greys(left_image, right_image) if sphere else _NO_GREYS
     points, empty, n_edges, views, position, joint_radius, radii, _ = _compiled(
         left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
-        n_points, sphere, rect)
+        n_points, sphere, greys, rect)
     expect(not empty.any(), "a mask with apple pixels inside the box", "an empty mask")
     tri, depths, mean_point, spread, diameter = _rim_figures(points, rect)
     if sphere:  # the fits that pass fit_centre's checks as they are, read off the arrays
@@ -330,8 +335,9 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
                                  np.array([[u_right, v]]), position[p, 2:3], part, kind.value)
         elif sphere or kind is PointMethod.CIRCLE:
             def outlines(i=i, j=j) -> tuple[np.ndarray, np.ndarray]:
-                return (edge_points(left_masks[i], left_boxes[i]),
-                        edge_points(right_masks[j], right_boxes[j]))
+                return tuple(_fit_kernels.snap_edges(edge_points(m, b), g, _centre.SNAP_REACH_PX)
+                             for m, b, g in ((left_masks[i], left_boxes[i], greys[0]),
+                                             (right_masks[j], right_boxes[j], greys[1])))
             fit = (_centre.joint_fit(views[p], position[p], joint_radius[p], radii[p],
                                      (int(n_edges[p, 0]), int(n_edges[p, 1])), outlines, rect)
                    if sphere else
@@ -352,6 +358,23 @@ def _localize(left_masks, right_masks, left_idx, right_idx, left_boxes, right_bo
                          _uncertainty.position_covariance_m2(position, rect.fx_px,
                                                              rect.baseline_m, spreads[p]))
             for p, (position, e) in enumerate(zip(in_left, located))]
+
+
+#: No images: the edge points stay on the masks' pixel grid (:func:`_fit_kernels.snap_edges`).
+_NO_GREYS = (np.zeros((0, 0), np.uint8), np.zeros((0, 0), np.uint8))
+
+
+def _greys(left_image: np.ndarray | None, right_image: np.ndarray | None
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """The rectified views' uint8 grey images that the edge points snap to; :data:`_NO_GREYS`
+    unless both images are given (uint8, BGR as the pipeline has them, or grey) at one size."""
+    if left_image is None or right_image is None:
+        return _NO_GREYS
+    images = [np.asarray(im) for im in (left_image, right_image)]
+    if any(im.dtype != np.uint8 for im in images) or images[0].shape != images[1].shape:
+        return _NO_GREYS
+    return tuple(np.ascontiguousarray(im) if im.ndim == 2 else
+                 cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) for im in images)
 
 
 def _rim_figures(points: np.ndarray, rect) -> tuple:
@@ -446,5 +469,6 @@ def warm_up() -> None:
                                    right_masks=masks[1][None], two_way=True)
             match_apples(*images, *boxes)  # the paper's whole-box templates
             localize_pairs(matches.pairs, masks[0][None], masks[1][None], *boxes, rect,
-                           method=PointMethod.SPHERE)
+                           method=PointMethod.SPHERE, left_image=images[0],
+                           right_image=images[1])
         _centre.warm_up_rescue(*masks, rect)
