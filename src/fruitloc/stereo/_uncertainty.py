@@ -48,10 +48,10 @@ MIN_GREY = 0.05
 MIN_RMS_PX = 1 / math.sqrt(12)
 #: Fitted on the stereo development sets (docs/tuning.md): the ratio from the medians of the
 #: squared errors along and across the ray, the scale for 95 % coverage of the 95 % ellipsoid.
-K_RAY = 29.7
-K_ACROSS = 29.1
+K_RAY = 19.3
+K_ACROSS = 13.2
 #: ``g`` of a fit that gives no inlier share (the 90th percentile of the development sets').
-G_UNKNOWN = 0.0817
+G_UNKNOWN = 0.0921
 #: ``confidence``: the probability that the true centre is within this of the reported one.
 CONFIDENCE_RADIUS_M = 0.005
 CONFIDENCE_SAMPLES = 8192
