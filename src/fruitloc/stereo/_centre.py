@@ -29,8 +29,8 @@ ignored:
 Edge points are the midpoints between each mask pixel and a 4-neighbour outside the mask
 (sub-pixel, unbiased for a mask thresholded at pixel centres); no point is taken where the
 mask meets the image border, since the outline is cut there. Given the images, each point is
-then moved along its axis onto the strongest grey step near it (:data:`SNAP_REACH_PX`), which
-puts a learned mask's pixel-grid outline on the apple's edge.
+then moved along its axis onto the image's edge by the grey steps around it
+(:data:`SNAP_REACH_PX`), which puts a learned mask's pixel-grid outline on the apple's edge.
 """
 
 from __future__ import annotations
@@ -79,8 +79,8 @@ MIN_RESCUE_COVERAGE = 0.15
 MIN_ANCHOR_INLIERS = 0.25
 _RANSAC_SEED = 0  # fixed: the fit of a given mask is reproducible
 # The edge points of a mask sit on its pixel grid, wherever the segmenter put the edge; where
-# the rectified images are at hand (``localize_pairs``), each is moved along its axis to the
-# strongest grey step within this many pixels, between pixels by a parabola
+# the rectified images are at hand (``localize_pairs``), each is moved along its axis onto the
+# image's edge, at most this many pixels, by the grey steps around it
 # (``_fit_kernels.snap_edges``). Chosen on the stereo development sets (seeds 1, 2) against no
 # snap and other forms (docs/tuning.md).
 SNAP_REACH_PX = 1

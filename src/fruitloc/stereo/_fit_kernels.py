@@ -653,10 +653,9 @@ def edge_points_in_box(mask, box):
 
 @njit(cache=True, nogil=True)
 def locate_pairs(left_masks, right_masks, left_idx, right_idx, left_boxes, right_boxes, hints,
-                 rows, n_points, sphere, grey_l, grey_r, snap_reach_px, draws, n_triples, fx_px, fy_px,
-                 cx_px, cy_px,
-                 baseline_m, inlier_px, min_points, clean_fraction, score_points,
-                 anchor_range_px, anchor_step_px, coarse_step_px, iterations):
+                 rows, n_points, sphere, grey_l, grey_r, snap_reach_px, draws, n_triples,
+                 fx_px, fy_px, cx_px, cy_px, baseline_m, inlier_px, min_points, clean_fraction,
+                 score_points, anchor_range_px, anchor_step_px, coarse_step_px, iterations):
     """``_localize.localize_pairs``'s compiled part for the pairs ``rows``: the pair ``p``
     is left mask ``left_masks[left_idx[p]]`` in ``left_boxes[left_idx[p]]`` and right mask
     ``right_masks[right_idx[p]]`` in ``right_boxes[right_idx[p]]`` (boxes inside the image,
