@@ -55,14 +55,19 @@ def min_depth_m(text: str) -> float | None:
 
 
 
-def stereo_options(p: argparse.ArgumentParser) -> None:
-    """``--segmenter``, ``--points``, ``--dense-matcher``, ``--dense-scale``, ``--min-depth``,
-    ``--pose``, ``--pose-method`` (``locate``, ``demo``, ``eval stereo``)."""
+def segmenter_points_options(p: argparse.ArgumentParser, points_help: str | None = None) -> None:
+    """``--segmenter``, ``--points`` (every command that locates stereo pairs)."""
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
                    help=SEGMENTER_HELP)
     p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(_names.POINT_METHOD_NAMES),
-                   help=f"centre method: the papers' feature points or a silhouette fit "
-                   f"(default {DEFAULT_POINTS})")
+                   help=points_help or f"centre method: the papers' feature points or a "
+                   f"silhouette fit (default {DEFAULT_POINTS})")
+
+
+def stereo_options(p: argparse.ArgumentParser) -> None:
+    """:func:`segmenter_points_options`, ``--dense-matcher``, ``--dense-scale``, ``--min-depth``,
+    ``--pose``, ``--pose-method`` (``locate``, ``demo``, ``eval stereo``)."""
+    segmenter_points_options(p)
     p.add_argument("--min-depth", type=min_depth_m, default=DEFAULT_MIN_DEPTH_M,
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from fruitloc import _names
-from fruitloc.cli._common import DEFAULT_SEGMENTER, SEGMENTER_HELP, bar, segmenter_name, size_wh
+from fruitloc.cli._common import bar, segmenter_points_options, size_wh
 
 #: version of summary.json's and trials.jsonl's layout
 SCHEMA_VERSION = 1
@@ -54,12 +54,8 @@ def add_parser(sub) -> None:
     q.add_argument("--mix", default="paper", choices=("paper", "uniform"),
                    help="occlusion classes of the trials: paper (10 slight, 20 moderate, 35 "
                    "severe, 5 complete of 70, scaled to N; default) or uniform")
-    q.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
-                   help=SEGMENTER_HELP)
-    q.add_argument("--points", default=_names.DEFAULT_POINTS,
-                   choices=sorted(_names.POINT_METHOD_NAMES),
-                   help=f"centre method (default {_names.DEFAULT_POINTS}; four: the papers' "
-                   "four extreme points)")
+    segmenter_points_options(q, f"centre method (default {_names.DEFAULT_POINTS}; four: the "
+                             "papers' four extreme points)")
     q.add_argument("--no-pose", action="store_true", help="approach along the camera ray "
                    "always (default: along the apple's pose axis where fruitloc finds one)")
     q.add_argument("--planner", default="apf-astar", choices=("apf-astar", "straight"),
