@@ -42,17 +42,12 @@ CONFIGS = {"sgbm, full resolution": DenseConfig(matcher="sgbm", scale=1.0),
            "bm, half resolution": DenseConfig(matcher="bm", scale=0.5)}
 
 
-def locate_dense_ms(scene, config: DenseConfig, repeats: int) -> float:
-    """Median ms that ``--points dense`` adds to the localize stage of one pair (true masks)."""
-    views = segment_scene(ORACLE, scene, None)
-
-    def localize_ms(points: str) -> float:
-        locator = StereoLocator(scene.rig, StereoConfig(points=points, dense=config),
-                                segmenter=views)
-        return statistics.median(locator.locate(scene.left, scene.right).timing_ms["localize"]
-                                 for _ in range(repeats))
-
-    return localize_ms("dense") - localize_ms("four")
+def localize_ms(scene, views, points: str, config: DenseConfig, repeats: int) -> float:
+    """Median ms of the localize stage of one pair with the segmentation ``views`` given."""
+    locator = StereoLocator(scene.rig, StereoConfig(points=points, dense=config),
+                            segmenter=views)
+    return statistics.median(locator.locate(scene.left, scene.right).timing_ms["localize"]
+                             for _ in range(repeats))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,6 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         rect = scene.rig.rectification
         left, right = scene.rig.rectify(scene.left, scene.right)
         nearest_px = rect.fx_px * rect.baseline_m / NEAREST_M
+        # what --points dense adds to the localize stage (true masks): against four points
+        views = segment_scene(ORACLE, scene, None)
+        four_ms = localize_ms(scene, views, "four", DenseConfig(), args.repeats)
         for name, config in CONFIGS.items():
             times = []
             for _ in range(args.repeats):
@@ -83,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             rows[name]["apples"].append(errors["apples"])
             rows[name]["all"].append(errors["all"])
             if name in in_locate:
-                in_locate[name].append(locate_dense_ms(scene, config, args.repeats))
+                in_locate[name].append(localize_ms(scene, views, "dense", config, args.repeats)
+                                       - four_ms)
 
     def pooled(items: list[dict], key: str) -> str:
         # medians over scenes, weighted alike (each scene's own figure)
