@@ -252,3 +252,16 @@ def test_snap_edges_leaves_points_without_an_image_a_flat_one_or_a_border():
     grey[:, 1] = 0.1                                           # a stronger step beside the border
     snapped = _kernels.snap_edges(points, grey, 1)
     np.testing.assert_array_equal(snapped[points[:, 0] < 1.0], points[points[:, 0] < 1.0])
+
+
+def test_the_snap_reads_uint8_bgr_or_grey_views_of_one_size_only():
+    from fruitloc.stereo._localize import _NO_GREYS, _greys
+
+    bgr = np.full((6, 8, 3), (10, 20, 30), np.uint8)
+    left, right = _greys(bgr, bgr)
+    assert left.shape == (6, 8) and left.dtype == np.uint8
+    assert left[0, 0] == cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[0, 0]
+    assert _greys(bgr[..., 0], bgr[..., 0])[0].shape == (6, 8)
+    for a, b in ((bgr, None), (bgr, bgr[:5]), (bgr.astype(np.float32), bgr),
+                 (np.zeros((6, 8, 4), np.uint8), np.zeros((6, 8, 4), np.uint8))):
+        assert _greys(a, b) is _NO_GREYS

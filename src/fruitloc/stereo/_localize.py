@@ -371,7 +371,8 @@ def _greys(left_image: np.ndarray | None, right_image: np.ndarray | None
     if left_image is None or right_image is None:
         return _NO_GREYS
     images = [np.asarray(im) for im in (left_image, right_image)]
-    if any(im.dtype != np.uint8 for im in images) or images[0].shape != images[1].shape:
+    if (any(im.dtype != np.uint8 or not (im.ndim == 2 or (im.ndim == 3 and im.shape[2] == 3))
+            for im in images) or images[0].shape != images[1].shape):
         return _NO_GREYS
     return tuple(np.ascontiguousarray(im) if im.ndim == 2 else
                  cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) for im in images)
