@@ -28,9 +28,10 @@ ignored:
 
 Edge points are the midpoints between each mask pixel and a 4-neighbour outside the mask
 (sub-pixel, unbiased for a mask thresholded at pixel centres); no point is taken where the
-mask meets the image border, since the outline is cut there. Given the images, each point is
-then moved along its axis onto the image's edge by the grey steps around it
-(:data:`SNAP_REACH_PX`), which puts a learned mask's pixel-grid outline on the apple's edge.
+mask meets the image border, since the outline is cut there. Where the rectified images are
+given (``localize_pair(s)``, as the pipeline does; not :func:`fit_centre`, which has only the
+masks), each point is then moved along its axis onto the image's edge by the grey steps around
+it (:data:`SNAP_REACH_PX`), which puts a learned mask's pixel-grid outline on the apple's edge.
 """
 
 from __future__ import annotations
