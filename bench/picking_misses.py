@@ -18,8 +18,8 @@ from __future__ import annotations
 import argparse
 import collections
 
-import cv2
 import numpy as np
+from stereo import rectify_labels
 
 from fruitloc.pipeline import StereoConfig, StereoLocator
 from fruitloc.sim._trials import TARGET_GATE_M, prepare_trial, trial_classes
@@ -27,12 +27,9 @@ from fruitloc.sim._trials import TARGET_GATE_M, prepare_trial, trial_classes
 
 def _rectified_labels(setup) -> tuple[np.ndarray, np.ndarray]:
     """The truth's visible label images (apple ``i`` is ``i + 1``) in the rectified views."""
-    render, rect = setup.render, setup.scene.rig.rectification
-    if rect.maps is None:
-        return render.left_visible, render.right_visible
-    l1, l2, r1, r2 = rect.maps
-    return (cv2.remap(render.left_visible, l1, l2, cv2.INTER_NEAREST),
-            cv2.remap(render.right_visible, r1, r2, cv2.INTER_NEAREST))
+    maps = setup.scene.rig.rectification.maps
+    return (rectify_labels(setup.render.left_visible, maps, "left"),
+            rectify_labels(setup.render.right_visible, maps, "right"))
 
 
 def _detection_of(instances, labels: np.ndarray, label: int) -> int | None:

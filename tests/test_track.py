@@ -34,7 +34,7 @@ def test_the_sequence_moves_the_camera_not_the_apples(sequence):
 
 def test_track_keeps_one_id_per_apple(sequence, tmp_path, capsys):
     # the default segmenter: with `color` one apple's outline spans 57 mm of its 68 and its
-    # centre is 12 mm off in one frame (22 mm since the edge snap), which the gate refuses
+    # centre is 22 mm off in one frame, which the gate rightly refuses
     assert main(["track", "--frames", str(sequence), "--out", str(tmp_path / "t.json")]) == 0
     doc = json.loads((tmp_path / "t.json").read_text())
     e = doc["evaluation"]

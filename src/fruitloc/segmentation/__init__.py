@@ -40,7 +40,6 @@ name                    rule (then :func:`split_instances`)
 from __future__ import annotations
 
 import functools
-
 import inspect
 from pathlib import Path
 from collections.abc import Callable

@@ -27,9 +27,9 @@ FINGER_JOINTS = (8, 9, 10, 11, 12, 13)      # the gripper's mimic joints, driven
 FLANGE_LINK = 6                             # link6: the tool flange, +z out of the flange
 FINGER_OPEN_RAD = 0.0                       # the URDF's drive_joint lower limit (closed: 0.85)
 # The grasp point (TCP) on the flange's z axis, at the middle of the finger pads: measured on
-# the URDF, the pads span 0.105-0.177 m from the flange (closed fingers' AABB).
+# the URDF, the pads span 0.105-0.177 m from the flange (closed fingers' AABB); the fingers
+# close along the flange's y.
 TCP_OFFSET_M = 0.145
-# The fingers close along the flange's y.
 # The camera on a mast behind the arm's shoulder, level, looking forward (base +x).
 CAMERA_POSITION_IN_BASE_M = (-0.10, 0.0, 0.45)
 # Optical axes in the base frame: x_cam = -y_base (right), y_cam = -z_base (down), z_cam = +x.
