@@ -153,6 +153,7 @@ def apple_pose_to_json(apple) -> dict[str, Any]:
         "fit_rms_m": _num(apple.rms_m),
         "fit_inliers": int(apple.n_inliers),
         "fit_points": int(apple.n_points),
+        "fit_method": apple.fit_method,
         "method": apple.method,
     }
 
@@ -165,7 +166,7 @@ def pose_result_to_json(result, *, segmenter: str, method: str) -> dict[str, Any
          "image_wh": [w, h], "segmenter": str, "method": "robust" | "paper004",
          "fruits": [{"id", "position_m", "diameter_m", "radius_m", "score", "box",
                      "pose": [x, y, z] unit or null, "calyx_visible", "calyx_m",
-                     "fit_rms_m", "fit_inliers", "fit_points", "method"}],
+                     "fit_rms_m", "fit_inliers", "fit_points", "fit_method", "method"}],
          "rejected": {"no_depth", "unfitted", "flat"}, "timing_ms": {stage: ms}}
     """
     w, h = result.image_wh

@@ -121,6 +121,31 @@ def test_a_surface_flatter_than_any_apple_is_rejected_by_robust_only():
         np.zeros((240, 320, 3), np.uint8), depth).apples) == 1
 
 
+def test_an_apple_with_depth_on_few_pixels_is_placed_by_its_outline():
+    """Depth on a 4-pixel strip across the apple (about a tenth of it: the depth camera's
+    second imager hidden behind a leaf): too little of the cap for a free fit (a 45 mm sphere
+    7 mm off here), so ``robust`` fits the sphere inside the mask outline's cone; ``paper004``
+    keeps its own fit or leaves the apple out."""
+    depth, apple, _ = _sphere_frame(noise_m=0.001)
+    v, _u = np.mgrid[0:CAM.height, 0:CAM.width]
+    rows = np.nonzero(apple.any(axis=1))[0]
+    strip = (v >= rows.mean() - 2) & (v < rows.mean() + 2)
+    sparse = np.where(strip, depth, np.nan).astype(np.float32)
+    assert 0.05 < np.isfinite(sparse[apple]).mean() < 0.15
+    none = np.zeros_like(apple)
+    robust = PoseLocator(CAM, segmenter=_segmenter(apple, none)).locate(
+        np.zeros((240, 320, 3), np.uint8), sparse)
+    assert len(robust.apples) == 1 and robust.apples[0].fit_method == "silhouette"
+    assert np.linalg.norm(robust.apples[0].position_m - CENTRE_M) < 0.002
+    assert abs(robust.apples[0].radius_m - RADIUS_M) < 0.001
+    paper = PoseLocator(CAM, PoseConfig(method="paper004"), segmenter=_segmenter(apple, none)
+                        ).locate(np.zeros((240, 320, 3), np.uint8), sparse)
+    assert [a.fit_method for a in paper.apples] in ([], ["lsq"])
+    full = PoseLocator(CAM, segmenter=_segmenter(apple, none)).locate(
+        np.zeros((240, 320, 3), np.uint8), depth)
+    assert full.apples[0].fit_method == "ransac"
+
+
 def test_bad_input_is_refused():
     locator = PoseLocator(CAM, segmenter=lambda image: Instances.empty((240, 320)))
     with pytest.raises(InputError, match="intrinsics' size"):

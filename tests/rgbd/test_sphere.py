@@ -22,7 +22,7 @@ import pytest
 
 from fruitloc.errors import InputError
 from fruitloc.rgbd._sphere import (APPLE_RADIUS_PRIOR_M, SphereFit, fit_sphere_lsq,
-                                   fit_sphere_ransac)
+                                   fit_sphere_on_cone, fit_sphere_ransac)
 
 CENTRE_M = np.array([0.05, -0.03, 0.6])
 RADIUS_M = 0.04
@@ -221,6 +221,49 @@ def test_ransac_rejects_bad_settings(kwargs, match):
 @pytest.mark.parametrize("points", [np.zeros((5, 2)), np.array([[0.0, 0, np.nan]] * 5),
                                     np.zeros(3)])
 def test_fits_reject_bad_points(points):
-    for fit in (fit_sphere_lsq, fit_sphere_ransac):
+    for fit in (fit_sphere_lsq, fit_sphere_ransac,
+                lambda p: fit_sphere_on_cone(p, CENTRE_M, 0.05)):
         with pytest.raises(InputError):
             fit(points)
+
+
+SIN_HALF_ANGLE = RADIUS_M / np.linalg.norm(CENTRE_M)  # the exact sphere's outline cone
+
+
+@pytest.mark.parametrize("half_angle_deg", [15, 30, 90])
+def test_on_cone_a_few_cap_points_place_the_sphere(half_angle_deg):
+    """Inside its outline's cone a sphere has one free parameter, its distance: 12 noisy
+    points of a 15-degree cap (where a free fit has no hold on the radius) place it."""
+    rng = np.random.default_rng(3)
+    points = with_depth_noise(cap_points(12, half_angle_deg, rng=rng), DEPTH_SIGMA_M, rng)
+    fit = fit_sphere_on_cone(points, CENTRE_M, SIN_HALF_ANGLE)
+    assert fit and fit.method == "silhouette" and fit.n_points == 12
+    assert centre_error_m(fit) < 0.002 and abs(fit.radius_m - RADIUS_M) < 0.0002
+    exact = fit_sphere_on_cone(cap_points(12, half_angle_deg), CENTRE_M, SIN_HALF_ANGLE)
+    assert centre_error_m(exact) < 1e-9 and exact.n_inliers == 12 and exact.rms_m < 1e-9
+
+
+def test_on_cone_a_few_stray_points_do_not_move_it():
+    points = np.vstack([cap_points(30, 40), cap_points(8, 40) + [0, 0, 0.05]])  # a leaf behind
+    fit = fit_sphere_on_cone(points, CENTRE_M, SIN_HALF_ANGLE)
+    assert centre_error_m(fit) < 1e-9 and fit.n_inliers == 30
+
+
+def test_on_cone_refuses_a_plane_and_a_radius_outside_the_prior():
+    """A flat patch (a leaf) filling the cone is not on the sphere it would give; a cone
+    whose sphere at those points is smaller than any apple is no apple's."""
+    u, v = np.meshgrid(np.linspace(-0.03, 0.03, 9), np.linspace(-0.03, 0.03, 9))
+    leaf = np.column_stack([u.ravel(), v.ravel(), np.full(u.size, CENTRE_M[2] - RADIUS_M)])
+    leaf += CENTRE_M * [1, 1, 0]                  # a leaf touching the apple's front
+    fit = fit_sphere_on_cone(leaf, CENTRE_M, SIN_HALF_ANGLE)
+    assert not fit and "median residual" in fit.reason
+    small = fit_sphere_on_cone(cap_points(20, 40), CENTRE_M, 0.01)
+    assert not small and "outside" in small.reason
+    assert not fit_sphere_on_cone(cap_points(3, 40), CENTRE_M, SIN_HALF_ANGLE)
+
+
+@pytest.mark.parametrize("axis, sin_half_angle", [([0, 0, 0], 0.05), ([0, 0, 1], 0.0),
+                                                  ([0, 0, 1], 1.0), ([np.nan, 0, 1], 0.05)])
+def test_on_cone_rejects_a_bad_cone(axis, sin_half_angle):
+    with pytest.raises(InputError):
+        fit_sphere_on_cone(cap_points(20, 40), axis, sin_half_angle)

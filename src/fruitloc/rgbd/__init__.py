@@ -25,12 +25,12 @@ from fruitloc.rgbd._io import (
 )
 from fruitloc.rgbd._locate import ApplePose, PoseConfig, PoseLocator, PoseMethod, PoseResult
 from fruitloc.rgbd._pose import angle_error_deg, calyx_centre, pose_vector
-from fruitloc.rgbd._sphere import SphereFit, fit_sphere_lsq, fit_sphere_ransac
+from fruitloc.rgbd._sphere import SphereFit, fit_sphere_lsq, fit_sphere_on_cone, fit_sphere_ransac
 
 __all__ = [
     "DEFAULT_DEPTH_SCALE_M", "ApplePose", "CameraIntrinsics", "FrameFiles", "PoseConfig",
     "PoseLocator", "PoseMethod", "PoseResult", "RgbdFrame", "SphereFit", "angle_error_deg",
-    "backproject", "calyx_centre", "discover_frames", "fit_sphere_lsq", "fit_sphere_ransac",
-    "load_frame", "load_frame_files", "load_intrinsics", "pose_vector", "read_color",
-    "read_depth_m", "remove_statistical_outliers", "voxel_downsample",
+    "backproject", "calyx_centre", "discover_frames", "fit_sphere_lsq", "fit_sphere_on_cone",
+    "fit_sphere_ransac", "load_frame", "load_frame_files", "load_intrinsics", "pose_vector",
+    "read_color", "read_depth_m", "remove_statistical_outliers", "voxel_downsample",
 ]

@@ -13,8 +13,12 @@ refit (:func:`~fruitloc.rgbd._sphere.fit_sphere_ransac`): a camera sees only the
 an apple, where the free linear fit is ill-conditioned and its radius collapses
 (tests/rgbd/test_sphere.py); and it takes the axis from the plane of the basin's rim instead
 of the basin's mean (:func:`~fruitloc.rgbd._pose.calyx_axis_from_rim`: the camera sees the
-basin's far wall more than its near one, so the mean leans off the axis). Positions are in the colour camera's optical frame (x right,
-y down, z forward, metres), the frame the depth is aligned to.
+basin's far wall more than its near one, so the mean leans off the axis). Where depth covers
+little of an apple (the second imager's shadow behind a nearer leaf, a dark skin), ``robust``
+fits the sphere inside the cone of the mask's outline instead
+(:func:`~fruitloc.rgbd._sphere.fit_sphere_on_cone`; ``fit_method`` ``"silhouette"``).
+Positions are in the colour camera's optical frame (x right, y down, z forward, metres), the
+frame the depth is aligned to.
 
 >>> from fruitloc.rgbd import load_frame
 >>> frame = load_frame("a_color.png", "a_depth.png", "intrinsics.yaml")   # doctest: +SKIP
@@ -27,18 +31,21 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
 from fruitloc.errors import expect
-from fruitloc.rgbd._cloud import backproject, remove_statistical_outliers, voxel_downsample
+from fruitloc.rgbd._cloud import (_normalised, backproject, remove_statistical_outliers,
+                                  voxel_downsample)
 from fruitloc.rgbd._intrinsics import CameraIntrinsics
 from fruitloc.rgbd._pose import (MIN_BASIN_DEPTH_M, basin_depth_m, calyx_axis_from_rim,
                                  calyx_centre, pose_vector)
 from fruitloc.rgbd._sphere import (APPLE_RADIUS_PRIOR_M, SphereFit, fit_sphere_lsq,
-                                   fit_sphere_ransac)
+                                   fit_sphere_on_cone, fit_sphere_ransac)
 from fruitloc.segmentation._calyx import assign_calyxes
+from fruitloc.stereo._centre import edge_points, fit_view
 from fruitloc.types import Instances
 
 #: Voxel edge of the grid, metres. Paper 004 gives none; chosen on rendered development
@@ -56,6 +63,13 @@ ROBUST_NEIGHBOURS = 16
 EDGE_ERODE_PX = 2
 #: Fewer points than this after the filters (an apple mostly without depth) are not fitted.
 MIN_APPLE_POINTS = 30
+#: ``robust``: an apple with depth on under this share of its eroded mask is fitted inside its
+#: outline's cone (the free fit, kept where that fails, sees too little of the cap there); with
+#: more, the free fit places it, and a flat cloud is a leaf. Chosen on the RGB-D development
+#: frames against 0.3, 0.7 and every apple (docs/tuning.md).
+SPARSE_DEPTH_FRACTION = 0.5
+#: The fewest points the silhouette fit takes (their median distance places the sphere).
+MIN_SILHOUETTE_POINTS = 5
 #: A basin with fewer valid points than this is "not visible" (no pose is guessed).
 MIN_CALYX_POINTS = 5
 #: Calyxes scoring below this give no pose (the calyx stage takes some stalk cavities for a
@@ -110,7 +124,9 @@ class ApplePose:
     """One apple: ``position_m`` the fitted sphere's centre and ``radius_m`` its radius (colour
     camera's optical frame), ``pose`` the unit vector centre -> calyx basin or None when the
     basin is not visible (``calyx_visible``), ``calyx_m`` the basin's centre (or None);
-    ``rms_m`` / ``n_inliers`` / ``n_points`` the fit's residual and counts; ``index`` the
+    ``rms_m`` / ``n_inliers`` / ``n_points`` the fit's residual and counts, ``fit_method`` the
+    fit's (:attr:`~fruitloc.rgbd.SphereFit.method`: ``"ransac"``, ``"lsq"`` or
+    ``"silhouette"``, the outline's cone where depth was sparse); ``index`` the
     apple's index among the segmenter's apples, ``calyx_index`` its calyx's (or -1);
     ``cloud_m`` / ``calyx_cloud_m`` the filtered points the fit and the basin's centre used."""
 
@@ -128,6 +144,7 @@ class ApplePose:
     method: str
     index: int
     calyx_index: int = -1
+    fit_method: str = "ransac"
     cloud_m: np.ndarray | None = None
     calyx_cloud_m: np.ndarray | None = None
 
@@ -169,11 +186,29 @@ def _window(box, other_box, hw: tuple[int, int]) -> tuple[tuple[slice, slice], t
     return (slice(y1, y2), slice(x1, x2)), (x1, y1)
 
 
+class _Pinhole(NamedTuple):
+    """The pinhole of undistorted rays, as :func:`~fruitloc.stereo._centre.fit_view` reads it."""
+
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+
+
 def _erode(mask: np.ndarray, px: int) -> np.ndarray:
     if px <= 0:
         return mask
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))
     return cv2.erode(mask.astype(np.uint8), kernel).astype(bool)
+
+
+def _depth_share(depth_m: np.ndarray, mask: np.ndarray) -> float:
+    """The share of ``mask``'s pixels with a depth measurement (0 for an empty mask)."""
+    n = int(mask.sum())
+    if not n:
+        return 0.0
+    with np.errstate(invalid="ignore"):
+        return float((mask & np.isfinite(depth_m) & (depth_m > 0)).sum()) / n
 
 
 class PoseLocator:
@@ -244,6 +279,38 @@ class PoseLocator:
             return fit_sphere_lsq(points)
         return fit_sphere_ransac(points)
 
+    def _sphere(self, points: np.ndarray) -> tuple[SphereFit | None, str]:
+        """The cloud's sphere and ``""``, or why it has none (a :class:`PoseResult`
+        ``rejected`` reason)."""
+        if len(points) < MIN_APPLE_POINTS:
+            return None, "no_depth"
+        fit = self._fit(points)
+        if not fit:
+            return fit, "unfitted"
+        # the refit held the radius at the prior's upper bound: the free optimum is a larger
+        # sphere, a surface flatter than any apple's (a leaf; docs/tuning.md)
+        if (self.config.method is PoseMethod.ROBUST
+                and fit.radius_m >= APPLE_RADIUS_PRIOR_M[1] * (1 - 1e-9)):
+            return fit, "flat"
+        return fit, ""
+
+    def _silhouette_fit(self, apple_mask: np.ndarray, origin: tuple[int, int],
+                        points: np.ndarray) -> SphereFit | None:
+        """The sphere inside the cone of ``apple_mask``'s outline (stereo's silhouette fit, on
+        the undistorted rays of its edge points: RANSAC, so an occluder's edge does not bend
+        it) that ``points`` lie on; None where the outline fits no cone."""
+        k = self.intrinsics
+        edges = edge_points(apple_mask) + np.asarray(origin, np.float64)
+        x, y = _normalised(edges[:, 0], edges[:, 1], k)
+        rays = np.column_stack([x, y, np.ones_like(x)])
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        view = fit_view(apple_mask, _Pinhole(k.fx, k.fy, k.cx, k.cy), points=edges, rays=rays)
+        if not view:
+            return None
+        axis = np.array([(view.centre_px[0] - k.cx) / k.fx, (view.centre_px[1] - k.cy) / k.fy,
+                         1.0])
+        return fit_sphere_on_cone(points, axis, view.sin_half_angle)
+
     def locate(self, color_bgr: np.ndarray, depth_m: np.ndarray) -> PoseResult:
         """Every apple of one frame: ``color_bgr`` (H, W, 3) uint8 and ``depth_m`` (H, W) float
         metres (0 or NaN: no measurement), both of the intrinsics' size."""
@@ -275,18 +342,16 @@ class PoseLocator:
                                   (h, w))
             depth_w, calyx_w = depth_m[win], calyxes.masks[j][win] if j >= 0 else None
             mask = apples.masks[i][win] & ~calyx_w if j >= 0 else apples.masks[i][win]
-            points = self._cloud(depth_w, _erode(mask, EDGE_ERODE_PX) if robust else mask, origin)
-            if len(points) < MIN_APPLE_POINTS:
-                rejected["no_depth"] += 1
-                continue
-            fit = self._fit(points)
-            if not fit:
-                rejected["unfitted"] += 1
-                continue
-            # the refit held the radius at the prior's upper bound: the free optimum is a larger
-            # sphere, a surface flatter than any apple's (a leaf; docs/tuning.md)
-            if robust and fit.radius_m >= APPLE_RADIUS_PRIOR_M[1] * (1 - 1e-9):
-                rejected["flat"] += 1
+            used = _erode(mask, EDGE_ERODE_PX) if robust else mask
+            points = self._cloud(depth_w, used, origin)
+            fit, why = self._sphere(points)
+            if robust and len(points) >= MIN_SILHOUETTE_POINTS and _depth_share(
+                    depth_w, used) < SPARSE_DEPTH_FRACTION:
+                on_cone = self._silhouette_fit(apples.masks[i][win], origin, points)
+                if on_cone:
+                    fit, why = on_cone, ""
+            if why:
+                rejected[why] += 1
                 continue
             calyx_points = pose = centre_c = None
             if j >= 0 and calyxes.scores[j] >= self.config.min_calyx_score:
@@ -300,7 +365,7 @@ class PoseLocator:
                 calyx_visible=pose is not None, calyx_m=centre_c, rms_m=float(fit.rms_m),
                 n_inliers=int(fit.n_inliers), n_points=int(fit.n_points),
                 method=self.config.method.value, index=i,
-                calyx_index=j if pose is not None else -1, cloud_m=points,
+                calyx_index=j if pose is not None else -1, fit_method=fit.method, cloud_m=points,
                 calyx_cloud_m=calyx_points))
         t2 = time.perf_counter()
         timing = {"segment": (t1 - t0) * 1e3, "pose": (t2 - t1) * 1e3, "total": (t2 - t0) * 1e3}

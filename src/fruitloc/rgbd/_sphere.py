@@ -67,7 +67,8 @@ class SphereFit:
     ``centre_m`` (3,) and ``radius_m`` in the points' frame, metres (NaN when failed);
     ``rms_m`` the RMS of the geometric residuals ``| |p - c| - r |`` over the points the fit
     used (all of them for ``"lsq"``, the inliers for ``"ransac"``); ``n_inliers`` of
-    ``n_points``; ``method`` ``"lsq"`` or ``"ransac"``.
+    ``n_points``; ``method`` ``"lsq"``, ``"ransac"`` or ``"silhouette"``
+    (:func:`fit_sphere_on_cone`).
     """
 
     centre_m: np.ndarray
@@ -342,5 +343,60 @@ def fit_sphere_ransac(points: np.ndarray,
     return SphereFit(centre, radius, _rms(pts[inliers], centre, radius), n_in, n, "ransac")
 
 
+def fit_sphere_on_cone(points: np.ndarray, axis: np.ndarray, sin_half_angle: float,
+                      radius_prior_m: tuple[float, float] = APPLE_RADIUS_PRIOR_M,
+                      inlier_m: float = INLIER_M) -> SphereFit:
+    """The sphere inside a silhouette's cone that the points lie on (beyond paper 004): for an
+    apple with depth on a few of its pixels, where a free fit sees too little of its cap.
+
+    A sphere seen from the camera's centre fills the cone of its outline, so its centre is
+    ``D * axis`` and its radius ``D * sin_half_angle`` for some distance ``D``. Each point
+    ``p`` gives its own ``D``, the larger root of ``|p - D a|^2 = (D s)^2`` (the point on the
+    sphere's near side); the fit takes their median, so a few stray points do not move it.
+
+    points : (N, 3) metres, in the frame of the cone's apex (the camera's).
+    axis : (3,) the cone's axis (normalised here), pointing away from the camera.
+    sin_half_angle : sine of the cone's half-angle, in (0, 1).
+
+    Returns a :class:`SphereFit` with ``method="silhouette"``, ``n_inliers`` the points
+    within ``inlier_m`` of its surface and ``rms_m`` over them; falsy when there are fewer
+    than :data:`MIN_POINTS` points, the radius lies outside ``radius_prior_m``, or the
+    points' median distance to the surface exceeds ``inlier_m`` (they are not on that
+    sphere: a leaf, or the wrong cone).
+
+    >>> c, r = np.array([0.01, 0.0, 0.5]), 0.04
+    >>> d = np.random.default_rng(0).normal(size=(50, 3)); d /= np.linalg.norm(d, axis=1)[:, None]
+    >>> front = c + r * d[d[:, 2] < -0.5]                       # a cap facing the camera
+    >>> fit = fit_sphere_on_cone(front, c, r / np.linalg.norm(c))
+    >>> (np.round(fit.centre_m, 6) + 0.0).tolist(), round(fit.radius_m, 6)
+    ([0.01, 0.0, 0.5], 0.04)
+    """
+    pts = as_points(points)
+    prior = _check_prior(radius_prior_m)
+    a = np.asarray(axis, np.float64).reshape(3)
+    expect(np.isfinite(a).all() and np.linalg.norm(a) > 0, "a finite, non-zero axis", a)
+    s = float(sin_half_angle)
+    expect(0 < s < 1, "sin_half_angle in (0, 1)", sin_half_angle)
+    n = len(pts)
+    if n < MIN_POINTS:
+        return _failed(n, "silhouette", f"{n} points, need {MIN_POINTS}")
+    a = a / np.linalg.norm(a)
+    cos2 = 1.0 - s * s
+    pa = pts @ a
+    root = np.sqrt(np.clip(pa * pa - cos2 * np.einsum("ij,ij->i", pts, pts), 0.0, None))
+    distance = float(np.median((pa + root) / cos2))
+    centre, radius = distance * a, distance * s
+    if not prior[0] <= radius <= prior[1]:
+        return _failed(n, "silhouette", f"radius {radius * 1e3:.0f} mm outside "
+                       f"{prior[0] * 1e3:.0f}-{prior[1] * 1e3:.0f} mm")
+    residuals = np.abs(_residuals_m(pts, centre, radius))
+    if float(np.median(residuals)) > inlier_m:
+        return _failed(n, "silhouette", f"median residual {np.median(residuals) * 1e3:.1f} mm "
+                       f"above {inlier_m * 1e3:.1f} mm")
+    inliers = residuals <= inlier_m
+    return SphereFit(centre, radius, _rms(pts[inliers], centre, radius), int(inliers.sum()), n,
+                     "silhouette")
+
+
 __all__ = ["APPLE_RADIUS_PRIOR_M", "INLIER_M", "RANSAC_ITERATIONS", "SphereFit",
-           "fit_sphere_lsq", "fit_sphere_ransac"]
+           "fit_sphere_lsq", "fit_sphere_on_cone", "fit_sphere_ransac"]
