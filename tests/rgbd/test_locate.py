@@ -122,10 +122,10 @@ def test_a_surface_flatter_than_any_apple_is_rejected_by_robust_only():
 
 
 def test_an_apple_with_depth_on_few_pixels_is_placed_by_its_outline():
-    """Depth on a 4-pixel strip across the apple (about a tenth of it: the depth camera's
-    second imager hidden behind a leaf): too little of the cap for a free fit (a 45 mm sphere
-    7 mm off here), so ``robust`` fits the sphere inside the mask outline's cone; ``paper004``
-    keeps its own fit or leaves the apple out."""
+    """Depth on a 4-pixel strip across the apple (13 % of it: the depth camera's second imager
+    hidden behind a leaf): too little of the cap for a free fit (RANSAC gives a 45 mm sphere
+    8.5 mm off here), so ``robust`` fits the sphere inside the mask outline's cone; ``paper004``
+    never does."""
     depth, apple, _ = _sphere_frame(noise_m=0.001)
     v, _u = np.mgrid[0:CAM.height, 0:CAM.width]
     rows = np.nonzero(apple.any(axis=1))[0]
@@ -140,7 +140,7 @@ def test_an_apple_with_depth_on_few_pixels_is_placed_by_its_outline():
     assert abs(robust.apples[0].radius_m - RADIUS_M) < 0.001
     paper = PoseLocator(CAM, PoseConfig(method="paper004"), segmenter=_segmenter(apple, none)
                         ).locate(np.zeros((240, 320, 3), np.uint8), sparse)
-    assert [a.fit_method for a in paper.apples] in ([], ["lsq"])
+    assert all(a.fit_method == "lsq" for a in paper.apples)
     full = PoseLocator(CAM, segmenter=_segmenter(apple, none)).locate(
         np.zeros((240, 320, 3), np.uint8), depth)
     assert full.apples[0].fit_method == "ransac"

@@ -233,7 +233,7 @@ SIN_HALF_ANGLE = RADIUS_M / np.linalg.norm(CENTRE_M)  # the exact sphere's outli
 @pytest.mark.parametrize("half_angle_deg", [15, 30, 90])
 def test_on_cone_a_few_cap_points_place_the_sphere(half_angle_deg):
     """Inside its outline's cone a sphere has one free parameter, its distance: 12 noisy
-    points of a 15-degree cap (where a free fit has no hold on the radius) place it."""
+    points of a cap, down to 15 degrees (where a free fit has no hold on the radius), place it."""
     rng = np.random.default_rng(3)
     points = with_depth_noise(cap_points(12, half_angle_deg, rng=rng), DEPTH_SIGMA_M, rng)
     fit = fit_sphere_on_cone(points, CENTRE_M, SIN_HALF_ANGLE)
