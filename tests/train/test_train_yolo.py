@@ -5,16 +5,19 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import warnings
+from types import SimpleNamespace
 
 import pytest
 
 from fruitloc.cli import main
 from fruitloc.errors import FruitlocWarning, InputError
-from fruitloc.train._yolo import (DEFAULT_RECIPE, YoloTrainConfig, load_recipe, recipe_for_data,
-                                  recipe_from_dict, recipe_to_dict, ultralytics_available)
+from fruitloc.train._yolo import (DEFAULT_RECIPE, YoloTrainConfig, _every_core, load_recipe,
+                                  recipe_for_data, recipe_from_dict, recipe_to_dict,
+                                  ultralytics_available)
 
 needs_ultralytics = pytest.mark.skipif(not ultralytics_available(),
                                        reason="ultralytics/torch (the train extra) not installed")
@@ -101,6 +104,22 @@ def test_shipped_recipes_load():
     stage2 = load_recipe(DEFAULT_RECIPE.with_name("yolo_cpu_stage2.yaml"))
     assert stage2.init_weights.endswith("best.pt") and stage2.export_weights == "last"
     assert recipe_from_dict(recipe_to_dict(stage2)) == stage2
+    stage5 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage5.yaml"))
+    assert stage5.data is None and stage5.data_yaml.endswith("yolo_var5_data/data.yaml")
+    assert stage5.init_weights.endswith("init_from_onnx.pt")
+
+
+def test_every_core_callback_sets_torch_to_all_cores_on_the_cpu_only():
+    torch = pytest.importorskip("torch")
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        _every_core(SimpleNamespace(device=SimpleNamespace(type="cuda")))
+        assert torch.get_num_threads() == 1
+        _every_core(SimpleNamespace(device=torch.device("cpu")))
+        assert torch.get_num_threads() == (os.cpu_count() or 1)
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_bad_data_argument_raises(tmp_path):

@@ -288,6 +288,16 @@ def _init_weights(config: YoloTrainConfig, out: Path, data_yaml: Path, imgsz: in
                                     imgsz=imgsz))
 
 
+def _every_core(trainer) -> None:
+    """An Ultralytics callback: on the CPU, torch computes on every core. Ultralytics sets one
+    thread fewer than the cores (its ``NUM_THREADS``: one of a 2-core machine's two) and loads
+    the data in the same process, so half of this machine stayed idle (docs/segmentation.md)."""
+    import torch
+
+    if trainer.device.type == "cpu":
+        torch.set_num_threads(os.cpu_count() or 1)
+
+
 def _default_device() -> str:
     import torch
 
@@ -371,11 +381,14 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
         try:
             if last.is_file():
                 if _resumable(last):
-                    YOLO(str(last)).train(resume=True)
+                    model = YOLO(str(last))
+                    model.add_callback("on_pretrain_routine_start", _every_core)
+                    model.train(resume=True)
                 # else: the run finished (Ultralytics strips the optimizer at the end) but
                 # this folder's export or train.json is missing: go on to those.
             else:
                 model = YOLO(config.model, task="segment")
+                model.add_callback("on_pretrain_routine_start", _every_core)
                 model.train(data=str(data_yaml), epochs=config.epochs, imgsz=imgsz,
                             batch=config.batch, device=device, workers=config.workers,
                             seed=config.seed, deterministic=config.deterministic,
