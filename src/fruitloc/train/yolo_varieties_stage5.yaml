@@ -3,8 +3,13 @@
 # after yolo_varieties_stage4.yaml ran into out/yolo_var4 (its dataset is stage 1's, rebuilt,
 # and its init_from_onnx.pt is the shipped model as a trainable checkpoint). The AppleBBCH76
 # tiles (green apples, the weakest variety) are seen twice an epoch: out/yolo_var5_data holds
-# a second link to each of them (docs/model-cards.md has the commands). A new cosine cycle from
-# the rate stages 1-3 ran at, down to a tenth.
+# a second link to each of them, made with
+#   D=out/yolo_var5_data; S=$PWD/out/yolo_var4/dataset; mkdir -p $D/images/train $D/labels/train
+#   for f in $(sed 's#images/##; s#\.jpg$##' ../shared/data/applebbch76/train.txt); do
+#     ln -s $S/images/train/real_$f.jpg $D/images/train/dup_$f.jpg
+#     ln -s $S/labels/train/real_$f.txt $D/labels/train/dup_$f.txt; done
+# and a data.yaml whose train is [$S/images/train, $PWD/$D/images/train], val $S/images/val,
+# names 0: apple, 1: calyx. A new cosine cycle from 0.6 of the rate stages 1-3 ran at.
 # Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".
