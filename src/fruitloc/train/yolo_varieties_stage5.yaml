@@ -1,7 +1,7 @@
 # fruitloc YOLO-seg recipe, stage 5 of yolo_varieties.yaml (every variety; CPU budget).
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root,
 # after yolo_varieties_stage4.yaml ran into out/yolo_var4 (its dataset is stage 1's, rebuilt,
-# and its init_from_onnx.pt is the shipped model as a trainable checkpoint). The AppleBBCH76
+# and its init_from_onnx.pt is stage 3, then shipped, as a trainable checkpoint). The AppleBBCH76
 # tiles (green apples, the weakest variety) are seen twice an epoch: out/yolo_var5_data holds
 # a second link to each of them, made with
 #   D=out/yolo_var5_data; S=$PWD/out/yolo_var4/dataset; mkdir -p $D/images/train $D/labels/train
@@ -26,7 +26,7 @@ train:
   deterministic: true
   workers: 2
   patience: 30
-  init_weights: out/yolo_var4/init_from_onnx.pt   # the shipped model (stage 3)
+  init_weights: out/yolo_var4/init_from_onnx.pt   # stage 3 (shipped before this stage)
   extra:                         # any other Ultralytics train() argument, passed as it is
     optimizer: AdamW             # named, so that lr0 holds (auto would ignore it)
     lr0: 0.001                   # 0.6 of stages 1-3's 0.001667
