@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         "color + four (paper 000)": StereoConfig(points="four"),
         "color + four, paper's matching (whole box, one way, whole row)":
             StereoConfig(points="four", masked_template=False, two_way=False,
-                         second_chance=False, min_depth_m=None),
+                         second_chance=False, border_cut=False, min_depth_m=None),
         "color + sphere, views one after the other": StereoConfig(parallel_views=False)}
     options = ""
     if args.segmenters:

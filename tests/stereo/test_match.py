@@ -243,6 +243,44 @@ def test_two_way_does_not_pair_an_apple_missing_from_the_left_view(synth_pair):
     assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1)]
 
 
+def test_border_cut_iou_cuts_the_other_views_boxes_at_the_border_side_only():
+    from fruitloc._geometry import box_iou
+    from fruitloc.stereo import border_cut_iou
+
+    others = np.array([[300, 0, 340, 40.], [0, 50, 40, 90.]])
+    # a left box at the right border (x2 = 640), matched 40 px into the right view: the
+    # right view shows the whole apple, 300-340; the matched box covers its left 20 px
+    moved, source = np.array([[300, 0, 320, 40.]]), np.array([[620, 0, 640, 40.]])
+    assert border_cut_iou(moved, source, others, 640).tolist() == [[1.0, 0.0]]
+    # away from the border it is the plain IoU
+    inside = np.array([[500, 0, 520, 40.]])
+    assert border_cut_iou(moved, inside, others, 640).tolist() == box_iou(moved, others).tolist()
+
+
+def test_an_apple_the_right_image_border_cuts_is_paired_back(synth_pair):
+    # apple 0 is whole in the left view (6-55) and 42 px left in the right one, where the
+    # image border leaves its right quarter: its template finds no match there, and its right
+    # box matched back into the left image covers a quarter of the left box
+    p = synth_pair([(30, 120, 24, 42), (200, 120, 25, 20)])
+    assert p.right_boxes[0, 0] == 0
+    m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, left_masks=p.left_masks,
+                     right_masks=p.right_masks, two_way=True)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1)]
+    assert m.pairs[0].disparity_px == pytest.approx(42, abs=4)   # the coarse search's pixels
+
+
+def test_an_apple_the_left_image_border_cuts_is_paired(synth_pair):
+    # apple 0 shows its left 10 px at the left image's right border and is whole 45 px
+    # further left in the right view: its matched box is a quarter of the right box
+    p = synth_pair([(330, 120, 20, 45), (150, 120, 25, 20)])
+    assert p.left_boxes[0, 2] == 320
+    m = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, left_masks=p.left_masks)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0), (1, 1)]
+    plain = match_apples(p.left, p.right, p.left_boxes, p.right_boxes, left_masks=p.left_masks,
+                         border_cut=False)
+    assert [(q.left, q.right) for q in plain.pairs] == [(1, 1)] and plain.unmatched == (0,)
+
+
 def test_coarse_to_fine_finds_the_full_search_minimum():
     # a smooth texture (so that the halved image still tells places apart), a masked template
     # cut from it: searched on the halved image first, then at full resolution around the best

@@ -70,6 +70,9 @@ class StereoConfig:
     second_chance : pair a match refused by its cost (up to ``DEFAULT_RELAXED_MAX_COST``) when
         its box overlaps an untaken right detection by IoU >= ``DEFAULT_RELAXED_MIN_IOU``
         (:func:`fruitloc.stereo.match_apples`' ``relaxed_*``; False: the paper's single gate).
+    border_cut : where the image border cuts an apple in one view only, associate it by the
+        IoU with the other view's box cut at the same place
+        (:func:`fruitloc.stereo.border_cut_iou`; False: the paper's plain IoU).
     parallel_views : segment the right view in a second process while the left one runs
         here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one
         on two cores, each view's model on half the cores); a segmenter passed to
@@ -100,6 +103,7 @@ class StereoConfig:
     masked_template: bool = True
     two_way: bool = True
     second_chance: bool = True
+    border_cut: bool = True
     parallel_views: bool = True
     min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
     window_fallback: bool = True
@@ -295,6 +299,7 @@ class StereoLocator:
                                    two_way=self.config.two_way,
                                    relaxed_max_cost=(DEFAULT_RELAXED_MAX_COST
                                                      if self.config.second_chance else 0.0),
+                                   border_cut=self.config.border_cut,
                                    max_disparity_px=self._max_disparity_px())
         rect = self.rig.rectification
         fruits, failed = [], []

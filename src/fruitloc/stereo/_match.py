@@ -54,6 +54,8 @@ _MIN_COARSE_TEMPLATE_PX = 8
 # the whole band's search on the benchmark's and development set's pairs (docs/tuning.md).
 _C2F_CANDIDATES = 2
 _C2F_WINDOW_PX = 2
+#: A box within this many pixels of the image's left or right border is cut by it.
+BORDER_PX = 1.0
 
 
 @dataclass(frozen=True)
@@ -345,7 +347,8 @@ def match_template_in_band(left_image: np.ndarray, right_image: np.ndarray,
 
 
 def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
-              candidates: np.ndarray, costs: np.ndarray, min_iou: float = DEFAULT_MIN_IOU
+              candidates: np.ndarray, costs: np.ndarray, min_iou: float = DEFAULT_MIN_IOU,
+              iou: np.ndarray | None = None
               ) -> tuple[list[tuple[int, int, float]], list[int], list[int]]:
     """Associate matched boxes with right detections by largest IoU, one to one.
 
@@ -356,6 +359,8 @@ def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
     candidates : (N,) bool, which matched boxes take part (the rest are ignored).
     costs : (N,) match costs, the tie-breaker after IoU.
     min_iou : an association needs IoU >= min_iou.
+    iou : optional (N, M), the IoU of every matched box with every right detection, computed
+        elsewhere (:func:`border_cut_iou`); None: :func:`~fruitloc._geometry.box_iou`.
 
     Returns
     -------
@@ -368,7 +373,8 @@ def associate(matched_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray,
     chosen: dict[int, tuple[int, float]] = {}   # right index -> (left index, iou)
     unmatched: list[int] = []
     if m and len(idx):
-        iou = box_iou(matched_boxes_xyxy[idx], right_boxes_xyxy)
+        iou = (box_iou(matched_boxes_xyxy[idx], right_boxes_xyxy) if iou is None
+               else np.asarray(iou, np.float64)[idx])
         best = iou.argmax(axis=1)
         for k, i in enumerate(idx):
             j, value = int(best[k]), float(iou[k, best[k]])
@@ -396,7 +402,7 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
                    left_idx: list[int], right_idx: list[int], right_masks: np.ndarray,
                    band_slack_px: int, max_cost: float, min_iou: float,
                    coarse: tuple | None,
-                   max_disparity_px: float | None = None
+                   max_disparity_px: float | None = None, border_cut: bool = True
                    ) -> list[tuple[int, int, tuple, float, float]]:
     """Match leftover *right* apples back into the left image, for leftover left apples.
 
@@ -428,7 +434,9 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     ok = np.isfinite(costs) & (costs <= max_cost)
     pairs, taken = [], set()
     if ok.any():
-        iou = np.nan_to_num(box_iou(boxes_in_left, lboxes[left_idx]))
+        iou = np.nan_to_num(border_cut_iou(boxes_in_left, rboxes[right_idx], lboxes[left_idx],
+                                           left.shape[1]) if border_cut
+                            else box_iou(boxes_in_left, lboxes[left_idx]))
         for k in np.argsort(costs):
             if not ok[k]:
                 continue
@@ -443,20 +451,55 @@ def _reverse_pairs(left: np.ndarray, right: np.ndarray, lboxes: np.ndarray, rbox
     return pairs
 
 
-def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray,
+def border_cut_iou(moved_boxes_xyxy: np.ndarray, source_boxes_xyxy: np.ndarray,
+                   other_boxes_xyxy: np.ndarray, image_width: int) -> np.ndarray:
+    """IoU (R, N) of boxes matched from one view into the other (``moved_boxes_xyxy`` (R, 4),
+    from ``source_boxes_xyxy`` (R, 4)) with the other view's boxes (N, 4), for an apple the
+    image border cuts in one view only. Matching shifts a box sideways by the disparity, so
+    a source box touching the border (within :data:`BORDER_PX`) covers only the part of the
+    apple its own view shows, while the other view may show it whole; the IoU with that
+    whole box would refuse the pair. For those rows the other view's boxes are first cut at
+    the moved box's edge on the border's side: a left box at the left image's right border
+    (its right view sees the apple further left, past the cut), or a right box at the right
+    image's left border (matched back into the left image). Elsewhere it is :func:`box_iou`.
+
+    A right box cut at column 0, matched 50 px into the left image, against the whole apple's
+    left box (a plain IoU of 0.5):
+
+    >>> border_cut_iou(np.array([[50, 0, 70, 40.]]), np.array([[0, 0, 20, 40.]]),
+    ...                np.array([[30, 0, 70, 40.]]), 640).tolist()
+    [[1.0]]
+    """
+    moved = np.asarray(moved_boxes_xyxy, np.float64).reshape(-1, 4)
+    source = np.asarray(source_boxes_xyxy, np.float64).reshape(-1, 4)
+    other = np.asarray(other_boxes_xyxy, np.float64).reshape(-1, 4)
+    iou = box_iou(moved, other)
+    for k in np.flatnonzero((source[:, 0] <= BORDER_PX) | (source[:, 2] >= image_width - BORDER_PX)):
+        cut = other.copy()
+        if source[k, 0] <= BORDER_PX:
+            cut[:, 0] = np.maximum(cut[:, 0], moved[k, 0])
+        if source[k, 2] >= image_width - BORDER_PX:
+            cut[:, 2] = np.minimum(cut[:, 2], moved[k, 2])
+        kept = cut[:, 0] < cut[:, 2]
+        iou[k] = np.where(kept, box_iou(moved[k], np.where(kept[:, None], cut, other))[0], 0.0)
+    return iou
+
+
+def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray, iou: np.ndarray,
                    left_only, right_only, max_cost: float, min_iou: float
                    ) -> list[tuple[int, int, float]]:
     """Second chance for refused template matches: :func:`associate` of the left apples whose
     cost is at most ``max_cost`` with the right detections nobody took, at IoU >= ``min_iou``
     (strong geometric agreement makes up for a cost raised by shading or a neighbour in the
-    template). Returns ``(left, right, iou)`` with indices into the full lists."""
+    template). ``iou`` (N, M): every matched box's with every right detection. Returns
+    ``(left, right, iou)`` with indices into the full lists."""
     right = np.asarray(right_only, np.int64)
     candidates = np.zeros(len(costs), bool)
     candidates[list(left_only)] = True
     candidates &= np.isfinite(costs) & (costs <= max_cost)
     if not candidates.any() or not len(right):
         return []
-    pairs, _, _ = associate(matched, rboxes[right], candidates, costs, min_iou)
+    pairs, _, _ = associate(matched, rboxes[right], candidates, costs, min_iou, iou[:, right])
     return [(i, int(right[j]), iou) for i, j, iou in pairs]
 
 
@@ -471,7 +514,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  right_masks: np.ndarray | None = None,
                  two_way: bool = False,
                  relaxed_max_cost: float = DEFAULT_RELAXED_MAX_COST,
-                 relaxed_min_iou: float = DEFAULT_RELAXED_MIN_IOU) -> StereoMatches:
+                 relaxed_min_iou: float = DEFAULT_RELAXED_MIN_IOU,
+                 border_cut: bool = True) -> StereoMatches:
     """Match left apples to right detections (paper 000 s2.5; see the module docstring).
 
     Parameters
@@ -495,6 +539,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         its cost is at most ``relaxed_max_cost`` and its box overlaps a right detection that
         nobody took by IoU >= ``relaxed_min_iou`` (beyond the paper; ``relaxed_max_cost <=
         max_cost`` turns it off).
+    border_cut : where the image border cuts an apple in one view, take every association's
+        IoU with the other view's boxes cut at the same place (:func:`border_cut_iou`; beyond
+        the paper; False: the plain IoU).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
     downscale : integer factor by which both views are shrunk (area averaging,
         :func:`shrink`) for the band search (:data:`DEFAULT_DOWNSCALE`). A template whose box
@@ -540,7 +587,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             None if max_disparity_px is None else np.full(n, float(max_disparity_px)), coarse)
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
-    pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou)
+    # an apple the left image's right border cuts is whole in the right view
+    iou_lr = border_cut_iou(matched, lboxes, rboxes, w) if border_cut else None
+    pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou, iou_lr)
 
     def pair(i: int, j: int, iou: float) -> StereoPair:
         return StereoPair(i, j, tuple(float(v) for v in matched[i]), float(costs[i]), iou,
@@ -552,7 +601,7 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
                                                    list(right_only), right_masks, band_slack_px,
                                                    max_cost, min_iou, coarse,
-                                                   max_disparity_px):
+                                                   max_disparity_px, border_cut):
             matched[i], costs[i] = box, cost
             pairs.append(pair(i, j, iou))
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
@@ -560,8 +609,10 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
     if relaxed_max_cost > max_cost and left_only and len(right_only):
-        found = _relaxed_pairs(matched, costs, rboxes, left_only, right_only, relaxed_max_cost,
-                               relaxed_min_iou)
+        iou_lr = (border_cut_iou(matched, lboxes, rboxes, w) if border_cut
+                  else box_iou(matched, rboxes))      # (the reverse pass moved some)
+        found = _relaxed_pairs(matched, costs, rboxes, iou_lr, left_only, right_only,
+                               relaxed_max_cost, relaxed_min_iou)
         pairs += [pair(i, j, iou) for i, j, iou in found]
         left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
         right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
