@@ -82,7 +82,8 @@ class StereoConfig:
     window_fallback : silhouette methods only: left apples matched in the right image but not
         paired (``unmatched``, or ``left_only`` at a cost up to ``DEFAULT_RELAXED_MAX_COST``)
         are fitted to the right detections' outline inside the matched box
-        (:meth:`StereoLocator._located_in_window`; False: they stay dropped, as in the papers).
+        (:func:`fruitloc.stereo._window.located_in_window`; False: they stay dropped, as in the
+        papers).
     min_depth_m : nearest apple depth searched for, metres: the matching band ends at the
         disparity ``fx B / min_depth_m`` instead of the image's left edge (papers 000/001 search
         the whole row); None searches the whole row. 0.3 m is nearer than a picking arm works.

@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 
-from fruitloc.stereo._localize import localize_pair
-from fruitloc.stereo._match import DEFAULT_RELAXED_MAX_COST, StereoMatches
+from fruitloc.stereo._localize import localize_pairs
+from fruitloc.stereo._match import DEFAULT_RELAXED_MAX_COST, StereoMatches, StereoPair
 from fruitloc.stereo._points import SILHOUETTE_METHODS
 from fruitloc.types import Fruit, Instances
 
@@ -48,14 +48,14 @@ def located_in_window(left: Instances, right: Instances, matches: StereoMatches,
     the outline of the right detections inside its matched box grown by
     :data:`WINDOW_MARGIN`: a right mask that merges the apple with a neighbour, or splits
     it, still shows the apple's outline there. ``right_index`` is -1, ``box_right`` the
-    window, and ``method`` ends in ``(window)``."""
+    window, and ``method`` ends in ``(window)``. All windows are fitted in one
+    :func:`~fruitloc.stereo.localize_pairs` call (the images' greys computed once)."""
     candidates = set(matches.unmatched) | {
         i for i in matches.left_only if matches.costs[i] <= DEFAULT_RELAXED_MAX_COST}
-    fruits: list[Fruit] = []
     if not len(right):
-        return fruits
+        return []
     h, w = right.image_hw
-    silhouettes = {m.value for m in SILHOUETTE_METHODS}
+    pairs, windows, window_masks = [], [], []
     for i in sorted(candidates):
         box = matches.matched_boxes_xyxy[i]
         if not np.isfinite(box).all():
@@ -70,15 +70,24 @@ def located_in_window(left: Instances, right: Instances, matches: StereoMatches,
         right_any[y0:y1, x0:x1] = right.masks[:, y0:y1, x0:x1].any(axis=0)
         if not right_any[y0 + 2:y1 - 2, x0 + 2:x1 - 2].any():
             continue
-        loc = localize_pair(left.masks[i], right_any, rect, method=points,
-                            left_box_xyxy=left.boxes_xyxy[i], right_box_xyxy=window,
-                            match_cost=float(matches.costs[i]), left_image=left_rect,
-                            right_image=right_rect,
-                            disparity_hint_px=float(left.boxes_xyxy[i, 0] - box[0]))
+        # paired with its own window (index into window_masks), the match's disparity as hint
+        pairs.append(StereoPair(i, len(windows), tuple(float(v) for v in box),
+                                float(matches.costs[i]), 0.0,
+                                float(left.boxes_xyxy[i, 0] - box[0])))
+        windows.append(window)
+        window_masks.append(right_any)
+    if not pairs:
+        return []
+    located = localize_pairs(pairs, left.masks, np.stack(window_masks), left.boxes_xyxy,
+                             np.array(windows), rect, method=points, left_image=left_rect,
+                             right_image=right_rect)
+    silhouettes = {m.value for m in SILHOUETTE_METHODS}
+    fruits: list[Fruit] = []
+    for pair, window, loc in zip(pairs, windows, located):
         if not loc or loc.method not in silhouettes:  # no four-point fallback on a window
             continue
-        fruit = loc.to_fruit(first_id + len(fruits), score=float(left.scores[i]),
-                             box_left=left.boxes_xyxy[i], box_right=window, left_index=i,
-                             right_index=-1)
+        fruit = loc.to_fruit(first_id + len(fruits), score=float(left.scores[pair.left]),
+                             box_left=left.boxes_xyxy[pair.left], box_right=window,
+                             left_index=pair.left, right_index=-1)
         fruits.append(dataclasses.replace(fruit, method=f"{loc.method} (window)"))
     return fruits
