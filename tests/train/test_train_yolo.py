@@ -107,6 +107,9 @@ def test_shipped_recipes_load():
     stage5 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage5.yaml"))
     assert stage5.data is None and stage5.data_yaml.endswith("yolo_var5_data/data.yaml")
     assert stage5.init_weights.endswith("init_from_onnx.pt")
+    stage6 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage6.yaml"))
+    assert stage6.data_yaml == stage5.data_yaml and stage6.init_weights.endswith("var5/run/weights/last.pt")
+    assert stage6.extra["lr0"] == stage5.extra["lr0"] / 2
 
 
 def test_every_core_callback_sets_torch_to_all_cores_on_the_cpu_only():
