@@ -500,7 +500,7 @@ def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray, i
     if not candidates.any() or not len(right):
         return []
     pairs, _, _ = associate(matched, rboxes[right], candidates, costs, min_iou, iou[:, right])
-    return [(i, int(right[j]), iou) for i, j, iou in pairs]
+    return [(i, int(right[j]), v) for i, j, v in pairs]
 
 
 def match_apples(left_image: np.ndarray, right_image: np.ndarray,

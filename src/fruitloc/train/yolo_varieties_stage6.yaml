@@ -11,7 +11,7 @@ model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralyt
 data_yaml: out/yolo_var5_data/data.yaml   # out/yolo_var4/dataset + AppleBBCH76 train tiles again
 
 train:
-  epochs: 4                      # 12 min an epoch at 416 px on the 2 cores (16 on one)
+  epochs: 4                      # 14-17 min an epoch at 416 px on the 2 cores, beside other work
   imgsz: 640                     # on a GPU
   imgsz_cpu: 416                 # on the CPU
   batch: 16
