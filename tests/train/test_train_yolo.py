@@ -224,3 +224,20 @@ def test_checkpoint_from_onnx_computes_what_the_onnx_model_computes(tmp_path):
     with pytest.raises(Exception, match="folded conv|tensor"):
         checkpoint_from_onnx(DEFAULT_YOLO_MODEL, tmp_path / "x.pt", model_yaml="yolo11s-seg.yaml",
                              class_names=("apple", "calyx"), calibration=images, imgsz=96)
+
+
+def test_training_credit_names_each_real_dataset_the_training_folders_were_built_from(tmp_path):
+    import json
+
+    from fruitloc.train._yolo import training_credit
+
+    for name, roots in (("a", ["../data/applebbch81", ["../data/applebbch76"]]),
+                        ("b", [None, ["/farm/MyOrchard"]])):
+        (tmp_path / name / "images" / "train").mkdir(parents=True)
+        config = {"real_root": roots[0], "more_real_roots": roots[1]}
+        (tmp_path / name / "build.json").write_text(json.dumps({"config": config}))
+    data = tmp_path / "data.yaml"
+    data.write_text(f"path: {tmp_path}\ntrain: [a/images/train, b/images/train, c/images/train]\n")
+    assert training_credit(data) == ("AppleBBCH81, LatHort / CC BY 4.0; AppleBBCH76, LatHort / CC BY "
+                                     "4.0; MyOrchard (see its licence); trained with Ultralytics "
+                                     "(AGPL-3.0)")

@@ -288,6 +288,38 @@ def _init_weights(config: YoloTrainConfig, out: Path, data_yaml: Path, imgsz: in
                                     imgsz=imgsz))
 
 
+#: Credit lines of the real datasets fruitloc knows, by folder name (both CC BY 4.0).
+DATASET_CREDITS = {"applebbch81": "AppleBBCH81, LatHort / CC BY 4.0",
+                   "applebbch76": "AppleBBCH76, LatHort / CC BY 4.0"}
+
+
+def training_credit(data_yaml: Path) -> str:
+    """The credit line of a model trained on ``data_yaml``: each real dataset its training
+    folders were built from (the ``build.json`` that :func:`build_yolo_seg_dataset` writes
+    beside each of them; a folder without one is not known), then Ultralytics.
+
+    >>> training_credit(Path("no/such/data.yaml"))
+    'trained with Ultralytics (AGPL-3.0)'
+    """
+    import json
+
+    from fruitloc.train._data import BUILD_FILE
+
+    doc = yaml.safe_load(data_yaml.read_text()) if data_yaml.is_file() else {}
+    train = (doc or {}).get("train") or []
+    base = Path((doc or {}).get("path") or data_yaml.parent)
+    roots: dict[str, None] = {}
+    for folder in [train] if isinstance(train, str) else train:
+        build = (base / folder).parent.parent / BUILD_FILE    # DATASET/images/train
+        if build.is_file():
+            config = json.loads(build.read_text()).get("config", {})
+            for root in [config.get("real_root"), *(config.get("more_real_roots") or [])]:
+                if root:
+                    roots[Path(root).name] = None
+    credits = [DATASET_CREDITS.get(name.lower(), f"{name} (see its licence)") for name in roots]
+    return "; ".join(credits + ["trained with Ultralytics (AGPL-3.0)"])
+
+
 def _every_core(trainer) -> None:
     """An Ultralytics callback: on the CPU, torch computes on every core. Ultralytics sets one
     thread fewer than the cores (its ``NUM_THREADS``: one of a 2-core machine's two) and loads
@@ -427,7 +459,6 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
                    "seconds_per_epoch": _seconds_per_epoch(rows),
                    "final_metrics": rows[-1] if rows else {}, "weights": str(weights),
                    "onnx": str(onnx_path),
-                   "credit": "AppleBBCH81, LatHort / CC BY 4.0; trained with Ultralytics "
-                             "(AGPL-3.0)"}
+                   "credit": training_credit(data_yaml)}
         write_json(done_file, summary)
     return YoloTrainResult(onnx_path, weights, summary)
