@@ -30,7 +30,7 @@ train:
   batch: 32
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 100
   init_weights: src/fruitloc/models/calyx_crop128_yolo11n_seg.onnx   # the shipped calyx stage
   extra:

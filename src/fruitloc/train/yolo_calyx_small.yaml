@@ -28,7 +28,7 @@ train:
   batch: 32
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 100
   init_weights: out/calyx_crops/run/weights/last.pt   # the shipped calyx model
   extra:

@@ -26,7 +26,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30                   # early stop after this many epochs without val improvement
   init_weights: out/yolo_s2/run/weights/last.pt    # stage 2 (a local file of an earlier run)
   extra:                         # any other Ultralytics train() argument, passed as it is

@@ -29,7 +29,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30
   init_weights: src/fruitloc/models/apple_yolo11n_seg.onnx   # the earlier shipped model
   extra:                         # any other Ultralytics train() argument, passed as it is

@@ -18,7 +18,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30
   init_weights: out/yolo_var2/run/weights/last.pt   # stage 2's final epoch
   extra:                         # any other Ultralytics train() argument, passed as it is

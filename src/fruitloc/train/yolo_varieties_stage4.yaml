@@ -31,7 +31,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30
   init_weights: src/fruitloc/models/apple_yolo11n_seg.onnx   # the shipped model (stage 3)
   extra:                         # any other Ultralytics train() argument, passed as it is

@@ -24,7 +24,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30
   init_weights: out/yolo_var4/init_from_onnx.pt   # stage 3 (shipped before this stage)
   extra:                         # any other Ultralytics train() argument, passed as it is

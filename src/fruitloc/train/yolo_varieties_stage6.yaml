@@ -17,7 +17,7 @@ train:
   batch: 16
   seed: 0
   deterministic: true
-  workers: 2
+  workers: 2                     # loader processes on a GPU (on the CPU Ultralytics loads in-process)
   patience: 30
   init_weights: out/yolo_var5/run/weights/last.pt   # stage 5 (shipped), its last epoch
   extra:                         # any other Ultralytics train() argument, passed as it is
