@@ -39,8 +39,10 @@ DEFAULT_STEP_RAD = 0.1
 DEFAULT_INFLUENCE_M = 0.06      # the repulsion reaches this far from an obstacle
 DEFAULT_MARGIN_M = 0.01         # nodes keep this clearance
 DEFAULT_K_REP = 1.0
-DEFAULT_HEURISTIC_WEIGHT = 1.5
-DEFAULT_MAX_EXPANSIONS = 4000   # beyond it the goal counts unreachable
+# weight 3 and 20000 expansions (from 1.5 and 4000) found 6 of the 6 paths the search gave up
+# on in development trials (seeds 4-7), and broke none it found (docs/tuning.md)
+DEFAULT_HEURISTIC_WEIGHT = 3.0
+DEFAULT_MAX_EXPANSIONS = 20000  # beyond it the goal counts unreachable
 DEFAULT_RESOLUTION_RAD = 0.02   # edge checks: about 14 mm of TCP travel at full reach
 
 
