@@ -587,8 +587,9 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             None if max_disparity_px is None else np.full(n, float(max_disparity_px)), coarse)
     accepted = np.isfinite(costs) & (costs <= max_cost)
     left_only = tuple(int(i) for i in np.flatnonzero(~accepted))
-    # an apple the left image's right border cuts is whole in the right view
-    iou_lr = border_cut_iou(matched, lboxes, rboxes, w) if border_cut else None
+    # an apple the left image's right border cuts is whole in the right view; the rows of the
+    # matches left over stay as they are through the reverse pass, for the second chance
+    iou_lr = border_cut_iou(matched, lboxes, rboxes, w) if border_cut else box_iou(matched, rboxes)
     pairs_ijv, unmatched, right_only = associate(matched, rboxes, accepted, costs, min_iou, iou_lr)
 
     def pair(i: int, j: int, iou: float) -> StereoPair:
@@ -609,8 +610,6 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
     if relaxed_max_cost > max_cost and left_only and len(right_only):
-        iou_lr = (border_cut_iou(matched, lboxes, rboxes, w) if border_cut
-                  else box_iou(matched, rboxes))      # (the reverse pass moved some)
         found = _relaxed_pairs(matched, costs, rboxes, iou_lr, left_only, right_only,
                                relaxed_max_cost, relaxed_min_iou)
         pairs += [pair(i, j, iou) for i, j, iou in found]

@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import importlib.util
+import json
 import os
 import shutil
 import sys
@@ -42,7 +43,7 @@ import yaml
 
 from fruitloc.errors import FruitlocWarning, InputError, ModelError, expect
 from fruitloc.types import Choice
-from fruitloc.train._data import YoloSegDataConfig, build_yolo_seg_dataset
+from fruitloc.train._data import BUILD_FILE, YoloSegDataConfig, build_yolo_seg_dataset
 
 DEFAULT_RECIPE = Path(__file__).with_name("yolo_default.yaml")
 INSTALL_HINT = ("install the train extra into its own venv: pip install torch==2.14.1 "
@@ -301,10 +302,6 @@ def training_credit(data_yaml: Path) -> str:
     >>> training_credit(Path("no/such/data.yaml"))
     'trained with Ultralytics (AGPL-3.0)'
     """
-    import json
-
-    from fruitloc.train._data import BUILD_FILE
-
     doc = yaml.safe_load(data_yaml.read_text()) if data_yaml.is_file() else {}
     train = (doc or {}).get("train") or []
     base = Path((doc or {}).get("path") or data_yaml.parent)
@@ -449,8 +446,6 @@ def train_yolo(config: YoloTrainConfig, out_dir: str | os.PathLike, *, device: s
         os.replace(tmp, onnx_path)
     rows = _epoch_rows(run_dir / "results.csv")
     if done_file.is_file():
-        import json
-
         summary = json.loads(done_file.read_text())
     else:
         summary = {"backend": TrainBackend.YOLO.value, "model": config.model, "device": device,
