@@ -79,14 +79,15 @@ def fit_spread(inlier_fractions, n_edges, inlier_rms_px=None, grey: float | None
 
 
 def mean_grey(image_bgr: np.ndarray) -> float:
-    """The mean grey level (0-1, ITU-R BT.601 weights, as ``cv2.COLOR_BGR2GRAY``) of a uint8
-    BGR image: a weighted sum of its channel means (``cv2.mean``, without a grey copy).
+    """The mean grey level (0-1, ``cv2.COLOR_BGR2GRAY``'s ITU-R BT.601 weights) of a uint8 BGR
+    image: its channel means (``cv2.mean``) converted, which is the grey image's mean without
+    making the grey copy (the conversion is linear).
 
     >>> round(mean_grey(np.full((4, 4, 3), (0, 0, 255), np.uint8)), 3)
     0.299
     """
-    b, g, r, _ = cv2.mean(image_bgr)
-    return float(0.114 * b + 0.587 * g + 0.299 * r) / 255.0
+    means_bgr = np.float32([[cv2.mean(image_bgr)[:3]]])
+    return float(cv2.cvtColor(means_bgr, cv2.COLOR_BGR2GRAY)[0, 0]) / 255.0
 
 
 def position_covariance_m2(position_m, fx_px: float, baseline_m: float, g: float) -> np.ndarray:

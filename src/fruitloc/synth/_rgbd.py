@@ -171,8 +171,6 @@ EDGE_BAND_PX = 2
 FLYING_PIXEL_FRACTION = 0.3
 DARK_LEVEL = 0.03
 SATURATION_LEVEL = 1.0
-# BGR weights of luminance (ITU-R BT.601, as cv2.cvtColor's BGR2GRAY).
-_LUMA_BGR = np.array([0.114, 0.587, 0.299])
 
 #: Codes of :attr:`RgbdRender.depth_missing`: index = code, 0 = a measurement.
 MISSING_REASONS = ("valid", "no_surface", "too_near", "too_far", "occluded", "edge", "dark",
@@ -413,7 +411,8 @@ def apply_depth_model(depth_true_m: np.ndarray, model: DepthModel, rng, *, fx_px
         colour = np.asarray(colour_linear, np.float64)
         expect(colour.shape == (h, w, 3), f"colour_linear of shape ({h}, {w}, 3)",
                f"shape {colour.shape}")
-        mark(colour @ _LUMA_BGR < model.dark_level, MISSING_DARK)
+        luminance = cv2.cvtColor(colour.astype(np.float32), cv2.COLOR_BGR2GRAY)
+        mark(luminance < model.dark_level, MISSING_DARK)
         mark(colour.max(axis=2) >= model.saturation_level, MISSING_SATURATED)
     depth = np.where(missing == MISSING_VALID, measured, np.nan).astype(np.float32)
     return depth, missing
