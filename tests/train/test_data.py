@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -109,6 +110,33 @@ def test_builder_reuses_a_matching_build_and_replaces_another(tmp_path, real_roo
     assert marker.read_text() != ""                     # rebuilt
     assert not (path.parent / "labels" / "train" / "real_p1_1.txt").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "real"]   # no temporaries
+
+
+def test_real_train_repeats_link_a_roots_tiles_again(tmp_path, real_root):
+    config = YoloSegDataConfig(real_root=str(real_root), tile_px=TILE, real_train_repeats=[3])
+    ds = build_yolo_seg_dataset(tmp_path / "ds", config, progress=False).parent
+    train = _labels(ds / "labels" / "train")
+    assert set(train) == {f"{p}_{s}" for p in ("real", "dup1", "dup2") for s in ("p1_0", "p1_1")}
+    assert train["dup2_p1_0"] == train["real_p1_0"] and len(train["real_p1_0"]) == 2
+    assert sorted(p.stem for p in (ds / "images" / "train").iterdir()) == sorted(train)
+    assert set(_labels(ds / "labels" / "val")) == {"real_p2_0"}   # val tiles once
+    with pytest.raises(InputError, match="one count per real root"):
+        YoloSegDataConfig(real_root=str(real_root), real_train_repeats=[1, 2])
+    with pytest.raises(InputError, match="integers >= 1"):
+        YoloSegDataConfig(real_root=str(real_root), real_train_repeats=[0])
+
+
+def test_a_build_from_before_an_option_existed_is_reused(tmp_path, real_root):
+    config = YoloSegDataConfig(real_root=str(real_root), tile_px=TILE)
+    path = build_yolo_seg_dataset(tmp_path / "ds", config, progress=False)
+    build_file = path.parent / data_mod.BUILD_FILE
+    record = json.loads(build_file.read_text())
+    del record["config"]["real_train_repeats"]
+    build_file.write_text(json.dumps(record))
+    marker = path.parent / "labels" / "train" / "real_p1_0.txt"
+    marker.write_text("")
+    build_yolo_seg_dataset(tmp_path / "ds", config, progress=False)
+    assert marker.read_text() == ""                     # reused, not rebuilt
 
 
 def test_synthetic_only_validates_on_train(tmp_path, monkeypatch):

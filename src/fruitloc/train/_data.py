@@ -97,6 +97,9 @@ class YoloSegDataConfig:
         each split as ``real_root`` is.
     real_train_limit, real_val_limit : use only the first N tiles of ``train.txt`` /
         ``val.txt`` (None: all), for quick runs.
+    real_train_repeats : times each root's ``train.txt`` tiles appear in an epoch, one count
+        per root in the order ``real_root``, ``*more_real_roots`` (empty: once each); a repeat
+        is a second link to the tile, ``dup{r}_`` before its name, with the same labels.
     synthetic_count : synthetic training views; ``synthetic_val_count`` more for ``val``.
     synthetic_seed : batch seed of the synthetic scenes.
     lightings, varieties : synthetic view ``k`` is lit by ``lightings[k % L]`` and its apples
@@ -118,6 +121,7 @@ class YoloSegDataConfig:
     more_real_roots: tuple[str, ...] = ()
     real_train_limit: int | None = None
     real_val_limit: int | None = None
+    real_train_repeats: tuple[int, ...] = ()
     synthetic_count: int = 0
     synthetic_val_count: int = 0
     synthetic_seed: int = 0
@@ -156,6 +160,14 @@ class YoloSegDataConfig:
         expect(not self.more_real_roots or self.real_root is not None,
                "real_root set when more_real_roots is", repr(self.more_real_roots))
         object.__setattr__(self, "more_real_roots", tuple(self.more_real_roots))
+        repeats = self.real_train_repeats
+        n_roots = 0 if self.real_root is None else 1 + len(self.more_real_roots)
+        expect(isinstance(repeats, (tuple, list)) and all(
+            isinstance(r, int) and not isinstance(r, bool) and r >= 1 for r in repeats),
+            "real_train_repeats as a list of integers >= 1", repr(repeats))
+        expect(len(repeats) in (0, n_roots), f"real_train_repeats empty or one count per real "
+               f"root ({n_roots})", repr(repeats))
+        object.__setattr__(self, "real_train_repeats", tuple(repeats))
         from fruitloc.synth import Lighting, Variety
 
         for name, kind in (("lightings", Lighting), ("varieties", Variety)):
@@ -240,11 +252,16 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
-def _write_real(images: list, split: str, out: Path, method: str, progress: bool) -> int:
+def _write_real(images: list, split: str, out: Path, method: str, progress: bool,
+                repeats: list[int] | None = None) -> int:
+    """Each tile's image link and pseudo-mask labels (``repeats[i]`` times for tile ``i``:
+    ``real_`` and then ``dup1_``, ``dup2_``... names); the label lines written."""
     from fruitloc.datasets._pseudo_masks import pseudo_masks
 
     n_lines = 0
-    for labelled in tqdm(images, desc=f"real {split}", unit="tile", disable=not progress):
+    repeats = repeats or [1] * len(images)
+    for labelled, times in tqdm(zip(images, repeats), total=len(images), desc=f"real {split}",
+                                unit="tile", disable=not progress):
         img_path = Path(labelled.image_path)
         image = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
         if image is None:
@@ -255,10 +272,10 @@ def _write_real(images: list, split: str, out: Path, method: str, progress: bool
         lines = [polygon_line(APPLE_CLASS, polygon_onto_box(poly, box), (w, h))
                  for box, m in zip(boxes, masks)
                  if (poly := simplified_polygon(m)) is not None]
-        name = f"real_{img_path.stem}"
-        _link_or_copy(img_path, out / "images" / split / f"{name}{img_path.suffix}")
-        (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
-        n_lines += len(lines)
+        for name in [f"real_{img_path.stem}"] + [f"dup{r}_{img_path.stem}" for r in range(1, times)]:
+            _link_or_copy(img_path, out / "images" / split / f"{name}{img_path.suffix}")
+            (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
+            n_lines += len(lines)
     return n_lines
 
 
@@ -382,14 +399,20 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
               "labels_version": LABELS_VERSION}
     if (out / BUILD_FILE).is_file() and (out / "data.yaml").is_file():
         built = json.loads((out / BUILD_FILE).read_text())
+        # A build from before an option existed had that option's default.
+        defaults = json.loads(json.dumps(asdict(YoloSegDataConfig())))
+        built["config"] = {**defaults, **built.get("config", {})}
         if {k: built.get(k) for k in record} == json.loads(json.dumps(record)):
             return out / "data.yaml"
     real_train: list = []
+    train_repeats: list[int] = []
     real_val: list = []
     roots = [config.real_root, *config.more_real_roots] if config.real_root is not None else []
-    for root in map(Path, roots):
+    for root, times in zip(map(Path, roots), config.real_train_repeats or [1] * len(roots)):
         expect(root.is_dir(), "real_root and more_real_roots as existing folders", str(root))
-        real_train += _real_split(root, "train.txt", config.real_train_limit)
+        tiles = _real_split(root, "train.txt", config.real_train_limit)
+        real_train += tiles
+        train_repeats += [times] * len(tiles)
         real_val += _real_split(root, "val.txt", config.real_val_limit)
     stems = [Path(t.image_path).stem for t in real_train + real_val]
     expect(len(set(stems)) == len(stems), "tile names unique across the real roots",
@@ -403,7 +426,7 @@ def build_yolo_seg_dataset(out_dir: str | os.PathLike, config: YoloSegDataConfig
             (tmp / "labels" / split).mkdir(parents=True)
         counts = {
             "real_train_instances": _write_real(real_train, "train", tmp,
-                                                config.pseudo_mask_method, show),
+                                                config.pseudo_mask_method, show, train_repeats),
             "real_val_instances": _write_real(real_val, "val", tmp,
                                               config.pseudo_mask_method, show),
             "synthetic_train_instances": _write_synthetic(

@@ -9,7 +9,8 @@
 #     ln -s $S/images/train/real_$f.jpg $D/images/train/dup_$f.jpg
 #     ln -s $S/labels/train/real_$f.txt $D/labels/train/dup_$f.txt; done
 # and a data.yaml whose train is [$S/images/train, $PWD/$D/images/train], val $S/images/val,
-# names 0: apple, 1: calyx. A new cosine cycle from 0.6 of the rate stages 1-3 ran at.
+# names 0: apple, 1: calyx. (A `data:` section builds the same tiles today: stage 4's with
+# `real_train_repeats: [1, 2]`.) A new cosine cycle from 0.6 of the rate stages 1-3 ran at.
 # Local weights only: nothing is downloaded.
 # Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".
