@@ -45,7 +45,7 @@ from fruitloc.rgbd._pose import (MIN_BASIN_DEPTH_M, basin_depth_m, calyx_axis_fr
 from fruitloc.rgbd._sphere import (APPLE_RADIUS_PRIOR_M, SphereFit, fit_sphere_lsq,
                                    fit_sphere_on_cone, fit_sphere_ransac)
 from fruitloc.segmentation._calyx import assign_calyxes
-from fruitloc.stereo._centre import edge_points, fit_view
+from fruitloc.stereo._centre import edge_points, fit_view, view_axis
 from fruitloc.types import Instances
 
 #: Voxel edge of the grid, metres. Paper 004 gives none; chosen on rendered development
@@ -304,12 +304,11 @@ class PoseLocator:
         x, y = _normalised(edges[:, 0], edges[:, 1], k)
         rays = np.column_stack([x, y, np.ones_like(x)])
         rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-        view = fit_view(apple_mask, _Pinhole(k.fx, k.fy, k.cx, k.cy), points=edges, rays=rays)
+        pinhole = _Pinhole(k.fx, k.fy, k.cx, k.cy)
+        view = fit_view(apple_mask, pinhole, points=edges, rays=rays)
         if not view:
             return None
-        axis = np.array([(view.centre_px[0] - k.cx) / k.fx, (view.centre_px[1] - k.cy) / k.fy,
-                         1.0])
-        return fit_sphere_on_cone(points, axis, view.sin_half_angle)
+        return fit_sphere_on_cone(points, view_axis(view, pinhole), view.sin_half_angle)
 
     def locate(self, color_bgr: np.ndarray, depth_m: np.ndarray) -> PoseResult:
         """Every apple of one frame: ``color_bgr`` (H, W, 3) uint8 and ``depth_m`` (H, W) float

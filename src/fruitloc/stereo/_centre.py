@@ -246,7 +246,7 @@ def _spread(points: np.ndarray) -> np.ndarray:
     return _fit_kernels.spread(points, RANSAC_SCORE_POINTS)
 
 
-def _axis(fit: ViewFit, rect) -> np.ndarray:
+def view_axis(fit: ViewFit, rect) -> np.ndarray:
     """Unit direction (3,) of a view fit's cone axis, in its camera's (rectified) frame."""
     return _fit_kernels.unit_axis(float(fit.centre_px[0]), float(fit.centre_px[1]), *_intrinsics(rect))
 
@@ -265,7 +265,7 @@ def _anchored(anchor: ViewFit, anchor_origin_m: np.ndarray, other_rays: np.ndarr
     residual) is kept.
     """
     centre, radius, count = _fit_kernels.anchored_search(
-        _axis(anchor, rect), anchor_origin_m, float(anchor.sin_half_angle),
+        view_axis(anchor, rect), anchor_origin_m, float(anchor.sin_half_angle),
         np.asarray(disparities_px, np.float64), float(rect.fx_px * rect.baseline_m),
         other_rays, other_origin_m, float(rect.fx_px), INLIER_PX, COARSE_STEP_PX)
     return centre, float(radius), int(count)
@@ -346,7 +346,7 @@ def _rescue(left: ViewFit, right: ViewFit, outlines: list[tuple], rect
     anchor = left if anchor_is_left else right
     if anchor.inlier_fraction < MIN_ANCHOR_INLIERS:
         return None
-    axis_z = _axis(anchor, rect)[2]
+    axis_z = view_axis(anchor, rect)[2]
     fb = rect.fx_px * rect.baseline_m
     # distance D along the cone of a sphere of radius r is r / sin(alpha); its disparity fB / Z
     d_near, d_far = (r / anchor.sin_half_angle for r in APPLE_RADIUS_RANGE_M)
