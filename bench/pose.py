@@ -27,7 +27,7 @@ from stamp import stamp_line, write_report
 
 from fruitloc.evaluation import evaluate_pose, find_frame_dirs, write_pose_report
 from fruitloc.rgbd import PoseConfig
-from fruitloc.segmentation import DEFAULT_SEGMENTER, make_segmenter
+from fruitloc.segmentation import DEFAULT_SEGMENTER, rgbd_segmenter
 from fruitloc.synth import D435, render_rgbd, sample_rgbd_scene, scene_seed, write_rgbd_frame
 
 REPO = Path(__file__).resolve().parent.parent
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     name = "pose_set" if args.seed == BENCH_SEED else ("pose_dev" if args.seed == DEV_SEED
                                                        else f"pose_seed{args.seed}")
     dirs = ensure_frames(REPO / "bench" / "out" / name, args.count, args.seed)
-    seg = make_segmenter(DEFAULT_SEGMENTER)
+    seg = rgbd_segmenter(DEFAULT_SEGMENTER)
     seg(np.zeros((480, 640, 3), np.uint8))                   # load the models before timing
     lines = [
         "# RGB-D pose benchmark", "",

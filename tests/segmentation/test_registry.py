@@ -132,6 +132,20 @@ def test_stereo_segmenter_runs_the_shipped_model_at_the_stereo_scale():
     assert stereo_segmenter("yolo", input_scale=0.5).input_scale == 0.5
 
 
+def test_rgbd_segmenter_runs_the_shipped_model_at_the_rgbd_scale(tmp_path):
+    from fruitloc.segmentation import DEFAULT_YOLO_MODEL, RGBD_INPUT_SCALE, rgbd_segmenter
+
+    pytest.importorskip("onnxruntime")
+    assert rgbd_segmenter("yolo").apples.input_scale == RGBD_INPUT_SCALE
+    detector = rgbd_segmenter("yolo+refine").detector
+    assert getattr(detector, "apples", detector).input_scale == RGBD_INPUT_SCALE
+    assert rgbd_segmenter("yolo", input_scale=0.5).apples.input_scale == 0.5
+    own = tmp_path / "own.onnx"                # a user's model: its own default scale
+    own.write_bytes(DEFAULT_YOLO_MODEL.read_bytes())
+    assert rgbd_segmenter(f"yolo:{own}").input_scale != RGBD_INPUT_SCALE
+    assert rgbd_segmenter("color") is not None  # no model: nothing to scale
+
+
 def test_stereo_segmenter_caps_the_models_threads():
     from fruitloc.pipeline import shared_apple_segmenter
     from fruitloc.segmentation import stereo_segmenter

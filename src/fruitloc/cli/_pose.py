@@ -107,10 +107,10 @@ def _pose_one(locator, args, frame, json_out: Path, annotate: Path | None,
 
 def _locator(args, intrinsics, segmenter=None):
     from fruitloc.rgbd import PoseConfig, PoseLocator
-    from fruitloc.segmentation import make_segmenter
+    from fruitloc.segmentation import rgbd_segmenter
 
     return PoseLocator(intrinsics, PoseConfig(method=args.method),
-                       segmenter=segmenter or make_segmenter(args.segmenter))
+                       segmenter=segmenter or rgbd_segmenter(args.segmenter))
 
 
 def _pose_batch(args: argparse.Namespace) -> int:
@@ -118,7 +118,7 @@ def _pose_batch(args: argparse.Namespace) -> int:
     from fruitloc._io import write_json
     from fruitloc.rgbd import discover_frames, load_frame_files, load_intrinsics
     from fruitloc.schema import batch_summary
-    from fruitloc.segmentation import make_segmenter
+    from fruitloc.segmentation import rgbd_segmenter
 
     if args.color or args.depth or args.json_out or args.clouds:
         raise InputError("expected either --frames DIR --out DIR or --color/--depth/--json, "
@@ -134,7 +134,7 @@ def _pose_batch(args: argparse.Namespace) -> int:
                   (args.out / f"{f.name}.json",) + ((args.out / f"{f.name}.png",) if annotate
                                                      else ()),
                   error=f.error, payload=f) for f in frames]
-    segmenter = make_segmenter(args.segmenter)    # one model for every frame
+    segmenter = rgbd_segmenter(args.segmenter)    # one model for every frame
     base = load_base(args)
     locators: dict = {}
 

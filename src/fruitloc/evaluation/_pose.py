@@ -75,13 +75,13 @@ def evaluate_pose(frame_dirs: Iterable[str | os.PathLike], config=None, *,
 
     from fruitloc.rgbd import PoseConfig, PoseLocator, load_frame
     from fruitloc.schema import pose_result_to_json
-    from fruitloc.segmentation import DEFAULT_SEGMENTER, make_segmenter
+    from fruitloc.segmentation import DEFAULT_SEGMENTER, rgbd_segmenter
 
     config = PoseConfig() if config is None else config
     name = DEFAULT_SEGMENTER if segmenter is None else (
         segmenter if isinstance(segmenter, str) else "custom")
     seg = (None if name == ORACLE else
-           make_segmenter(name) if isinstance(segmenter, str) or segmenter is None else segmenter)
+           rgbd_segmenter(name) if isinstance(segmenter, str) or segmenter is None else segmenter)
     ev, failures = PoseEval(), []
     frame_dirs = [Path(p) for p in frame_dirs]
     for frame_dir in tqdm(frame_dirs, desc=f"eval pose {name}", unit="frame",

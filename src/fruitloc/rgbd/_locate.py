@@ -231,9 +231,9 @@ class PoseLocator:
         self.config = config if config is not None else PoseConfig()
         expect(isinstance(self.config, PoseConfig), "a PoseConfig", type(self.config).__name__)
         if segmenter is None:
-            from fruitloc.segmentation import make_segmenter
+            from fruitloc.segmentation import rgbd_segmenter
 
-            segmenter = make_segmenter()
+            segmenter = rgbd_segmenter()
         expect(callable(segmenter), "a segmenter callable (image_bgr) -> Instances",
                type(segmenter).__name__)
         self.segmenter = segmenter

@@ -128,8 +128,9 @@ def _factory(rule: Callable[..., np.ndarray]) -> Callable[..., MaskSegmenter]:
 #: The model shipped inside the package (see README's model card); absent in a source tree
 #: where it has not been trained yet.
 DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_yolo11n_seg.onnx"
-# Its training scale: 416 px inputs for 640 px tiles (src/fruitloc/train/yolo_cpu_stage2.yaml).
-DEFAULT_YOLO_INPUT_SCALE = 0.65
+# Its scale on photos: 512 px inputs for 640 px tiles (trained at 416; chosen on 100 train.txt
+# tiles of each real set against 0.65 and 1.0: docs/tuning.md).
+DEFAULT_YOLO_INPUT_SCALE = 0.8
 #: The shipped calyx stage (:mod:`._calyx`), run on 128 px crops of the apples the shipped
 #: model finds (src/fruitloc/train/yolo_calyx_crops.yaml).
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
@@ -158,7 +159,7 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
         if not DEFAULT_YOLO_MODEL.is_file():
             raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
                              "give your own as --segmenter yolo:PATH.onnx")
-        # It was trained on 640 px tiles at 416 px input: run every image at that scale.
+        # It was trained on 640 px tiles: run every image at their scale.
         params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
                   **params}
     if calyx_model_path is _UNSET:
@@ -212,8 +213,25 @@ def apple_segmenter(name: str, **params: Any) -> Segmenter:
 #: it was trained on (30-90 px tiles at 0.65); chosen on the stereo development set against
 #: 0.65 / 0.5 / 0.33 / 0.27 (docs/tuning.md). Another camera or range: pass ``input_scale``.
 STEREO_INPUT_SCALE = 0.4
+#: Its input scale on RGB-D colour frames (640x480, fx about 600 px, apples 0.4-1.2 m away:
+#: 40-200 px across); chosen on the RGB-D development frames (seeds 1, 2) against 0.8
+#: (docs/tuning.md).
+RGBD_INPUT_SCALE = 0.65
 #: The detector-based entries whose detector is the shipped model unless told otherwise.
 _SHIPPED_DETECTOR_ENTRIES = ("yolo+refine", "yolo+color", "boxes+color")
+
+
+def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with the shipped YOLO model's ``input_scale`` where ``name`` runs that model
+    (no model file, no other detector) and no scale is given."""
+    base, _, model = name.partition(":")
+    if not model and "model_path" not in params:
+        if base == "yolo":
+            params.setdefault("input_scale", input_scale)
+        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+            params["detector_params"] = {"input_scale": input_scale,
+                                         **(params.get("detector_params") or {})}
+    return params
 
 
 def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) -> Segmenter:
@@ -222,21 +240,22 @@ def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) ->
     detector or an ``input_scale`` is given. ``threads`` caps the onnxruntime threads of the
     YOLO model an entry runs (None: one per core; the pipeline segments its two views side by
     side on half the cores each: docs/tuning.md, *Speed*); entries without one ignore it."""
-    base, _, model = name.partition(":")
-    detector = base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
-    if not model and "model_path" not in params:
-        if base == "yolo":
-            params.setdefault("input_scale", STEREO_INPUT_SCALE)
-        elif detector:
-            params["detector_params"] = {"input_scale": STEREO_INPUT_SCALE,
-                                         **(params.get("detector_params") or {})}
+    base = name.partition(":")[0]
+    params = _at_scale(name, STEREO_INPUT_SCALE, params)
     if threads is not None:
         if base == "yolo":
             params.setdefault("threads", threads)
-        elif detector:
+        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
             params["detector_params"] = {"threads": threads,
                                          **(params.get("detector_params") or {})}
     return apple_segmenter(name, **params)
+
+
+def rgbd_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
+    """:func:`make_segmenter` for RGB-D colour frames (:mod:`fruitloc.rgbd`): the shipped YOLO
+    model runs at :data:`RGBD_INPUT_SCALE` unless a model file, another detector or an
+    ``input_scale`` is given."""
+    return make_segmenter(name, **_at_scale(name, RGBD_INPUT_SCALE, params))
 
 
 #: The box detector of the registry's detector-based segmenters (the shipped YOLO model).
@@ -366,10 +385,12 @@ __all__ = [
     "DEFAULT_DETECTOR",
     "DEFAULT_SEGMENTER",
     "DEFAULT_YOLO_MODEL",
+    "RGBD_INPUT_SCALE",
     "MaskSegmenter",
     "SEGMENTERS",
     "Segmenter",
     "apple_segmenter",
+    "rgbd_segmenter",
     "check_image_bgr",
     "chromatic_mask",
     "clean_mask",

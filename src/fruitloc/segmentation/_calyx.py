@@ -1,8 +1,9 @@
 """A second stage that finds each apple's calyx in an upscaled crop of the apple.
 
 Why a second stage: a calyx is about 0.37 of its apple's diameter when it faces the camera,
-14 px in a 640 px orchard tile and 9 px at the apple model's 416 px input, close to the 8 px
-stride of YOLO's finest head; the one-stage model never learned it (docs/model-cards.md). Cut
+14 px in a 640 px orchard tile and 9 px at the apple model's 416 px training input, close to
+the 8 px stride of YOLO's finest head; the one-stage model never learned it
+(docs/model-cards.md). Cut
 out and scaled so the apple fills most of ``crop_px`` pixels, the same calyx is 30-40 px.
 
 :func:`crop_affine` is the one definition of the crop, shared by training

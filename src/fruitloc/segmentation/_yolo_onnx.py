@@ -528,7 +528,7 @@ class YoloOnnxSegmenter:
     input_scale : for a model with a dynamic input: run each image resized by this fraction
         (each side rounded up to 32 px) instead of at a fixed ``imgsz``, so a model trained
         at some scale sees apples at that scale whatever the image size (the shipped model:
-        0.65, ``fruitloc.segmentation.DEFAULT_YOLO_INPUT_SCALE``, see docs/model-cards.md)
+        0.8 on photos, ``fruitloc.segmentation.DEFAULT_YOLO_INPUT_SCALE``: docs/model-cards.md)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut

@@ -85,7 +85,7 @@ class LocatorService(pb_grpc.LocatorServicer):
     def __init__(self, config: ServeConfig) -> None:
         from fruitloc.pipeline import StereoConfig, StereoLocator
         from fruitloc.rgbd import PoseConfig, PoseLocator
-        from fruitloc.segmentation import make_segmenter
+        from fruitloc.segmentation import rgbd_segmenter
 
         self.config = config
         self._stereo = self._rgbd = None
@@ -95,7 +95,7 @@ class LocatorService(pb_grpc.LocatorServicer):
             self._stereo = StereoLocator(config.rig, self._stereo_config)
         if config.intrinsics is not None:
             self._rgbd = PoseLocator(config.intrinsics, PoseConfig(method=config.pose_method),
-                                     segmenter=make_segmenter(config.segmenter))
+                                     segmenter=rgbd_segmenter(config.segmenter))
         self._work = threading.Lock()          # the pipeline: one request at a time
         self._count_lock = threading.Lock()
         self._in_flight = 0
