@@ -159,7 +159,7 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
         if not DEFAULT_YOLO_MODEL.is_file():
             raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
                              "give your own as --segmenter yolo:PATH.onnx")
-        # It was trained on 640 px tiles: run every image at their scale.
+        # Photos at their scale; rgbd_segmenter and stereo_segmenter pass their own.
         params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
                   **params}
     if calyx_model_path is _UNSET:
@@ -221,6 +221,11 @@ RGBD_INPUT_SCALE = 0.65
 _SHIPPED_DETECTOR_ENTRIES = ("yolo+refine", "yolo+color", "boxes+color")
 
 
+def _yolo_detector(base: str, params: dict[str, Any]) -> bool:
+    """Whether the detector-based entry ``base`` runs the YOLO model as its detector."""
+    return base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
+
+
 def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
     """``params`` with the shipped YOLO model's ``input_scale`` where ``name`` runs that model
     (no model file, no other detector) and no scale is given."""
@@ -228,7 +233,7 @@ def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str
     if not model and "model_path" not in params:
         if base == "yolo":
             params.setdefault("input_scale", input_scale)
-        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+        elif _yolo_detector(base, params):
             params["detector_params"] = {"input_scale": input_scale,
                                          **(params.get("detector_params") or {})}
     return params
@@ -245,7 +250,7 @@ def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) ->
     if threads is not None:
         if base == "yolo":
             params.setdefault("threads", threads)
-        elif base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+        elif _yolo_detector(base, params):
             params["detector_params"] = {"threads": threads,
                                          **(params.get("detector_params") or {})}
     return apple_segmenter(name, **params)

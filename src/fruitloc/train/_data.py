@@ -272,9 +272,11 @@ def _write_real(images: list, split: str, out: Path, method: str, progress: bool
         lines = [polygon_line(APPLE_CLASS, polygon_onto_box(poly, box), (w, h))
                  for box, m in zip(boxes, masks)
                  if (poly := simplified_polygon(m)) is not None]
-        for name in [f"real_{img_path.stem}"] + [f"dup{r}_{img_path.stem}" for r in range(1, times)]:
+        text = "".join(f"{ln}\n" for ln in lines)
+        for prefix in ["real"] + [f"dup{r}" for r in range(1, times)]:
+            name = f"{prefix}_{img_path.stem}"
             _link_or_copy(img_path, out / "images" / split / f"{name}{img_path.suffix}")
-            (out / "labels" / split / f"{name}.txt").write_text("".join(f"{ln}\n" for ln in lines))
+            (out / "labels" / split / f"{name}.txt").write_text(text)
             n_lines += len(lines)
     return n_lines
 
