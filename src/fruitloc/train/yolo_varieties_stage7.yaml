@@ -1,4 +1,5 @@
-# fruitloc YOLO-seg recipe, stage 7 of yolo_varieties.yaml (every variety; CPU budget).
+# fruitloc YOLO-seg recipe, stage 7 of yolo_varieties.yaml (every variety; CPU budget; trained
+# and not shipped: docs/model-cards.md says why).
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root,
 # after yolo_varieties_stage6.yaml ran into out/yolo_var6: the same data (out/yolo_var5_data,
 # made by the commands in stage 5's header), from stage 6's last epoch, at 512 px instead of
