@@ -51,6 +51,20 @@ def test_same_instances_as_in_this_process(pair):
                                                                     render.left)]
 
 
+def test_the_child_runs_the_model_at_the_locators_input_scale(pair):
+    pytest.importorskip("onnxruntime")
+    scene, render = pair
+    here = shared_apple_segmenter("yolo", None, 0.8)(render.right)
+    there = view_process("yolo", 0.8).submit(render.right).result(timeout=60)
+    assert len(there) == len(here) and (there.boxes_xyxy == here.boxes_xyxy).all()
+    assert view_process("yolo", 0.8) is not view_process("yolo")   # one process per scale
+    locator = StereoLocator(scene.rig, StereoConfig(segmenter="yolo+refine", input_scale=0.8,
+                                                    parallel_views=False))
+    assert locator.segmenter.detector.input_scale == 0.8
+    with pytest.raises(InputError, match="runs a YOLO model"):
+        StereoLocator(scene.rig, StereoConfig(segmenter="color", input_scale=0.8))
+
+
 def test_bad_input_raises_the_segmenters_error(pair):
     with pytest.raises(InputError, match="uint8"):
         view_process("color").submit(np.zeros((10, 10, 3), np.float64)).result(timeout=60)

@@ -146,6 +146,22 @@ def test_rgbd_segmenter_runs_the_shipped_model_at_the_rgbd_scale(tmp_path):
     assert rgbd_segmenter("color") is not None  # no model: nothing to scale
 
 
+def test_with_input_scale_puts_the_scale_on_the_yolo_model():
+    from fruitloc.segmentation import with_input_scale
+
+    assert with_input_scale("yolo", 0.5, {"conf": 0.1}) == {"conf": 0.1, "input_scale": 0.5}
+    assert with_input_scale("yolo+refine", 0.5, {"detector_params": {"conf": 0.1}}) == {
+        "detector_params": {"conf": 0.1, "input_scale": 0.5}}
+    assert with_input_scale("yolo:own.onnx", 1, {}) == {"input_scale": 1.0}
+    assert with_input_scale("color", None, {}) == {}
+    with pytest.raises(InputError, match="runs a YOLO model"):
+        with_input_scale("color", 0.5, {})
+    with pytest.raises(InputError, match="runs a YOLO model"):
+        with_input_scale("maskrcnn:w.pth", 0.5, {})
+    with pytest.raises(InputError, match=r"in \(0, 4\]"):
+        with_input_scale("yolo", 0, {})
+
+
 def test_stereo_segmenter_caps_the_models_threads():
     from fruitloc.pipeline import shared_apple_segmenter
     from fruitloc.segmentation import stereo_segmenter

@@ -19,6 +19,9 @@ SEGMENTER_HELP = (f"segmentation backend: {', '.join(_names.SEGMENTER_NAMES)}; y
                   f"or maskrcnn:WEIGHTS.pth for your own model (default {DEFAULT_SEGMENTER})")
 CONF_HELP = ("learned segmenters keep detections scoring above C (default: their operating "
              "threshold, 0.25 for the YOLO models)")
+INPUT_SCALE_HELP = ("the segmenter's YOLO model runs each image resized by this fraction; pick "
+                    "it so that an apple is 30-60 px at the network (default: the shipped "
+                    "model's scale for this kind of image, a model file's own input size)")
 DEFAULT_POINTS = _names.DEFAULT_POINTS
 DEFAULT_MIN_DEPTH_M = _names.DEFAULT_MIN_DEPTH_M
 
@@ -62,6 +65,7 @@ def segmenter_points_options(p: argparse.ArgumentParser, points_help: str | None
     p.add_argument("--points", default=DEFAULT_POINTS, choices=sorted(_names.POINT_METHOD_NAMES),
                    help=points_help or f"centre method: the papers' feature points or a "
                    f"silhouette fit (default {DEFAULT_POINTS})")
+    p.add_argument("--input-scale", type=float, metavar="S", help=INPUT_SCALE_HELP)
 
 
 def stereo_options(p: argparse.ArgumentParser) -> None:
@@ -127,7 +131,8 @@ def stereo_config(args: argparse.Namespace):
     given = {"matcher": getattr(args, "dense_matcher", None),
              "scale": getattr(args, "dense_scale", None)}
     dense = DenseConfig(**{k: v for k, v in given.items() if v is not None})
-    return StereoConfig(segmenter=args.segmenter, points=args.points, min_depth_m=args.min_depth,
+    return StereoConfig(segmenter=args.segmenter, input_scale=args.input_scale,
+                        points=args.points, min_depth_m=args.min_depth,
                         dense=dense, pose=bool(getattr(args, "pose", False)),
                         pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))
 

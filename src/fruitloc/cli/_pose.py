@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
-from fruitloc.cli._common import (base_option, check_single_outputs, format_option, formatted,
+from fruitloc.cli._common import (INPUT_SCALE_HELP, base_option, check_single_outputs, format_option, formatted,
                                   load_base, segmenter_name, summary_line)
 from fruitloc.errors import InputError
 
@@ -40,6 +40,7 @@ def add_parser(sub) -> None:
                    "summary.json)")
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
                    help=f"apple + calyx segmenter (default {DEFAULT_SEGMENTER})")
+    p.add_argument("--input-scale", type=float, metavar="S", help=INPUT_SCALE_HELP)
     p.add_argument("--method", default=POSE_METHOD_NAMES[0], choices=POSE_METHOD_NAMES,
                    help="robust (default: edges left out, RANSAC sphere with a radius prior) "
                    "or paper004 (the paper's steps: linear least-squares sphere)")
@@ -110,7 +111,8 @@ def _locator(args, intrinsics, segmenter=None):
     from fruitloc.segmentation import rgbd_segmenter
 
     return PoseLocator(intrinsics, PoseConfig(method=args.method),
-                       segmenter=segmenter or rgbd_segmenter(args.segmenter))
+                       segmenter=segmenter or rgbd_segmenter(args.segmenter,
+                                                             input_scale=args.input_scale))
 
 
 def _pose_batch(args: argparse.Namespace) -> int:
@@ -134,7 +136,7 @@ def _pose_batch(args: argparse.Namespace) -> int:
                   (args.out / f"{f.name}.json",) + ((args.out / f"{f.name}.png",) if annotate
                                                      else ()),
                   error=f.error, payload=f) for f in frames]
-    segmenter = rgbd_segmenter(args.segmenter)    # one model for every frame
+    segmenter = rgbd_segmenter(args.segmenter, input_scale=args.input_scale)  # one for every frame
     base = load_base(args)
     locators: dict = {}
 

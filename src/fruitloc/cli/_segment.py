@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._names import IMAGE_SUFFIXES
-from fruitloc.cli._common import (CONF_HELP, DEFAULT_SEGMENTER, SEGMENTER_HELP, segmenter_name,
+from fruitloc.cli._common import (CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP, SEGMENTER_HELP, segmenter_name,
                                   threshold_params)
 from fruitloc.errors import InputError, expect
 
@@ -20,6 +20,7 @@ class SegmentJob:
     annotate: bool = False  # also NAME.png: the instances drawn on the image
     conf: float | None = None  # score threshold of a learned segmenter (None: its own)
     resume: bool = False  # a folder: skip images whose outputs are complete and newer
+    input_scale: float | None = None  # the YOLO model's input scale (None: the photo scale)
 
 
 def add_parser(sub) -> None:
@@ -32,6 +33,7 @@ def add_parser(sub) -> None:
     seg.add_argument("--annotate", action="store_true",
                      help="also write NAME.png: each instance's mask, box and label drawn")
     seg.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
+    seg.add_argument("--input-scale", type=float, metavar="S", help=INPUT_SCALE_HELP)
     seg.add_argument("--resume", action="store_true", help="a folder: skip the images whose "
                      "NAME.json (and NAME.png) is complete and newer than the image (counted "
                      "as resumed in summary.json)")
@@ -39,7 +41,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate, args.conf,
-                                  args.resume))
+                                  args.resume, args.input_scale))
 
 
 def _images_of(path: Path) -> list[Path]:
@@ -78,9 +80,11 @@ def run_segment(job: SegmentJob) -> int:
     from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.schema import batch_summary
-    from fruitloc.segmentation import make_segmenter
+    from fruitloc.segmentation import make_segmenter, with_input_scale
 
-    segmenter = make_segmenter(job.segmenter, **threshold_params(job.segmenter, job.conf))
+    params = with_input_scale(job.segmenter, job.input_scale,
+                              threshold_params(job.segmenter, job.conf))
+    segmenter = make_segmenter(job.segmenter, **params)
     images = _images_of(job.image)
     if job.out.exists() and not job.out.is_dir():
         raise InputError(f"expected --out to be a folder, got a file at {job.out}")

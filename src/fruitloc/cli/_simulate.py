@@ -77,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
                               summarize, summary_markdown, trial_classes)
 
     expect(not args.out.exists() or args.out.is_dir(), "--out as a folder", str(args.out))
-    config = StereoConfig(segmenter=args.segmenter, points=args.points,
+    config = StereoConfig(segmenter=args.segmenter, input_scale=args.input_scale,
+                          points=args.points,
                           pose=not args.no_pose, parallel_views=False)
     options = TrialOptions(planner=Planner.parse(args.planner, "planner"))
     classes = trial_classes(args.trials, args.mix)

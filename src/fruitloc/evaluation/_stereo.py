@@ -99,7 +99,7 @@ def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfi
         raise InputError(f"expected a StereoConfig, got {type(config).__name__}")
     scene_dirs = [Path(p) for p in scene_dirs]
     if segmenter_for_scene is None:
-        shared_apple_segmenter(config.segmenter)  # an unknown name or missing model fails here
+        shared_apple_segmenter(config.segmenter, None, config.input_scale)  # bad names fail here
     ev = LocalizationEval()
     failures: list[dict[str, str]] = []
     bar = tqdm(scene_dirs, desc=f"eval {config.segmenter}/{config.points}", unit="pair",

@@ -49,10 +49,11 @@ def _apples_of(instances: Instances) -> Instances:
 
 
 @functools.lru_cache(maxsize=8)
-def shared_apple_segmenter(name: str, threads: int | None = None) -> Segmenter:
-    """One segmenter per registry name and thread cap (:func:`stereo_segmenter`), shared by
-    every locator (a model is loaded once)."""
-    return stereo_segmenter(name, threads=threads)
+def shared_apple_segmenter(name: str, threads: int | None = None,
+                           input_scale: float | None = None) -> Segmenter:
+    """One segmenter per registry name, thread cap and input scale (:func:`stereo_segmenter`),
+    shared by every locator (a model is loaded once)."""
+    return stereo_segmenter(name, threads=threads, input_scale=input_scale)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,9 @@ class StereoConfig:
     """Settings of :class:`StereoLocator` (the CLI's flags become one of these).
 
     segmenter : registry name (:data:`fruitloc.segmentation.SEGMENTERS`).
+    input_scale : the segmenter's YOLO model runs each view resized by this fraction (None:
+        :data:`fruitloc.segmentation.STEREO_INPUT_SCALE` for the shipped model, a model file's
+        own input size); choose it so that an apple is 30-60 px at the network.
     points : feature-point method (``two`` paper 001, ``four`` papers 000/002).
     max_match_cost : refuse template matches above this TM_SQDIFF_NORMED cost.
     min_iou : refuse associating a matched box with a right detection below this IoU.
@@ -98,6 +102,7 @@ class StereoConfig:
     """
 
     segmenter: str = DEFAULT_SEGMENTER
+    input_scale: float | None = None
     points: str = DEFAULT_POINTS
     max_match_cost: float = DEFAULT_MAX_COST
     min_iou: float = DEFAULT_MIN_IOU
@@ -194,9 +199,10 @@ class StereoLocator:
 
         # the views side by side (the child, or a thread until it is ready): half the cores each
         self.segmenter = (segmenter if segmenter is not None else shared_apple_segmenter(
-            config.segmenter, VIEW_THREADS if config.parallel_views else None))
+            config.segmenter, VIEW_THREADS if config.parallel_views else None,
+            config.input_scale))
         # started now, so that its imports overlap with whatever the caller does next
-        self._view_process = (view_process(config.segmenter)
+        self._view_process = (view_process(config.segmenter, config.input_scale)
                               if segmenter is None and config.parallel_views else None)
         _ = self.rig.rectification  # compute remap tables once, not on the first pair
         warm_up()  # load the compiled stages, likewise (once per process)
@@ -235,7 +241,8 @@ class StereoLocator:
         if process is not None and not process.alive:  # it died: start another one
             from fruitloc.pipeline._view_process import view_process
 
-            process = self._view_process = view_process(self.config.segmenter)
+            process = self._view_process = view_process(self.config.segmenter,
+                                                        self.config.input_scale)
         elsewhere = process is not None and process.ready
         right_job = (process.submit(right_rect) if elsewhere
                      else _VIEW_POOL.submit(self._apples, right_rect))

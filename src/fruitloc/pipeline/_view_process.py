@@ -84,11 +84,11 @@ def _error(kind: str, message: str) -> Exception:
 
 
 class ViewProcess:
-    """A child process running the registered segmenter ``name`` (apples only, as
-    :func:`fruitloc.segmentation.stereo_segmenter` builds it); :meth:`submit` is
+    """A child process running the registered segmenter ``name`` at ``input_scale`` (apples
+    only, as :func:`fruitloc.segmentation.stereo_segmenter` builds it); :meth:`submit` is
     thread-safe."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, input_scale: float | None = None) -> None:
         self.name = name
         req_read, req_write = os.pipe()
         res_read, res_write = os.pipe()
@@ -114,7 +114,7 @@ class ViewProcess:
         self._free: list[shared_memory.SharedMemory] = []
         self._failure: Exception | None = None
         self._ready = threading.Event()  # the child has built its segmenter
-        self._send(name)
+        self._send((name, input_scale))
         atexit.register(self.close)
         threading.Thread(target=self._read_replies, name=f"fruitloc-view-{name}",
                          daemon=True).start()
@@ -216,19 +216,20 @@ class ViewProcess:
             self._free.clear()
 
 
-_PROCESSES: dict[str, ViewProcess] = {}
+_PROCESSES: dict[tuple[str, float | None], ViewProcess] = {}
 _PROCESSES_LOCK = threading.Lock()
 
 
-def view_process(name: str) -> ViewProcess | None:
-    """The running :class:`ViewProcess` for segmenter ``name``, started on first use and shared
-    by every caller; None where child processes cannot be used here (not POSIX)."""
+def view_process(name: str, input_scale: float | None = None) -> ViewProcess | None:
+    """The running :class:`ViewProcess` for segmenter ``name`` at ``input_scale``, started on
+    first use and shared by every caller; None where child processes cannot be used here (not
+    POSIX)."""
     if os.name != "posix":
         return None
     with _PROCESSES_LOCK:
-        process = _PROCESSES.get(name)
+        process = _PROCESSES.get((name, input_scale))
         if process is None or not process.alive:
-            process = _PROCESSES[name] = ViewProcess(name)
+            process = _PROCESSES[name, input_scale] = ViewProcess(name, input_scale)
         return process
 
 
@@ -240,7 +241,7 @@ def _serve(read_fd: int, write_fd: int) -> None:
         pickle.dump(message, replies, _PROTOCOL)
         replies.flush()
 
-    name = pickle.load(requests)
+    name, input_scale = pickle.load(requests)
     # Half the cores for OpenCV and onnxruntime: the other half is this process's parent's,
     # segmenting the left view.
     import cv2
@@ -249,7 +250,7 @@ def _serve(read_fd: int, write_fd: int) -> None:
     try:
         from fruitloc.segmentation import stereo_segmenter
 
-        segmenter = stereo_segmenter(name, threads=VIEW_THREADS)
+        segmenter = stereo_segmenter(name, threads=VIEW_THREADS, input_scale=input_scale)
     except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
         reply("error", type(exc).__name__, str(exc))
         return

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from fruitloc import _names
-from fruitloc.errors import InputError, ModelError
+from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.segmentation._color import (
     check_image_bgr,
     chromatic_mask,
@@ -239,14 +239,40 @@ def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str
     return params
 
 
-def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) -> Segmenter:
-    """:func:`apple_segmenter` for rectified stereo views (:mod:`fruitloc.pipeline`): the
-    shipped YOLO model runs at :data:`STEREO_INPUT_SCALE` unless a model file, another
-    detector or an ``input_scale`` is given. ``threads`` caps the onnxruntime threads of the
-    YOLO model an entry runs (None: one per core; the pipeline segments its two views side by
-    side on half the cores each: docs/tuning.md, *Speed*); entries without one ignore it."""
+def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any]
+                     ) -> dict[str, Any]:
+    """``params`` with the YOLO model of entry ``name`` (the shipped one or a model file) run
+    at ``input_scale`` (a fraction of each image's size; None: ``params`` as they are).
+
+    Raises
+    ------
+    InputError
+        For a scale outside (0, 4], or an entry that runs no YOLO model (the colour rules,
+        ``kmeans``, ``maskrcnn``: their input size is their own).
+    """
+    if input_scale is None:
+        return params
     base = name.partition(":")[0]
-    params = _at_scale(name, STEREO_INPUT_SCALE, params)
+    expect(isinstance(input_scale, (int, float)) and 0 < input_scale <= 4,
+           "an input scale in (0, 4]", input_scale)
+    if base == "yolo":
+        return {**params, "input_scale": float(input_scale)}
+    expect(_yolo_detector(base, params), f"an input scale with a segmenter that runs a YOLO "
+           f"model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
+    return {**params, "detector_params": {**(params.get("detector_params") or {}),
+                                          "input_scale": float(input_scale)}}
+
+
+def stereo_segmenter(name: str, *, threads: int | None = None,
+                     input_scale: float | None = None, **params: Any) -> Segmenter:
+    """:func:`apple_segmenter` for rectified stereo views (:mod:`fruitloc.pipeline`): the
+    YOLO model runs at ``input_scale`` (:func:`with_input_scale`), the shipped one at
+    :data:`STEREO_INPUT_SCALE` when none is given. ``threads`` caps the onnxruntime threads
+    of the YOLO model an entry runs (None: one per core; the pipeline segments its two views
+    side by side on half the cores each: docs/tuning.md, *Speed*); entries without one ignore
+    it."""
+    base = name.partition(":")[0]
+    params = _at_scale(name, STEREO_INPUT_SCALE, with_input_scale(name, input_scale, params))
     if threads is not None:
         if base == "yolo":
             params.setdefault("threads", threads)
@@ -256,10 +282,12 @@ def stereo_segmenter(name: str, *, threads: int | None = None, **params: Any) ->
     return apple_segmenter(name, **params)
 
 
-def rgbd_segmenter(name: str = DEFAULT_SEGMENTER, **params: Any) -> Segmenter:
-    """:func:`make_segmenter` for RGB-D colour frames (:mod:`fruitloc.rgbd`): the shipped YOLO
-    model runs at :data:`RGBD_INPUT_SCALE` unless a model file, another detector or an
-    ``input_scale`` is given."""
+def rgbd_segmenter(name: str = DEFAULT_SEGMENTER, *, input_scale: float | None = None,
+                   **params: Any) -> Segmenter:
+    """:func:`make_segmenter` for RGB-D colour frames (:mod:`fruitloc.rgbd`): the YOLO model
+    runs at ``input_scale`` (:func:`with_input_scale`), the shipped one at
+    :data:`RGBD_INPUT_SCALE` when none is given."""
+    params = with_input_scale(name, input_scale, params)
     return make_segmenter(name, **_at_scale(name, RGBD_INPUT_SCALE, params))
 
 
@@ -409,4 +437,5 @@ __all__ = [
     "split_instances",
     "split_instances_scaled",
     "stereo_segmenter",
+    "with_input_scale",
 ]
