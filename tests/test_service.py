@@ -259,3 +259,12 @@ def test_serve_needs_a_rig_or_intrinsics(capsys):
     # the CLI's defaults (kept there so that --help imports no grpc) are the service's
     assert (_serve.DEFAULT_QUEUE, _serve.DEFAULT_MAX_REQUEST_MB) == (DEFAULT_QUEUE,
                                                                      DEFAULT_MAX_REQUEST_MB)
+
+
+def test_serve_refuses_an_input_scale_its_segmenter_cannot_take(data, capsys):
+    from fruitloc.cli import main
+
+    root, scene, _ = data
+    assert main(["serve", "--rig", str(scene / "rig.yaml"), "--segmenter", "color",
+                 "--input-scale", "0.5"]) == 2
+    assert "runs a YOLO model" in capsys.readouterr().err

@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from fruitloc import _names
-from fruitloc.cli._common import SEGMENTER_HELP, base_option, load_base, segmenter_name
+from fruitloc.cli._common import (INPUT_SCALE_HELP, SEGMENTER_HELP, base_option, load_base,
+                                  segmenter_name)
 
 DEFAULT_QUEUE = 4            # fruitloc.service.DEFAULT_QUEUE (not imported: grpc is heavy)
 DEFAULT_MAX_REQUEST_MB = 64  # fruitloc.service.DEFAULT_MAX_REQUEST_MB
@@ -26,6 +27,8 @@ def add_parser(sub) -> None:
                    "(YAML/JSON or ROS camera_info): serve Pose")
     p.add_argument("--segmenter", default=_names.DEFAULT_SEGMENTER, type=segmenter_name,
                    help=SEGMENTER_HELP)
+    p.add_argument("--input-scale", type=float, metavar="S",
+                   help=INPUT_SCALE_HELP + "; Locate and Pose alike")
     p.add_argument("--points", default=_names.DEFAULT_POINTS,
                    choices=sorted(_names.POINT_METHOD_NAMES), help="stereo centre method")
     p.add_argument("--pose", action="store_true", help="Locate also gives each apple's pose "
@@ -64,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
         intrinsics = load_intrinsics(args.intrinsics)
     config = ServeConfig(rig=rig, intrinsics=intrinsics, segmenter=args.segmenter,
-                         points=args.points, pose=args.pose, pose_method=args.pose_method,
+                         input_scale=args.input_scale, points=args.points, pose=args.pose, pose_method=args.pose_method,
                          host=args.host, port=args.port, queue_size=args.queue,
                          max_request_mb=args.max_request_mb, base_from_camera=load_base(args))
     server = LocatorServer(config)

@@ -41,7 +41,8 @@ STOP_GRACE_S = 30.0
 @dataclass(frozen=True)
 class ServeConfig:
     """What ``fruitloc serve`` serves: ``rig`` (a StereoRig) and/or ``intrinsics`` (a
-    CameraIntrinsics); ``segmenter`` (registry name), ``points``, ``pose`` (stereo poses too),
+    CameraIntrinsics); ``segmenter`` (registry name), ``input_scale`` (its YOLO model's, for
+    both kinds of request; None: each kind's default), ``points``, ``pose`` (stereo poses too),
     ``pose_method``; ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``;
     ``base_from_camera`` (a :class:`~fruitloc.camera.RigidTransform`, or None): positions and
     poses in the robot's base frame too, as ``--base-from-camera`` gives them."""
@@ -49,6 +50,7 @@ class ServeConfig:
     rig: object = None
     intrinsics: object = None
     segmenter: str = "yolo+refine"
+    input_scale: float | None = None
     points: str = "sphere"
     pose: bool = False
     pose_method: str = "robust"
@@ -90,12 +92,15 @@ class LocatorService(pb_grpc.LocatorServicer):
         self.config = config
         self._stereo = self._rgbd = None
         if config.rig is not None:
-            self._stereo_config = StereoConfig(segmenter=config.segmenter, points=config.points,
+            self._stereo_config = StereoConfig(segmenter=config.segmenter,
+                                               input_scale=config.input_scale,
+                                               points=config.points,
                                                pose=config.pose, pose_method=config.pose_method)
             self._stereo = StereoLocator(config.rig, self._stereo_config)
         if config.intrinsics is not None:
             self._rgbd = PoseLocator(config.intrinsics, PoseConfig(method=config.pose_method),
-                                     segmenter=rgbd_segmenter(config.segmenter))
+                                     segmenter=rgbd_segmenter(config.segmenter,
+                                                              input_scale=config.input_scale))
         self._work = threading.Lock()          # the pipeline: one request at a time
         self._count_lock = threading.Lock()
         self._in_flight = 0
