@@ -8,9 +8,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc import _names
-from fruitloc.cli._common import (AP_NMS_IOU, CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP, SEGMENTER_HELP,
-                                  finish_report, report_skipped, segmenter_name, stereo_config,
-                                  stereo_options, threshold_params)
+from fruitloc.cli._common import (AP_NMS_IOU, CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP,
+                                  SEGMENTER_HELP, finish_report, report_skipped, segmenter_name,
+                                  stereo_config, stereo_options, threshold_params)
 from fruitloc.errors import InputError, expect
 
 

@@ -7,8 +7,9 @@ import argparse
 from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
-from fruitloc.cli._common import (INPUT_SCALE_HELP, base_option, check_single_outputs, format_option, formatted,
-                                  load_base, segmenter_name, summary_line)
+from fruitloc.cli._common import (INPUT_SCALE_HELP, base_option, check_single_outputs,
+                                  format_option, formatted, load_base, segmenter_name,
+                                  summary_line)
 from fruitloc.errors import InputError
 
 #: Points on each fitted sphere in a ``--clouds`` PLY (a Fibonacci lattice).

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._names import IMAGE_SUFFIXES
-from fruitloc.cli._common import (CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP, SEGMENTER_HELP, segmenter_name,
-                                  threshold_params)
+from fruitloc.cli._common import (CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP, SEGMENTER_HELP,
+                                  segmenter_name, threshold_params)
 from fruitloc.errors import InputError, expect
 
 

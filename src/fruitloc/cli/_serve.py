@@ -67,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
 
         intrinsics = load_intrinsics(args.intrinsics)
     config = ServeConfig(rig=rig, intrinsics=intrinsics, segmenter=args.segmenter,
-                         input_scale=args.input_scale, points=args.points, pose=args.pose, pose_method=args.pose_method,
+                         input_scale=args.input_scale, points=args.points, pose=args.pose,
+                         pose_method=args.pose_method,
                          host=args.host, port=args.port, queue_size=args.queue,
                          max_request_mb=args.max_request_mb, base_from_camera=load_base(args))
     server = LocatorServer(config)
