@@ -9,7 +9,8 @@ import pytest
 
 from fruitloc.pipeline._view_process import ViewProcess, _pack, _unpack, view_process
 from fruitloc.errors import InputError
-from fruitloc.pipeline import StereoConfig, StereoLocator, shared_apple_segmenter
+from fruitloc.pipeline import (StereoConfig, StereoLocator, locator_segmenter,
+                               shared_apple_segmenter)
 from fruitloc.synth import render_stereo, sample_stereo_scene
 from fruitloc.types import Instances
 
@@ -61,6 +62,8 @@ def test_the_child_runs_the_model_at_the_locators_input_scale(pair):
     locator = StereoLocator(scene.rig, StereoConfig(segmenter="yolo+refine", input_scale=0.8,
                                                     parallel_views=False))
     assert locator.segmenter.detector.input_scale == 0.8
+    # the segmenter that eval stereo checks first is the locators' own (loaded once)
+    assert locator.segmenter is locator_segmenter(locator.config)
     with pytest.raises(InputError, match="runs a YOLO model"):
         StereoLocator(scene.rig, StereoConfig(segmenter="color", input_scale=0.8))
 

@@ -91,7 +91,7 @@ def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfi
     """
     from tqdm import tqdm
 
-    from fruitloc.pipeline import StereoConfig, StereoLocator, shared_apple_segmenter
+    from fruitloc.pipeline import StereoConfig, StereoLocator, locator_segmenter
     from fruitloc.synth import load_scene
 
     config = StereoConfig() if config is None else config
@@ -99,7 +99,7 @@ def evaluate_stereo(scene_dirs: Iterable[str | os.PathLike], config: StereoConfi
         raise InputError(f"expected a StereoConfig, got {type(config).__name__}")
     scene_dirs = [Path(p) for p in scene_dirs]
     if segmenter_for_scene is None:
-        shared_apple_segmenter(config.segmenter, None, config.input_scale)  # bad names fail here
+        locator_segmenter(config)  # a bad name or scale fails here, once; the locators share it
     ev = LocalizationEval()
     failures: list[dict[str, str]] = []
     bar = tqdm(scene_dirs, desc=f"eval {config.segmenter}/{config.points}", unit="pair",

@@ -3,7 +3,7 @@ the second process that segments the right view beside the left, :mod:`._view_pr
 
 from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS
 from fruitloc.pipeline._stereo import (StereoConfig, StereoLocator, StereoResult,
-                                       shared_apple_segmenter)
+                                       locator_segmenter, shared_apple_segmenter)
 
 __all__ = ["DEFAULT_MIN_DEPTH_M", "DEFAULT_POINTS", "StereoConfig", "StereoLocator",
-           "StereoResult", "shared_apple_segmenter"]
+           "StereoResult", "locator_segmenter", "shared_apple_segmenter"]

@@ -178,6 +178,18 @@ class _Stopwatch:
         self.ms[name] = self.ms.get(name, 0.0) + (time.perf_counter() - start) * 1e3
 
 
+def locator_segmenter(config: StereoConfig) -> Segmenter:
+    """The shared segmenter that a :class:`StereoLocator` of ``config`` runs on the left view:
+    with ``parallel_views`` on half the cores (the right view's process has the other half)."""
+    # (imported here: the child runs that module as __main__, which must not be imported
+    # before it by this package's __init__)
+    from fruitloc.pipeline._view_process import VIEW_THREADS
+
+    return shared_apple_segmenter(config.segmenter,
+                                  VIEW_THREADS if config.parallel_views else None,
+                                  config.input_scale)
+
+
 class StereoLocator:
     """Locate apples in stereo pairs from one calibrated rig.
 
@@ -195,12 +207,9 @@ class StereoLocator:
         self.config = config
         # (imported here: the child runs that module as __main__, which must not be imported
         # before it by this package's __init__)
-        from fruitloc.pipeline._view_process import VIEW_THREADS, view_process
+        from fruitloc.pipeline._view_process import view_process
 
-        # the views side by side (the child, or a thread until it is ready): half the cores each
-        self.segmenter = (segmenter if segmenter is not None else shared_apple_segmenter(
-            config.segmenter, VIEW_THREADS if config.parallel_views else None,
-            config.input_scale))
+        self.segmenter = segmenter if segmenter is not None else locator_segmenter(config)
         # started now, so that its imports overlap with whatever the caller does next
         self._view_process = (view_process(config.segmenter, config.input_scale)
                               if segmenter is None and config.parallel_views else None)

@@ -226,19 +226,6 @@ def _yolo_detector(base: str, params: dict[str, Any]) -> bool:
     return base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
 
 
-def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
-    """``params`` with the shipped YOLO model's ``input_scale`` where ``name`` runs that model
-    (no model file, no other detector) and no scale is given."""
-    base, _, model = name.partition(":")
-    if not model and "model_path" not in params:
-        if base == "yolo":
-            params.setdefault("input_scale", input_scale)
-        elif _yolo_detector(base, params):
-            params["detector_params"] = {"input_scale": input_scale,
-                                         **(params.get("detector_params") or {})}
-    return params
-
-
 def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any]
                      ) -> dict[str, Any]:
     """``params`` with the YOLO model of entry ``name`` (the shipped one or a model file) run
@@ -261,6 +248,16 @@ def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any
            f"model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
     return {**params, "detector_params": {**(params.get("detector_params") or {}),
                                           "input_scale": float(input_scale)}}
+
+
+def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with the shipped YOLO model's ``input_scale`` where ``name`` runs that model
+    (no model file, no other detector) and no scale is given."""
+    base, _, model = name.partition(":")
+    shipped = not model and "model_path" not in params and (
+        base == "yolo" or _yolo_detector(base, params))
+    given = (params if base == "yolo" else params.get("detector_params") or {}).get("input_scale")
+    return with_input_scale(name, input_scale, params) if shipped and given is None else params
 
 
 def stereo_segmenter(name: str, *, threads: int | None = None,
