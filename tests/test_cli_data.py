@@ -234,11 +234,17 @@ def test_eval_detect_ap_conf(tmp_path, disc_yolo, capsys):
     rc = main(["segment", "--image", str(disc_yolo), "--out", str(tmp_path / "s"),
                "--input-scale", "0.5", "--segmenter", "color"])
     assert rc == 2 and "runs a YOLO model" in capsys.readouterr().err
+    rc = main(["segment", "--image", str(disc_yolo), "--out", str(tmp_path / "s"),
+               "--augment", "--segmenter", "color"])
+    assert rc == 2 and "augment with a segmenter that runs a YOLO model" in capsys.readouterr().err
     if importlib.util.find_spec("onnxruntime"):  # a YOLO model takes it
         rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo",
                    "--input-scale", "0.5", "--report", str(tmp_path / "rep"),
                    "--segmenter", "yolo"])
         assert rc == 0 and (tmp_path / "rep.json").is_file()
+        rc = main(["eval", "detect", "--data", str(disc_yolo), "--format", "yolo",
+                   "--no-augment", "--report", str(tmp_path / "one"), "--segmenter", "yolo"])
+        assert rc == 0 and (tmp_path / "one.json").is_file()
     # each learned backend's own name for its threshold, the calyx stage's too, and the YOLO
     # models' NMS IoU as Ultralytics validates (--ap-conf) or their own (--conf)
     assert threshold_params("yolo:m.onnx", 0.001, AP_NMS_IOU) == {

@@ -162,6 +162,28 @@ def test_with_input_scale_puts_the_scale_on_the_yolo_model():
         with_input_scale("yolo", 0, {})
 
 
+def test_the_shipped_model_mirrors_photos_and_not_camera_frames(tmp_path):
+    from fruitloc.segmentation import (DEFAULT_YOLO_MODEL, rgbd_segmenter, stereo_segmenter,
+                                       with_augment)
+
+    pytest.importorskip("onnxruntime")
+    assert make_segmenter("yolo").apples.augment                        # photos
+    assert make_segmenter("yolo+refine").detector.apples.augment
+    assert not make_segmenter("yolo", augment=False).apples.augment
+    assert not stereo_segmenter("yolo").augment                         # camera frames
+    assert not stereo_segmenter("yolo+refine").detector.augment
+    assert not rgbd_segmenter("yolo").apples.augment
+    assert stereo_segmenter("yolo", augment=True).augment               # unless asked
+    own = tmp_path / "own.onnx"                 # a user's model: one pass unless asked
+    own.write_bytes(DEFAULT_YOLO_MODEL.read_bytes())
+    assert not make_segmenter(f"yolo:{own}").augment
+    assert make_segmenter(f"yolo:{own}", **with_augment("yolo", True, {})).augment
+    assert with_augment("yolo+refine", False, {}) == {"detector_params": {"augment": False}}
+    assert with_augment("color", None, {}) == {}
+    with pytest.raises(InputError, match="runs a YOLO model"):
+        with_augment("kmeans", True, {})
+
+
 def test_stereo_segmenter_caps_the_models_threads():
     from fruitloc.pipeline import shared_apple_segmenter
     from fruitloc.segmentation import stereo_segmenter

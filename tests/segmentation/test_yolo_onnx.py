@@ -432,3 +432,78 @@ def test_run_batch_of_one_is_the_call_and_of_none_is_empty(tmp_path, image):
     np.testing.assert_array_equal(batched.masks, seg(image).masks)
     with pytest.raises(InputError):
         seg.run_batch([image, np.zeros((4, 4), np.uint8)])
+
+
+# --- augment (the mirrored second pass) --------------------------------------------------------
+
+
+def save_batch_model(path, output0, protos, *, metadata=None):
+    """:func:`save_model` with a dynamic input whose outputs repeat once per image in the batch
+    (Shape -> Slice -> Tile), as a real export's do."""
+    ints = lambda name, v: helper.make_node(  # noqa: E731 - a one-line constant
+        "Constant", [], [name], value=numpy_helper.from_array(np.asarray(v, np.int64), name + "_v"))
+    nodes = [helper.make_node("Shape", ["images"], ["shape"]), ints("zero", [0]), ints("one", [1]),
+             helper.make_node("Slice", ["shape", "zero", "one"], ["batch"])]
+    outs = []
+    for name, value in (("output0", output0), ("output1", protos)):
+        value = np.asarray(value, np.float32)
+        nodes += [helper.make_node("Constant", [], [name + "_c"],
+                                   value=numpy_helper.from_array(value, name + "_value")),
+                  ints(name + "_ones", [1] * (value.ndim - 1)),
+                  helper.make_node("Concat", ["batch", name + "_ones"], [name + "_reps"], axis=0),
+                  helper.make_node("Tile", [name + "_c", name + "_reps"], [name])]
+        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT,
+                                                  ["batch", *value.shape[1:]]))
+    graph = helper.make_graph(nodes, "recorded", [helper.make_tensor_value_info(
+        "images", TensorProto.FLOAT, ["batch", 3, "height", "width"])], outs)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, metadata or META)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_augment_adds_the_mirrored_pass_and_merges_what_both_find(tmp_path, image):
+    # A recorded model answers every image alike, so on the mirrored image its box lands at the
+    # mirror position: an off-centre box comes back twice (a second apple, to the model), a
+    # centred one once, with the two looks' boxes averaged.
+    off = save_batch_model(tmp_path / "off.onnx", raw_head([[200, 320, 100, 100, 0.9, 0, 1]],
+                                                            anchors=5), full_protos())
+    plain = YoloOnnxSegmenter(off)(image)
+    both = YoloOnnxSegmenter(off, augment=True)(image)
+    np.testing.assert_allclose(plain.boxes_xyxy, [[300, 380, 500, 580]])
+    np.testing.assert_allclose(both.boxes_xyxy, [[300, 380, 500, 580], [780, 380, 980, 580]])
+    np.testing.assert_array_equal(both.masks[1], both.masks[0][:, ::-1])
+    centred = save_batch_model(tmp_path / "mid.onnx", raw_head([[322, 320, 100, 100, 0.9, 0, 1]],
+                                                               anchors=5), full_protos())
+    one = YoloOnnxSegmenter(centred, augment=True)(image)
+    # 644 +- 100 px and its mirror 636 +- 100: IoU 0.96, one apple at the mean, 640 +- 100
+    np.testing.assert_allclose(one.boxes_xyxy, [[540, 380, 740, 580]])
+    assert one.scores.tolist() == pytest.approx([0.9])
+    with pytest.raises(InputError, match="augment"):
+        YoloOnnxSegmenter(off, augment="yes")
+
+
+def test_merge_mirrored_keeps_either_pass_and_fuses_boxes_by_score():
+    from fruitloc.segmentation._yolo_onnx import merge_mirrored, mirrored
+    from fruitloc.types import Instances
+
+    masks = np.zeros((3, 40, 100), bool)
+    masks[0, 10:30, 10:30] = masks[1, 10:30, 60:80] = masks[2, 10:30, 12:32] = True
+    a = Instances(np.array([[10., 10, 30, 30], [60, 10, 80, 30]]), masks[:2], [0.9, 0.3], [0, 0])
+    b = Instances(np.array([[12., 10, 32, 30]]), masks[2:], [0.6], [0])
+    out = merge_mirrored(a, b, iou=0.5, max_det=10)
+    # a's first apple and b's overlap (IoU 0.82): one apple, its box 0.9 : 0.6 of the two
+    np.testing.assert_allclose(out.boxes_xyxy, [[10.8, 10, 30.8, 30], [60, 10, 80, 30]])
+    assert out.scores.tolist() == [0.9, 0.3]
+    np.testing.assert_array_equal(out.masks, masks[:2])
+    # of another class, the same box is another detection
+    calyx = Instances(b.boxes_xyxy, b.masks, [0.6], [1])
+    assert len(merge_mirrored(a, calyx, iou=0.5, max_det=10)) == 3
+    assert len(merge_mirrored(a, b, iou=0.5, max_det=1)) == 1
+    empty = Instances.empty((40, 100))
+    assert len(merge_mirrored(empty, empty, iou=0.5, max_det=10)) == 0
+    back = mirrored(mirrored(a))
+    np.testing.assert_allclose(back.boxes_xyxy, a.boxes_xyxy)
+    np.testing.assert_array_equal(back.masks, a.masks)
+    np.testing.assert_allclose(mirrored(b).boxes_xyxy, [[68, 10, 88, 30]])

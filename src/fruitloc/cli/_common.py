@@ -22,6 +22,10 @@ CONF_HELP = ("learned segmenters keep detections scoring above C (default: their
 INPUT_SCALE_HELP = ("the segmenter's YOLO model runs each image resized by this fraction; pick "
                     "it so that an apple is 30-60 px at the network (default: the shipped "
                     "model's scale for this kind of image, a model file's own input size)")
+AUGMENT_HELP = ("the segmenter's YOLO model also runs each image mirrored left to right and "
+                "merges the two passes (Ultralytics' augment, flips only): more apples found "
+                "for twice the model's time (default: on with the shipped model, off with a "
+                "model file)")
 DEFAULT_POINTS = _names.DEFAULT_POINTS
 DEFAULT_MIN_DEPTH_M = _names.DEFAULT_MIN_DEPTH_M
 

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc import _names
-from fruitloc.cli._common import (AP_NMS_IOU, CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP,
-                                  SEGMENTER_HELP, finish_report, report_skipped, segmenter_name,
+from fruitloc.cli._common import (AP_NMS_IOU, AUGMENT_HELP, CONF_HELP, DEFAULT_SEGMENTER,
+                                  INPUT_SCALE_HELP, SEGMENTER_HELP, finish_report, report_skipped, segmenter_name,
                                   stereo_config, stereo_options, threshold_params)
 from fruitloc.errors import InputError, expect
 
@@ -24,6 +24,7 @@ class DetectEvalJob:
     ap_conf: float | None = None  # score threshold of learned segmenters (None: their own)
     conf: float | None = None     # the same at the segmenter's own NMS IoU
     input_scale: float | None = None  # the YOLO model's input scale (None: the photo scale)
+    augment: bool | None = None  # the YOLO model's mirrored pass (None: the model's default)
 
 
 def add_parser(sub) -> None:
@@ -53,6 +54,7 @@ def add_parser(sub) -> None:
                     "or to the current folder")
     ed.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
     ed.add_argument("--input-scale", type=float, metavar="S", help=INPUT_SCALE_HELP)
+    ed.add_argument("--augment", action=argparse.BooleanOptionalAction, help=AUGMENT_HELP)
     ed.add_argument("--ap-conf", type=float, metavar="C",
                     help="learned segmenters (yolo, boxes+color, yolo+color, maskrcnn) keep "
                          "detections scoring above C instead of their operating threshold, for "
@@ -98,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if args.eval_kind == "detect":
         return run_eval_detect(DetectEvalJob(args.data, args.format, args.segmenter, args.report,
                                              args.split, args.ap_conf, args.conf,
-                                             args.input_scale))
+                                             args.input_scale, args.augment))
     raise InputError(f"expected an eval kind among ['stereo', 'detect', 'pose'], got "
                      f"{args.eval_kind!r}")
 
@@ -112,14 +114,15 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     from fruitloc.datasets import read_dataset, read_image_list
     from fruitloc.evaluation import (evaluate_detection, markdown_detection,
                                      write_detection_report)
-    from fruitloc.segmentation import make_segmenter, with_input_scale
+    from fruitloc.segmentation import make_segmenter, with_augment, with_input_scale
 
     expect(job.conf is None or job.ap_conf is None, "--conf or --ap-conf, not both",
            f"--conf {job.conf} --ap-conf {job.ap_conf}")
     params = (threshold_params(job.segmenter, job.ap_conf, AP_NMS_IOU, "--ap-conf")
               if job.ap_conf is not None else threshold_params(job.segmenter, job.conf))
-    segmenter = make_segmenter(job.segmenter, **with_input_scale(job.segmenter, job.input_scale,
-                                                                 params))
+    params = with_augment(job.segmenter, job.augment,
+                          with_input_scale(job.segmenter, job.input_scale, params))
+    segmenter = make_segmenter(job.segmenter, **params)
     split = _split_path(job.data, job.split) if job.split is not None else None
     if split is not None and job.format == "yolo":
         dataset = read_dataset("yolo", split)

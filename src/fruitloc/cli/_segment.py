@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fruitloc._names import IMAGE_SUFFIXES
-from fruitloc.cli._common import (CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP, SEGMENTER_HELP,
-                                  segmenter_name, threshold_params)
+from fruitloc.cli._common import (AUGMENT_HELP, CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP,
+                                  SEGMENTER_HELP, segmenter_name, threshold_params)
 from fruitloc.errors import InputError, expect
 
 
@@ -21,6 +21,7 @@ class SegmentJob:
     conf: float | None = None  # score threshold of a learned segmenter (None: its own)
     resume: bool = False  # a folder: skip images whose outputs are complete and newer
     input_scale: float | None = None  # the YOLO model's input scale (None: the photo scale)
+    augment: bool | None = None  # the YOLO model's mirrored pass (None: the model's default)
 
 
 def add_parser(sub) -> None:
@@ -34,6 +35,7 @@ def add_parser(sub) -> None:
                      help="also write NAME.png: each instance's mask, box and label drawn")
     seg.add_argument("--conf", type=float, metavar="C", help=CONF_HELP)
     seg.add_argument("--input-scale", type=float, metavar="S", help=INPUT_SCALE_HELP)
+    seg.add_argument("--augment", action=argparse.BooleanOptionalAction, help=AUGMENT_HELP)
     seg.add_argument("--resume", action="store_true", help="a folder: skip the images whose "
                      "NAME.json (and NAME.png) is complete and newer than the image (counted "
                      "as resumed in summary.json)")
@@ -41,7 +43,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     return run_segment(SegmentJob(args.image, args.out, args.segmenter, args.annotate, args.conf,
-                                  args.resume, args.input_scale))
+                                  args.resume, args.input_scale, args.augment))
 
 
 def _images_of(path: Path) -> list[Path]:
@@ -80,10 +82,10 @@ def run_segment(job: SegmentJob) -> int:
     from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.schema import batch_summary
-    from fruitloc.segmentation import make_segmenter, with_input_scale
+    from fruitloc.segmentation import make_segmenter, with_augment, with_input_scale
 
-    params = with_input_scale(job.segmenter, job.input_scale,
-                              threshold_params(job.segmenter, job.conf))
+    params = with_augment(job.segmenter, job.augment, with_input_scale(
+        job.segmenter, job.input_scale, threshold_params(job.segmenter, job.conf)))
     segmenter = make_segmenter(job.segmenter, **params)
     images = _images_of(job.image)
     if job.out.exists() and not job.out.is_dir():

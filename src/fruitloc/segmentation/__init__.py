@@ -131,6 +131,9 @@ DEFAULT_YOLO_MODEL = Path(__file__).resolve().parent.parent / "models" / "apple_
 # Its scale on photos: 512 px inputs for 640 px tiles (trained at 416; chosen on 100 train.txt
 # tiles of each real set against 0.65 and 1.0: docs/tuning.md).
 DEFAULT_YOLO_INPUT_SCALE = 0.8
+# And the mirrored second pass (YoloOnnxSegmenter's augment; chosen on the same tiles, box AP50
+# at the operating threshold: docs/tuning.md). Camera frames keep one pass for their time.
+DEFAULT_YOLO_AUGMENT = True
 #: The shipped calyx stage (:mod:`._calyx`), run on 128 px crops of the apples the shipped
 #: model finds (src/fruitloc/train/yolo_calyx_crops.yaml).
 DEFAULT_CALYX_MODEL = DEFAULT_YOLO_MODEL.with_name("calyx_crop128_yolo11n_seg.onnx")
@@ -159,9 +162,9 @@ def _yolo(*, calyx_model_path: Any = _UNSET, calyx_crop_px: int = DEFAULT_CALYX_
         if not DEFAULT_YOLO_MODEL.is_file():
             raise ModelError(f"expected the shipped model at {DEFAULT_YOLO_MODEL}, got no file; "
                              "give your own as --segmenter yolo:PATH.onnx")
-        # Photos at their scale; rgbd_segmenter and stereo_segmenter pass their own.
+        # Photos at their scale, mirrored too; rgbd_segmenter and stereo_segmenter pass their own.
         params = {"model_path": DEFAULT_YOLO_MODEL, "input_scale": DEFAULT_YOLO_INPUT_SCALE,
-                  **params}
+                  "augment": DEFAULT_YOLO_AUGMENT, **params}
     if calyx_model_path is _UNSET:
         calyx_model_path = DEFAULT_CALYX_MODEL if shipped and DEFAULT_CALYX_MODEL.is_file() else None
     apples = make_yolo_segmenter(**params)
@@ -200,11 +203,8 @@ def apple_segmenter(name: str, **params: Any) -> Segmenter:
     """:func:`make_segmenter` for stages that use apples only (stereo, ``boxes+color``'s
     detector): the ``yolo`` entry without its calyx stage, unless ``params`` ask for one."""
     base = name.partition(":")[0]
-    if base == "yolo":
-        params.setdefault("calyx_model_path", None)
-    elif base == "yolo+refine":
-        params["detector_params"] = {"calyx_model_path": None,
-                                     **(params.get("detector_params") or {})}
+    if base in ("yolo", "yolo+refine") and _yolo_params(base, params) is not None:
+        params = _on_yolo(base, params, {"calyx_model_path": None}, keep_given=True)
     return make_segmenter(name, **params)
 
 
@@ -221,9 +221,24 @@ RGBD_INPUT_SCALE = 0.65
 _SHIPPED_DETECTOR_ENTRIES = ("yolo+refine", "yolo+color", "boxes+color")
 
 
-def _yolo_detector(base: str, params: dict[str, Any]) -> bool:
-    """Whether the detector-based entry ``base`` runs the YOLO model as its detector."""
-    return base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo"
+def _yolo_params(base: str, params: dict[str, Any]) -> dict[str, Any] | None:
+    """The keyword parameters of the YOLO model that entry ``base`` runs: ``params`` for
+    ``yolo``, their ``detector_params`` for a detector-based entry whose detector is the YOLO
+    model; None for an entry that runs none."""
+    if base == "yolo":
+        return params
+    if base in _SHIPPED_DETECTOR_ENTRIES and params.get("detector", "yolo") == "yolo":
+        return params.get("detector_params") or {}
+    return None
+
+
+def _on_yolo(base: str, params: dict[str, Any], values: dict[str, Any], *,
+             keep_given: bool = False) -> dict[str, Any]:
+    """``params`` with ``values`` among the YOLO model's parameters (:func:`_yolo_params`:
+    ``base`` must run one); ``keep_given``: a value already there wins."""
+    inner = _yolo_params(base, params)
+    merged = {**values, **inner} if keep_given else {**inner, **values}
+    return merged if base == "yolo" else {**params, "detector_params": merged}
 
 
 def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any]
@@ -242,40 +257,55 @@ def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any
     base = name.partition(":")[0]
     expect(isinstance(input_scale, (int, float)) and 0 < input_scale <= 4,
            "an input scale in (0, 4]", input_scale)
-    if base == "yolo":
-        return {**params, "input_scale": float(input_scale)}
-    expect(_yolo_detector(base, params), f"an input scale with a segmenter that runs a YOLO "
-           f"model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
-    return {**params, "detector_params": {**(params.get("detector_params") or {}),
-                                          "input_scale": float(input_scale)}}
+    expect(_yolo_params(base, params) is not None, f"an input scale with a segmenter that "
+           f"runs a YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
+    return _on_yolo(base, params, {"input_scale": float(input_scale)})
 
 
-def _at_scale(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
-    """``params`` with the shipped YOLO model's ``input_scale`` where ``name`` runs that model
-    (no model file, no other detector) and no scale is given."""
+def with_augment(name: str, augment: bool | None, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` with the YOLO model of entry ``name`` run with (True) or without (False)
+    its mirrored second pass (:class:`~._yolo_onnx.YoloOnnxSegmenter`'s ``augment``; None:
+    ``params`` as they are, the shipped model's photo default :data:`DEFAULT_YOLO_AUGMENT`).
+
+    Raises
+    ------
+    InputError
+        For an entry that runs no YOLO model.
+    """
+    if augment is None:
+        return params
+    base = name.partition(":")[0]
+    expect(_yolo_params(base, params) is not None, f"augment with a segmenter that runs a "
+           f"YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
+    return _on_yolo(base, params, {"augment": bool(augment)})
+
+
+def _on_frames(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` for camera frames: where ``name`` runs the shipped YOLO model (no model
+    file, no other detector), its ``input_scale`` unless one is given, and one pass (no
+    ``augment``, which photos have) unless asked for."""
     base, _, model = name.partition(":")
-    shipped = not model and "model_path" not in params and (
-        base == "yolo" or _yolo_detector(base, params))
-    given = (params if base == "yolo" else params.get("detector_params") or {}).get("input_scale")
-    return with_input_scale(name, input_scale, params) if shipped and given is None else params
+    inner = _yolo_params(base, params)
+    if model or inner is None or "model_path" in params or "model_path" in inner:
+        return params
+    if inner.get("input_scale") is None:
+        params = with_input_scale(name, input_scale, params)
+    return _on_yolo(base, params, {"augment": False}, keep_given=True)
 
 
 def stereo_segmenter(name: str, *, threads: int | None = None,
                      input_scale: float | None = None, **params: Any) -> Segmenter:
     """:func:`apple_segmenter` for rectified stereo views (:mod:`fruitloc.pipeline`): the
     YOLO model runs at ``input_scale`` (:func:`with_input_scale`), the shipped one at
-    :data:`STEREO_INPUT_SCALE` when none is given. ``threads`` caps the onnxruntime threads
+    :data:`STEREO_INPUT_SCALE` when none is given and in one pass unless ``augment=True`` is.
+    ``threads`` caps the onnxruntime threads
     of the YOLO model an entry runs (None: one per core; the pipeline segments its two views
     side by side on half the cores each: docs/tuning.md, *Speed*); entries without one ignore
     it."""
     base = name.partition(":")[0]
-    params = _at_scale(name, STEREO_INPUT_SCALE, with_input_scale(name, input_scale, params))
-    if threads is not None:
-        if base == "yolo":
-            params.setdefault("threads", threads)
-        elif _yolo_detector(base, params):
-            params["detector_params"] = {"threads": threads,
-                                         **(params.get("detector_params") or {})}
+    params = _on_frames(name, STEREO_INPUT_SCALE, with_input_scale(name, input_scale, params))
+    if threads is not None and _yolo_params(base, params) is not None:
+        params = _on_yolo(base, params, {"threads": threads}, keep_given=True)
     return apple_segmenter(name, **params)
 
 
@@ -283,9 +313,9 @@ def rgbd_segmenter(name: str = DEFAULT_SEGMENTER, *, input_scale: float | None =
                    **params: Any) -> Segmenter:
     """:func:`make_segmenter` for RGB-D colour frames (:mod:`fruitloc.rgbd`): the YOLO model
     runs at ``input_scale`` (:func:`with_input_scale`), the shipped one at
-    :data:`RGBD_INPUT_SCALE` when none is given."""
+    :data:`RGBD_INPUT_SCALE` when none is given and in one pass unless ``augment=True`` is."""
     params = with_input_scale(name, input_scale, params)
-    return make_segmenter(name, **_at_scale(name, RGBD_INPUT_SCALE, params))
+    return make_segmenter(name, **_on_frames(name, RGBD_INPUT_SCALE, params))
 
 
 #: The box detector of the registry's detector-based segmenters (the shipped YOLO model).
@@ -434,5 +464,6 @@ __all__ = [
     "split_instances",
     "split_instances_scaled",
     "stereo_segmenter",
+    "with_augment",
     "with_input_scale",
 ]

@@ -22,6 +22,9 @@ inference needs only ``onnxruntime`` (the ``deep`` extra), not torch or ultralyt
    space, as Ultralytics <= 8.3 did at 1/4 input resolution) keeps the mask's extreme points on
    the box edges exactly. A detection whose mask comes out empty is dropped. ``mask_threshold``
    moves the cut from probability 0.5 (the calyx stage uses 0.6).
+6. ``augment`` (test-time augmentation): the mirrored image runs in the same batch, its
+   detections are mirrored back (:func:`mirrored`) and the two passes merged
+   (:func:`merge_mirrored`).
 
 Checked against ultralytics 8.4.190 on one YOLO11n-seg export (boxes, scores, classes and
 masks with either interpolation), and timed on a CPU: the figures are in docs/tuning.md.
@@ -407,6 +410,51 @@ def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbo
                      spec.class_names)
 
 
+#: Two passes' detections of one class overlapping by more than this are one apple (the
+#: photos' NMS IoU; at Ultralytics' validation IoU, 0.7, the mirrored pass's duplicates stayed
+#: and cost AP50 at conf 0.001: docs/tuning.md).
+MIRROR_MERGE_IOU = 0.5
+
+
+def mirrored(instances: Instances) -> Instances:
+    """``instances`` of an image mirrored left to right, put back on the image itself."""
+    w = instances.masks.shape[2]
+    boxes = instances.boxes_xyxy.copy()
+    boxes[:, [0, 2]] = w - instances.boxes_xyxy[:, [2, 0]]
+    return Instances(boxes, np.ascontiguousarray(instances.masks[:, :, ::-1]), instances.scores,
+                     instances.labels, instances.label_names)
+
+
+def merge_mirrored(a: Instances, b: Instances, *, iou: float, max_det: int) -> Instances:
+    """One image's detections from two passes (``b``: of the mirrored image, mirrored back):
+    class-aware NMS over both (:func:`nms`, IoU > ``iou``); a kept detection's box is the
+    score-weighted mean of its own and the other pass's box of its class that overlaps it
+    most (above ``iou``), its mask and score its own. An apple either pass finds stays, and
+    one both find gets a box from two looks.
+
+    >>> one = Instances(np.array([[10., 10, 30, 30]]), np.ones((1, 40, 40), bool), [0.8], [0])
+    >>> two = Instances(np.array([[12., 10, 32, 30]]), np.ones((1, 40, 40), bool), [0.8], [0])
+    >>> merge_mirrored(one, two, iou=0.5, max_det=10).boxes_xyxy.tolist()
+    [[11.0, 10.0, 31.0, 30.0]]
+    """
+    boxes = np.concatenate([a.boxes_xyxy, b.boxes_xyxy])
+    scores = np.concatenate([a.scores, b.scores])
+    labels = np.concatenate([a.labels, b.labels])
+    second = np.arange(len(boxes)) >= len(a)
+    keep = nms(boxes, scores, labels, iou, max_det)
+    fused = boxes[keep].copy()
+    if len(keep):
+        overlap = box_iou(boxes[keep], boxes)
+        overlap[(second[None, :] == second[keep][:, None])
+                | (labels[None, :] != labels[keep][:, None])] = 0.0
+        partner = overlap.argmax(axis=1)
+        has = overlap[np.arange(len(keep)), partner] > iou
+        wi, wj = scores[keep][has, None], scores[partner[has], None]
+        fused[has] = (fused[has] * wi + boxes[partner[has]] * wj) / (wi + wj)
+    return Instances(fused, np.concatenate([a.masks, b.masks])[keep], scores[keep], labels[keep],
+                     a.label_names)
+
+
 # ---------------------------------------------------------------------------------------------
 # Model loading
 
@@ -529,6 +577,10 @@ class YoloOnnxSegmenter:
         (each side rounded up to 32 px) instead of at a fixed ``imgsz``, so a model trained
         at some scale sees apples at that scale whatever the image size (the shipped model:
         0.8 on photos, ``fruitloc.segmentation.DEFAULT_YOLO_INPUT_SCALE``: docs/model-cards.md)
+    augment : also run the image mirrored left to right, in the same batch, and merge the two
+        passes (:func:`merge_mirrored`): more apples found and steadier boxes for twice the
+        model's time (the shipped model does so on photos,
+        ``fruitloc.segmentation.DEFAULT_YOLO_AUGMENT``; Ultralytics' ``augment``, flips only)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut
@@ -549,8 +601,10 @@ class YoloOnnxSegmenter:
                  threads: int | None = None,
                  mask_interpolation: MaskInterpolation | str = MaskInterpolation.LOGIT,
                  mask_threshold: float = MASK_THRESHOLD,
-                 input_scale: float | None = None) -> None:
+                 input_scale: float | None = None, augment: bool = False) -> None:
         valid = [m.value for m in MaskInterpolation]
+        expect(isinstance(augment, (bool, np.bool_)), "augment as True or False", repr(augment))
+        self.augment = bool(augment)
         expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
                input_scale)
         self.input_scale = input_scale
@@ -599,7 +653,7 @@ class YoloOnnxSegmenter:
 
     def __repr__(self) -> str:
         return (f"YoloOnnxSegmenter({str(self.spec.path)!r}, conf={self.conf}, iou={self.iou}, "
-                f"max_det={self.max_det}, input_hw={self.spec.input_hw}, "
+                f"max_det={self.max_det}, input_hw={self.spec.input_hw}, augment={self.augment}, "
                 f"class_names={self.spec.class_names})")
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
@@ -612,6 +666,9 @@ class YoloOnnxSegmenter:
         images = [check_image_bgr(im) for im in images_bgr]
         if not images:
             return []
+        n = len(images)
+        if self.augment:
+            images += [np.ascontiguousarray(im[:, ::-1]) for im in images]
         input_hw = self.spec.input_hw
         if self.input_scale is not None:
             # The same scale for every image size: the apples' size in pixels at the input
@@ -628,11 +685,15 @@ class YoloOnnxSegmenter:
             raise ModelError(f"onnxruntime failed on {self.spec.path}: {exc}") from exc
         protos = np.asarray(outputs[self._proto_index])
         output0 = np.asarray(outputs[1 - self._proto_index])
-        return [instances_from_outputs(output0[k:k + 1], protos[k:k + 1], lb, self.spec,
-                                       conf=self.conf, iou=self.iou, max_det=self.max_det,
-                                       interpolation=self.mask_interpolation,
-                                       mask_threshold=self.mask_threshold)
-                for k, (_, lb) in enumerate(boxes)]
+        found = [instances_from_outputs(output0[k:k + 1], protos[k:k + 1], lb, self.spec,
+                                        conf=self.conf, iou=self.iou, max_det=self.max_det,
+                                        interpolation=self.mask_interpolation,
+                                        mask_threshold=self.mask_threshold)
+                 for k, (_, lb) in enumerate(boxes)]
+        if self.augment:
+            found = [merge_mirrored(found[k], mirrored(found[n + k]), iou=MIRROR_MERGE_IOU,
+                                    max_det=self.max_det) for k in range(n)]
+        return found
 
 
 # ---------------------------------------------------------------------------------------------
@@ -655,13 +716,14 @@ class UltralyticsSegmenter:
     """A ``.pt`` YOLO-seg checkpoint run with ultralytics itself: ``image_bgr -> Instances``.
 
     Same parameters and contract as :class:`YoloOnnxSegmenter` (``providers``, ``threads``,
-    ``mask_interpolation`` and ``mask_threshold`` do not apply). Masks are Ultralytics'
-    ``retina_masks`` (at image resolution).
+    ``mask_interpolation`` and ``mask_threshold`` do not apply; ``augment`` is Ultralytics'
+    own, flips and scales). Masks are Ultralytics' ``retina_masks`` (at image resolution).
     """
 
     def __init__(self, model_path: str | os.PathLike, *, conf: float = 0.25, iou: float = 0.5,
                  max_det: int = 100, imgsz: int | tuple[int, int] | None = None,
-                 class_names: tuple[str, ...] | list[str] | None = None) -> None:
+                 class_names: tuple[str, ...] | list[str] | None = None,
+                 augment: bool = False) -> None:
         path = Path(model_path)
         expect(path.is_file(), "an existing model file", f"{str(path)!r} (not found)",
                ModelError)
@@ -674,13 +736,14 @@ class UltralyticsSegmenter:
         self.class_names = tuple(names)
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self.imgsz = DEFAULT_IMGSZ if imgsz is None else imgsz
+        self.augment = bool(augment)
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
         image_bgr = check_image_bgr(image_bgr)
         h, w = image_bgr.shape[:2]
         result = self._model.predict(image_bgr, conf=self.conf, iou=self.iou,
                                      max_det=self.max_det, imgsz=self.imgsz, retina_masks=True,
-                                     verbose=False)[0]
+                                     augment=self.augment, verbose=False)[0]
         if result.masks is None or not len(result.boxes):
             return Instances.empty((h, w), self.class_names)
         boxes = np.clip(result.boxes.xyxy.cpu().numpy().astype(np.float64), 0, [w, h, w, h])
@@ -736,6 +799,8 @@ __all__ = [
     "letterbox_geometry",
     "make_yolo_segmenter",
     "masks_in_image",
+    "merge_mirrored",
+    "mirrored",
     "nms",
     "select_detections",
 ]
