@@ -110,6 +110,9 @@ def test_shipped_recipes_load():
     stage6 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage6.yaml"))
     assert stage6.data_yaml == stage5.data_yaml and stage6.init_weights.endswith("var5/run/weights/last.pt")
     assert stage6.extra["lr0"] == stage5.extra["lr0"] / 2
+    stage8 = load_recipe(DEFAULT_RECIPE.with_name("yolo_varieties_stage8.yaml"))
+    assert stage8.data_yaml.endswith("yolo_var8_data/data.yaml")
+    assert stage8.init_weights.endswith("var6/run/weights/last.pt")
 
 
 def test_every_core_callback_sets_torch_to_all_cores_on_the_cpu_only():
@@ -175,6 +178,15 @@ def test_train_smoke_offline_to_onnx_and_resume_is_a_no_op(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     assert json.loads((out / "train.json").read_text()) == summary
+    # its checkpoint runs with ultralytics itself, at an input scale and with augment
+    check = ("import numpy as np; from fruitloc.segmentation._yolo_onnx import make_yolo_segmenter;"
+             f"seg = make_yolo_segmenter(model_path={str(out / 'run/weights/last.pt')!r}, "
+             "input_scale=0.5, augment=True, conf=0.0);"
+             "print(type(seg).__name__, seg(np.zeros((96, 128, 3), np.uint8)).masks.shape[1:])")
+    ran = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "YOLO_CONFIG_DIR": str(tmp_path / "cfg")})
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    assert ran.stdout.split() == ["UltralyticsSegmenter", "(96,", "128)"]
 
 
 def test_config_is_frozen():

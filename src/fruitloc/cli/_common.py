@@ -23,7 +23,7 @@ INPUT_SCALE_HELP = ("the segmenter's YOLO model runs each image resized by this 
                     "it so that an apple is 30-60 px at the network (default: the shipped "
                     "model's scale for this kind of image, a model file's own input size)")
 AUGMENT_HELP = ("the segmenter's YOLO model also runs each image mirrored left to right and "
-                "merges the two passes (Ultralytics' augment, flips only): more apples found "
+                "merges the two passes (test-time augmentation, flips only): more apples found "
                 "for twice the model's time (default: on with the shipped model, off with a "
                 "model file)")
 DEFAULT_POINTS = _names.DEFAULT_POINTS

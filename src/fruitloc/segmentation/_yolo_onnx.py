@@ -580,7 +580,8 @@ class YoloOnnxSegmenter:
     augment : also run the image mirrored left to right, in the same batch, and merge the two
         passes (:func:`merge_mirrored`): more apples found and steadier boxes for twice the
         model's time (the shipped model does so on photos,
-        ``fruitloc.segmentation.DEFAULT_YOLO_AUGMENT``; Ultralytics' ``augment``, flips only)
+        ``fruitloc.segmentation.DEFAULT_YOLO_AUGMENT``; test-time augmentation like the
+        ``augment`` of Ultralytics' detection models, flips only)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image and returns
     :class:`Instances` with boxes from the model in image pixels (clipped), masks (N, H, W) cut
@@ -716,14 +717,17 @@ class UltralyticsSegmenter:
     """A ``.pt`` YOLO-seg checkpoint run with ultralytics itself: ``image_bgr -> Instances``.
 
     Same parameters and contract as :class:`YoloOnnxSegmenter` (``providers``, ``threads``,
-    ``mask_interpolation`` and ``mask_threshold`` do not apply; ``augment`` is Ultralytics'
-    own, flips and scales). Masks are Ultralytics' ``retina_masks`` (at image resolution).
+    ``mask_interpolation`` and ``mask_threshold`` do not apply; ``augment`` runs the mirrored
+    image as a second call, since Ultralytics' own ``augment`` is for detection models only).
+    Masks are Ultralytics' ``retina_masks`` (at image resolution).
     """
 
     def __init__(self, model_path: str | os.PathLike, *, conf: float = 0.25, iou: float = 0.5,
                  max_det: int = 100, imgsz: int | tuple[int, int] | None = None,
                  class_names: tuple[str, ...] | list[str] | None = None,
-                 augment: bool = False) -> None:
+                 input_scale: float | None = None, augment: bool = False) -> None:
+        expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
+               input_scale)
         path = Path(model_path)
         expect(path.is_file(), "an existing model file", f"{str(path)!r} (not found)",
                ModelError)
@@ -736,14 +740,23 @@ class UltralyticsSegmenter:
         self.class_names = tuple(names)
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
         self.imgsz = DEFAULT_IMGSZ if imgsz is None else imgsz
-        self.augment = bool(augment)
+        self.input_scale, self.augment = input_scale, bool(augment)
 
     def __call__(self, image_bgr: np.ndarray) -> Instances:
         image_bgr = check_image_bgr(image_bgr)
+        found = self._one(image_bgr)
+        if not self.augment:
+            return found
+        return merge_mirrored(found, mirrored(self._one(np.ascontiguousarray(image_bgr[:, ::-1]))),
+                              iou=MIRROR_MERGE_IOU, max_det=self.max_det)
+
+    def _one(self, image_bgr: np.ndarray) -> Instances:
         h, w = image_bgr.shape[:2]
+        imgsz = self.imgsz if self.input_scale is None else [
+            max(32, int(np.ceil(self.input_scale * side / 32)) * 32) for side in (h, w)]
         result = self._model.predict(image_bgr, conf=self.conf, iou=self.iou,
-                                     max_det=self.max_det, imgsz=self.imgsz, retina_masks=True,
-                                     augment=self.augment, verbose=False)[0]
+                                     max_det=self.max_det, imgsz=imgsz, retina_masks=True,
+                                     verbose=False)[0]
         if result.masks is None or not len(result.boxes):
             return Instances.empty((h, w), self.class_names)
         boxes = np.clip(result.boxes.xyxy.cpu().numpy().astype(np.float64), 0, [w, h, w, h])
