@@ -410,6 +410,15 @@ def instances_from_outputs(output0: np.ndarray, protos: np.ndarray, lb: Letterbo
                      spec.class_names)
 
 
+def scaled_side(side_px: int, input_scale: float) -> int:
+    """An image side at ``input_scale``, rounded up to the 32 px stride (at least 32).
+
+    >>> scaled_side(960, 0.4), scaled_side(640, 0.8), scaled_side(10, 0.5)
+    (384, 512, 32)
+    """
+    return max(32, int(np.ceil(input_scale * side_px / 32)) * 32)
+
+
 #: Two passes' detections of one class overlapping by more than this are one apple (the
 #: photos' NMS IoU; at Ultralytics' validation IoU, 0.7, the mirrored pass's duplicates stayed
 #: and cost AP50 at conf 0.001: docs/tuning.md).
@@ -676,8 +685,8 @@ class YoloOnnxSegmenter:
             # stays what the model was trained on. Each side is rounded up to the 32 px
             # stride, not padded to a square (Ultralytics' rect inference): a 1280x960 view
             # at 0.4 runs at 512x384, a quarter less work than 512x512 for the same boxes.
-            input_hw = tuple(max(max(32, int(np.ceil(self.input_scale * im.shape[k] / 32)) * 32)
-                                 for im in images) for k in (0, 1))
+            input_hw = tuple(max(scaled_side(im.shape[k], self.input_scale) for im in images)
+                             for k in (0, 1))
         boxes = [letterbox(im, input_hw, self.spec.pad_value) for im in images]
         blob = np.concatenate([input_blob(padded, self.spec.pixel_scale) for padded, _ in boxes])
         try:
@@ -753,7 +762,7 @@ class UltralyticsSegmenter:
     def _one(self, image_bgr: np.ndarray) -> Instances:
         h, w = image_bgr.shape[:2]
         imgsz = self.imgsz if self.input_scale is None else [
-            max(32, int(np.ceil(self.input_scale * side / 32)) * 32) for side in (h, w)]
+            scaled_side(side, self.input_scale) for side in (h, w)]
         result = self._model.predict(image_bgr, conf=self.conf, iou=self.iou,
                                      max_det=self.max_det, imgsz=imgsz, retina_masks=True,
                                      verbose=False)[0]

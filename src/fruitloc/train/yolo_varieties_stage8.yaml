@@ -1,4 +1,5 @@
-# fruitloc YOLO-seg recipe, stage 8 of yolo_varieties.yaml (every variety; CPU budget).
+# fruitloc YOLO-seg recipe, stage 8 of yolo_varieties.yaml (every variety; CPU budget; trained
+# and not shipped: docs/model-cards.md says why).
 # `fruitloc train --backend yolo --data THIS_FILE --out DIR`. Run from the repository root,
 # after yolo_varieties_stage6.yaml ran into out/yolo_var6: stage 5's data (out/yolo_var5_data)
 # plus 400 new renders (out/yolo_var8_renders: seed 2000, no val split, the five lights, green
@@ -7,6 +8,7 @@
 #       synthetic_seed=2000, varieties=("green", "bicolour", "yellow", "green", "red"),
 #       camera_effects=True))
 # and a data.yaml (out/yolo_var8_data) whose train is the three image folders, val stage 4's.
+# (Seed 2000 is also that of the calyx stage's development views: another run should take another.)
 # From stage 6's last epoch, its rate on a new cosine to a tenth. Local weights only.
 # Ultralytics is AGPL-3.0; credit "AppleBBCH81, LatHort / CC BY 4.0" and
 # "AppleBBCH76, LatHort / CC BY 4.0".
@@ -15,7 +17,7 @@ model: yolo11n-seg.yaml          # Ultralytics architecture (ships with ultralyt
 data_yaml: out/yolo_var8_data/data.yaml   # stage 5's tiles and renders + 400 new renders
 
 train:
-  epochs: 3                      # 17-20 min an epoch at 416 px on the 2 cores
+  epochs: 3                      # 14-23 min an epoch at 416 px on the 2 cores, beside other work
   imgsz: 640                     # on a GPU
   imgsz_cpu: 416                 # on the CPU
   batch: 16
