@@ -1,6 +1,6 @@
 """Milliseconds per applebbch81 ``val.txt`` tile of the shipped ``yolo`` segmenter, with and
-without its calyx stage (medians; the configurations take turns on each tile, so a drift of the
-host's speed slows them alike). Not run by CI.
+without its calyx stage and its mirrored second pass (medians; the configurations take turns on
+each tile, so a drift of the host's speed slows them alike). Not run by CI.
 
 Usage (from the repository root)::
 
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import cv2
 
-from fruitloc.segmentation import (DEFAULT_CALYX_MODEL, DEFAULT_YOLO_INPUT_SCALE,
-                                   DEFAULT_YOLO_MODEL, make_segmenter)
+from fruitloc.segmentation import (DEFAULT_CALYX_MODEL, DEFAULT_YOLO_AUGMENT,
+                                   DEFAULT_YOLO_INPUT_SCALE, DEFAULT_YOLO_MODEL, make_segmenter)
 from timing import host_speed_ms  # bench/timing.py, beside this file
 
 
@@ -34,11 +34,14 @@ def main(argv: list[str] | None = None) -> int:
     models = {"shipped": DEFAULT_YOLO_MODEL, **({"compared": args.compare} if args.compare else {})}
     segmenters = {}
     for name, path in models.items():
-        for stage, calyx in (("apple model alone", None), ("with the calyx stage",
-                                                            DEFAULT_CALYX_MODEL)):
+        for stage, calyx, augment in (
+                ("apple model alone, one pass", None, False),
+                ("apple model alone, mirrored pass", None, True),
+                ("with the calyx stage (photos' default)", DEFAULT_CALYX_MODEL,
+                 DEFAULT_YOLO_AUGMENT)):
             segmenters[f"{name}, {stage}"] = make_segmenter(
                 "yolo", model_path=path, input_scale=DEFAULT_YOLO_INPUT_SCALE,
-                calyx_model_path=calyx)
+                calyx_model_path=calyx, augment=augment)
     for segment in segmenters.values():  # warm-up
         segment(images[0])
     ms = {name: [] for name in segmenters}

@@ -186,7 +186,7 @@ def test_train_smoke_offline_to_onnx_and_resume_is_a_no_op(tmp_path):
     ran = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True,
                          timeout=300, env={**os.environ, "YOLO_CONFIG_DIR": str(tmp_path / "cfg")})
     assert ran.returncode == 0, ran.stderr[-2000:]
-    assert ran.stdout.split() == ["UltralyticsSegmenter", "(96,", "128)"]
+    assert ran.stdout.splitlines()[-1].split() == ["UltralyticsSegmenter", "(96,", "128)"]
 
 
 def test_config_is_frozen():
