@@ -207,6 +207,16 @@ def threshold_params(segmenter: str, conf: float | None, nms_iou: float | None =
             "maskrcnn": {"score_threshold": conf}}[name]
 
 
+def photo_segmenter(segmenter: str, params: dict, input_scale: float | None,
+                    augment: bool | None):
+    """The ``segmenter`` of ``segment`` and ``eval detect``: ``params`` (say
+    :func:`threshold_params`) with ``--input-scale`` and ``--augment`` on its YOLO model."""
+    from fruitloc.segmentation import make_segmenter, with_augment, with_input_scale
+
+    return make_segmenter(segmenter, **with_augment(
+        segmenter, augment, with_input_scale(segmenter, input_scale, params)))
+
+
 def check_single_outputs(json_out: Path, annotate: Path | None, inputs: tuple[Path, ...]) -> None:
     """Refuse, before anything is written, outputs of a single-item run (``locate``, ``pose``)
     that are folders, links or devices, that would overwrite an input, or that are one file

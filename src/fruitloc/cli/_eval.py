@@ -9,8 +9,9 @@ from pathlib import Path
 
 from fruitloc import _names
 from fruitloc.cli._common import (AP_NMS_IOU, AUGMENT_HELP, CONF_HELP, DEFAULT_SEGMENTER,
-                                  INPUT_SCALE_HELP, SEGMENTER_HELP, finish_report, report_skipped, segmenter_name,
-                                  stereo_config, stereo_options, threshold_params)
+                                  INPUT_SCALE_HELP, SEGMENTER_HELP, finish_report,
+                                  photo_segmenter, report_skipped, segmenter_name, stereo_config,
+                                  stereo_options, threshold_params)
 from fruitloc.errors import InputError, expect
 
 
@@ -114,15 +115,11 @@ def run_eval_detect(job: DetectEvalJob) -> int:
     from fruitloc.datasets import read_dataset, read_image_list
     from fruitloc.evaluation import (evaluate_detection, markdown_detection,
                                      write_detection_report)
-    from fruitloc.segmentation import make_segmenter, with_augment, with_input_scale
-
     expect(job.conf is None or job.ap_conf is None, "--conf or --ap-conf, not both",
            f"--conf {job.conf} --ap-conf {job.ap_conf}")
     params = (threshold_params(job.segmenter, job.ap_conf, AP_NMS_IOU, "--ap-conf")
               if job.ap_conf is not None else threshold_params(job.segmenter, job.conf))
-    params = with_augment(job.segmenter, job.augment,
-                          with_input_scale(job.segmenter, job.input_scale, params))
-    segmenter = make_segmenter(job.segmenter, **params)
+    segmenter = photo_segmenter(job.segmenter, params, job.input_scale, job.augment)
     split = _split_path(job.data, job.split) if job.split is not None else None
     if split is not None and job.format == "yolo":
         dataset = read_dataset("yolo", split)

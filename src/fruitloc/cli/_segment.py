@@ -8,7 +8,8 @@ from pathlib import Path
 
 from fruitloc._names import IMAGE_SUFFIXES
 from fruitloc.cli._common import (AUGMENT_HELP, CONF_HELP, DEFAULT_SEGMENTER, INPUT_SCALE_HELP,
-                                  SEGMENTER_HELP, segmenter_name, threshold_params)
+                                  SEGMENTER_HELP, photo_segmenter, segmenter_name,
+                                  threshold_params)
 from fruitloc.errors import InputError, expect
 
 
@@ -82,11 +83,9 @@ def run_segment(job: SegmentJob) -> int:
     from fruitloc._batch import Item, run_batch
     from fruitloc._io import write_json
     from fruitloc.schema import batch_summary
-    from fruitloc.segmentation import make_segmenter, with_augment, with_input_scale
 
-    params = with_augment(job.segmenter, job.augment, with_input_scale(
-        job.segmenter, job.input_scale, threshold_params(job.segmenter, job.conf)))
-    segmenter = make_segmenter(job.segmenter, **params)
+    segmenter = photo_segmenter(job.segmenter, threshold_params(job.segmenter, job.conf),
+                                job.input_scale, job.augment)
     images = _images_of(job.image)
     if job.out.exists() and not job.out.is_dir():
         raise InputError(f"expected --out to be a folder, got a file at {job.out}")

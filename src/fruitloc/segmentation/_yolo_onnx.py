@@ -420,8 +420,7 @@ def scaled_side(side_px: int, input_scale: float) -> int:
 
 
 #: Two passes' detections of one class overlapping by more than this are one apple (the
-#: photos' NMS IoU; at Ultralytics' validation IoU, 0.7, the mirrored pass's duplicates stayed
-#: and cost AP50 at conf 0.001: docs/tuning.md).
+#: photos' NMS IoU; chosen against 0.7, Ultralytics' validation IoU: docs/tuning.md).
 MIRROR_MERGE_IOU = 0.5
 
 
