@@ -36,15 +36,35 @@ META = {"names": "{0: 'apple', 1: 'calyx'}", "imgsz": "[640, 640]", "stride": "3
         "task": "segment"}
 
 
-def save_model(path, output0, protos, *, input_hw=(640, 640), metadata=None, dynamic=False):
-    """Write an ONNX model whose outputs are the constants ``output0`` and ``protos``."""
+def save_model(path, output0, protos, *, input_hw=(640, 640), metadata=None, dynamic=False,
+               per_image=False):
+    """Write an ONNX model whose outputs are the constants ``output0`` and ``protos``; with
+    ``per_image`` (a dynamic input) they repeat once per image of the batch (Shape -> Slice ->
+    Tile), as a real export's do."""
+    dynamic = dynamic or per_image
     in_shape = ["batch", 3, "height", "width"] if dynamic else [1, 3, *input_hw]
+
+    def ints(name, v):
+        return helper.make_node("Constant", [], [name], value=numpy_helper.from_array(
+            np.asarray(v, np.int64), name + "_v"))
+
     nodes, outs = [], []
+    if per_image:
+        nodes += [helper.make_node("Shape", ["images"], ["shape"]), ints("zero", [0]),
+                  ints("one", [1]), helper.make_node("Slice", ["shape", "zero", "one"], ["batch"])]
     for name, value in (("output0", output0), ("output1", protos)):
         value = np.asarray(value, np.float32)
-        nodes.append(helper.make_node("Constant", [], [name],
+        const = name + "_c" if per_image else name
+        nodes.append(helper.make_node("Constant", [], [const],
                                       value=numpy_helper.from_array(value, name + "_value")))
-        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, list(value.shape)))
+        shape = list(value.shape)
+        if per_image:
+            nodes += [ints(name + "_ones", [1] * (value.ndim - 1)),
+                      helper.make_node("Concat", ["batch", name + "_ones"], [name + "_reps"],
+                                       axis=0),
+                      helper.make_node("Tile", [const, name + "_reps"], [name])]
+            shape[0] = "batch"
+        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT, shape))
     graph = helper.make_graph(
         nodes, "recorded", [helper.make_tensor_value_info("images", TensorProto.FLOAT, in_shape)],
         outs)
@@ -437,45 +457,21 @@ def test_run_batch_of_one_is_the_call_and_of_none_is_empty(tmp_path, image):
 # --- augment (the mirrored second pass) --------------------------------------------------------
 
 
-def save_batch_model(path, output0, protos, *, metadata=None):
-    """:func:`save_model` with a dynamic input whose outputs repeat once per image in the batch
-    (Shape -> Slice -> Tile), as a real export's do."""
-    ints = lambda name, v: helper.make_node(  # noqa: E731 - a one-line constant
-        "Constant", [], [name], value=numpy_helper.from_array(np.asarray(v, np.int64), name + "_v"))
-    nodes = [helper.make_node("Shape", ["images"], ["shape"]), ints("zero", [0]), ints("one", [1]),
-             helper.make_node("Slice", ["shape", "zero", "one"], ["batch"])]
-    outs = []
-    for name, value in (("output0", output0), ("output1", protos)):
-        value = np.asarray(value, np.float32)
-        nodes += [helper.make_node("Constant", [], [name + "_c"],
-                                   value=numpy_helper.from_array(value, name + "_value")),
-                  ints(name + "_ones", [1] * (value.ndim - 1)),
-                  helper.make_node("Concat", ["batch", name + "_ones"], [name + "_reps"], axis=0),
-                  helper.make_node("Tile", [name + "_c", name + "_reps"], [name])]
-        outs.append(helper.make_tensor_value_info(name, TensorProto.FLOAT,
-                                                  ["batch", *value.shape[1:]]))
-    graph = helper.make_graph(nodes, "recorded", [helper.make_tensor_value_info(
-        "images", TensorProto.FLOAT, ["batch", 3, "height", "width"])], outs)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, metadata or META)
-    onnx.save(model, str(path))
-    return path
-
-
 def test_augment_adds_the_mirrored_pass_and_merges_what_both_find(tmp_path, image):
     # A recorded model answers every image alike, so on the mirrored image its box lands at the
     # mirror position: an off-centre box comes back twice (a second apple, to the model), a
     # centred one once, with the two looks' boxes averaged.
-    off = save_batch_model(tmp_path / "off.onnx", raw_head([[200, 320, 100, 100, 0.9, 0, 1]],
-                                                            anchors=5), full_protos())
+    off = save_model(tmp_path / "off.onnx", raw_head([[200, 320, 100, 100, 0.9, 0, 1]],
+                                                      anchors=5), full_protos(), metadata=META,
+                     per_image=True)
     plain = YoloOnnxSegmenter(off)(image)
     both = YoloOnnxSegmenter(off, augment=True)(image)
     np.testing.assert_allclose(plain.boxes_xyxy, [[300, 380, 500, 580]])
     np.testing.assert_allclose(both.boxes_xyxy, [[300, 380, 500, 580], [780, 380, 980, 580]])
     np.testing.assert_array_equal(both.masks[1], both.masks[0][:, ::-1])
-    centred = save_batch_model(tmp_path / "mid.onnx", raw_head([[322, 320, 100, 100, 0.9, 0, 1]],
-                                                               anchors=5), full_protos())
+    centred = save_model(tmp_path / "mid.onnx", raw_head([[322, 320, 100, 100, 0.9, 0, 1]],
+                                                         anchors=5), full_protos(), metadata=META,
+                         per_image=True)
     one = YoloOnnxSegmenter(centred, augment=True)(image)
     # 644 +- 100 px and its mirror 636 +- 100: IoU 0.96, one apple at the mean, 640 +- 100
     np.testing.assert_allclose(one.boxes_xyxy, [[540, 380, 740, 580]])

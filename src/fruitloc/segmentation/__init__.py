@@ -241,6 +241,16 @@ def _on_yolo(base: str, params: dict[str, Any], values: dict[str, Any], *,
     return merged if base == "yolo" else {**params, "detector_params": merged}
 
 
+def _set_on_yolo(name: str, params: dict[str, Any], what: str, values: dict[str, Any]
+                 ) -> dict[str, Any]:
+    """:func:`_on_yolo` for a caller's option (``what``), refused for an entry ``name`` that
+    runs no YOLO model."""
+    base = name.partition(":")[0]
+    expect(_yolo_params(base, params) is not None, f"{what} with a segmenter that runs a YOLO "
+           f"model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
+    return _on_yolo(base, params, values)
+
+
 def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any]
                      ) -> dict[str, Any]:
     """``params`` with the YOLO model of entry ``name`` (the shipped one or a model file) run
@@ -254,12 +264,9 @@ def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any
     """
     if input_scale is None:
         return params
-    base = name.partition(":")[0]
     expect(isinstance(input_scale, (int, float)) and 0 < input_scale <= 4,
            "an input scale in (0, 4]", input_scale)
-    expect(_yolo_params(base, params) is not None, f"an input scale with a segmenter that "
-           f"runs a YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
-    return _on_yolo(base, params, {"input_scale": float(input_scale)})
+    return _set_on_yolo(name, params, "an input scale", {"input_scale": float(input_scale)})
 
 
 def with_augment(name: str, augment: bool | None, params: dict[str, Any]) -> dict[str, Any]:
@@ -274,10 +281,7 @@ def with_augment(name: str, augment: bool | None, params: dict[str, Any]) -> dic
     """
     if augment is None:
         return params
-    base = name.partition(":")[0]
-    expect(_yolo_params(base, params) is not None, f"augment with a segmenter that runs a "
-           f"YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)})", repr(name))
-    return _on_yolo(base, params, {"augment": bool(augment)})
+    return _set_on_yolo(name, params, "augment", {"augment": bool(augment)})
 
 
 def _on_frames(name: str, input_scale: float, params: dict[str, Any]) -> dict[str, Any]:
