@@ -16,21 +16,21 @@ APPLES = [(60, 60, 20, 12), (160, 120, 25, 20), (250, 180, 18, 30)]   # (u, v, r
 # --- search_band -------------------------------------------------------------------------------
 
 def test_search_band_known_answer():
-    # box (100, 50.5, 140, 90.2): columns [0, ceil(140)) = [0, 140); rows floor(50.5) - 2 = 48
-    # to ceil(90.2) + 2 = 93
-    assert search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2) == (0, 140, 48, 93)
-    assert search_band((100.0, 50.0, 140.0, 90.0), (640, 480), 0) == (0, 140, 50, 90)
+    # box (100, 50.5, 140, 90.2): columns [0, ceil(140) - 1) = [0, 139), so that the template
+    # lies at least 1 px of disparity away; rows floor(50.5) - 2 = 48 to ceil(90.2) + 2 = 93
+    assert search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2) == (0, 139, 48, 93)
+    assert search_band((100.0, 50.0, 140.0, 90.0), (640, 480), 0) == (0, 139, 50, 90)
 
 
 def test_search_band_is_clipped_to_the_image():
     # top box with slack 3: 0 - 3 clipped to 0; bottom box: 480 + 3 clipped to 480
-    assert search_band((10, 0, 30, 20), (640, 480), 3) == (0, 30, 0, 23)
-    assert search_band((600, 460, 640, 480), (640, 480), 3) == (0, 640, 457, 480)
+    assert search_band((10, 0, 30, 20), (640, 480), 3) == (0, 29, 0, 23)
+    assert search_band((600, 460, 640, 480), (640, 480), 3) == (0, 639, 457, 480)
 
 
 def test_search_band_max_disparity():
     # X1 = 100, at most 30 px of disparity: the band starts at column 70; 500 px: at 0
-    assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=30) == (70, 140, 48, 92)
+    assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=30) == (70, 139, 48, 92)
     assert search_band((100, 50, 140, 90), (640, 480), 2, max_disparity_px=500)[0] == 0
     with pytest.raises(InputError, match="slack_px"):
         search_band((100, 50, 140, 90), (640, 480), -1)
@@ -38,9 +38,9 @@ def test_search_band_max_disparity():
 
 def test_search_band_rightward():
     # a right box (100..140) matched into the left image: the apple lies right of it, columns
-    # [X1, W) = [100, 640), or [100, ceil(140 + 30)) = [100, 170) within 30 px of disparity
-    assert search_band((100, 50, 140, 90), (640, 480), 2, rightward=True) == (100, 640, 48, 92)
-    assert search_band((100, 50, 140, 90), (640, 480), 2, 30, rightward=True) == (100, 170, 48, 92)
+    # [X1 + 1, W) = [101, 640), or [101, ceil(140 + 30)) = [101, 170) within 30 px of disparity
+    assert search_band((100, 50, 140, 90), (640, 480), 2, rightward=True) == (101, 640, 48, 92)
+    assert search_band((100, 50, 140, 90), (640, 480), 2, 30, rightward=True) == (101, 170, 48, 92)
     assert search_band((100, 50, 140, 90), (150, 480), 2, 30, rightward=True)[1] == 150
 
 
@@ -318,3 +318,71 @@ def test_masked_templates_on_the_coarse_pair_all_at_once_are_each_alone(synth_pa
                                            p.left_masks[i])
         np.testing.assert_array_equal(found[i], box)
         assert costs[i] == cost
+
+
+# --- beyond the paper: the pixels both masks cover (mask_overlap) -------------------------------
+
+def _each_view_hides_a_side(seed=0, disparity=20, hidden=0.4):
+    """One strongly textured apple (radius 25 px) on textured foliage, with a leaf over its left
+    ``hidden`` in the left view and over its right ``hidden`` in the right view: the pair, and
+    the masks and boxes each view's segmenter would give (the part of the apple it sees)."""
+    from fruitloc.types import boxes_from_masks
+
+    rng = np.random.default_rng(seed)
+    h, w = 240, 320
+    bg = cv2.GaussianBlur(rng.normal(0, 1, (h, w + 4, 3)).astype(np.float32), (0, 0), 3)
+    bg = np.clip(100 + 45 * bg / bg.std(), 0, 255)
+    views = [bg[:, 4:].copy(), bg[:, :w].copy()]    # the background 4 px of disparity
+    tex = cv2.GaussianBlur(rng.normal(0, 1, (51, 51, 3)).astype(np.float32), (0, 0), 1.5)
+    skin = np.clip(np.array([40.0, 50.0, 190.0]) + 60 * tex / tex.std(), 0, 255)
+    yy, xx = np.mgrid[0:h, 0:w]
+    cut = round(hidden * 51)
+    masks = []
+    for image, u, cols in ((views[0], 160, slice(135, 135 + cut)),
+                           (views[1], 160 - disparity, slice(186 - disparity - cut,
+                                                              186 - disparity))):
+        mask = (xx - u) ** 2 + (yy - 120) ** 2 <= 25 * 25
+        ys, xs = np.nonzero(mask)
+        image[ys, xs] = skin[ys - 95, xs - u + 25]
+        image[95:146, cols] = (40, 160, 60)
+        mask[:, cols] = False
+        masks.append(mask[None])
+    left, right = (np.clip(v + rng.normal(0, 2, v.shape), 0, 255).astype(np.uint8) for v in views)
+    return left, right, masks[0], masks[1], boxes_from_masks(masks[0]), boxes_from_masks(masks[1])
+
+
+def test_overlap_cost_finds_the_disparity_on_the_part_both_views_see():
+    from fruitloc.stereo import overlap_cost
+
+    left, right, lm, rm, lb, rb = _each_view_hides_a_side()
+    cost, d = overlap_cost(left, right, lm[0], rm[0], lb[0], rb[0])
+    assert d == 20 and cost < 0.01
+    # the common part (a fifth of the apple's width) is under 0.9 of either mask
+    assert np.isnan(overlap_cost(left, right, lm[0], rm[0], lb[0], rb[0], min_overlap=0.9)[0])
+    # with the true 20 px out of reach (at most 15), the best is far worse
+    worse, at = overlap_cost(left, right, lm[0], rm[0], lb[0], rb[0], 15, min_overlap=0.1)
+    assert at == 15 and worse > 100 * cost
+
+
+def test_mask_overlap_pairs_an_apple_each_view_sees_a_different_part_of():
+    left, right, lm, rm, lb, rb = _each_view_hides_a_side()
+    kwargs = dict(left_masks=lm, right_masks=rm, two_way=True, relaxed_max_cost=0.0)
+    before = match_apples(left, right, lb, rb, **kwargs)
+    assert before.left_only == (0,) and before.right_only == (0,)
+    m = match_apples(left, right, lb, rb, mask_overlap=True, **kwargs)
+    assert [(q.left, q.right) for q in m.pairs] == [(0, 0)]
+    assert (m.n_left_only, m.n_right_only, m.n_unmatched) == (0, 0, 0)
+    assert m.pairs[0].disparity_px == 20 and m.pairs[0].cost < 0.01
+    # without the right masks there is no common part to compare: the apple stays refused
+    assert match_apples(left, right, lb, rb, left_masks=lm, mask_overlap=True,
+                        relaxed_max_cost=0.0).left_only == (0,)
+
+def test_a_template_match_never_lands_at_zero_disparity():
+    # a left apple at the left image's left border: the only place left for its template in
+    # the right view is the same columns (zero disparity, an apple at infinity), so the band
+    # is empty and the apple is refused instead of taking the right detection there
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (240, 320, 3), np.uint8)
+    box = np.array([[0.0, 100, 40, 140]])
+    m = match_apples(image, image.copy(), box, box)
+    assert m.left_only == (0,) and m.right_only == (0,) and np.isnan(m.costs[0])

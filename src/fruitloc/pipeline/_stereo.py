@@ -77,6 +77,10 @@ class StereoConfig:
     border_cut : where the image border cuts an apple in one view only, associate it by the
         IoU with the other view's box cut at the same place
         (:func:`fruitloc.stereo.border_cut_iou`; False: the paper's plain IoU).
+    mask_overlap : pair left apples whose template match was refused with right detections
+        left over, by the cost over the pixels both views' masks cover
+        (:func:`fruitloc.stereo.overlap_cost`: an apple each view sees a different part of;
+        False: they stay ``left_only``).
     parallel_views : segment the right view in a second process while the left one runs
         here (:mod:`fruitloc.pipeline._view_process`: the two views then take the time of one
         on two cores, each view's model on half the cores); a segmenter passed to
@@ -113,6 +117,7 @@ class StereoConfig:
     parallel_views: bool = True
     min_depth_m: float | None = DEFAULT_MIN_DEPTH_M
     window_fallback: bool = True
+    mask_overlap: bool = True
     pose: bool = False
     pose_method: str = "robust"
     dense: DenseConfig = field(default_factory=DenseConfig)
@@ -317,6 +322,7 @@ class StereoLocator:
                                    relaxed_max_cost=(DEFAULT_RELAXED_MAX_COST
                                                      if self.config.second_chance else 0.0),
                                    border_cut=self.config.border_cut,
+                                   mask_overlap=self.config.mask_overlap,
                                    max_disparity_px=self._max_disparity_px())
         rect = self.rig.rectification
         fruits, failed = [], []

@@ -21,6 +21,7 @@ from fruitloc.stereo._match import (
                                     border_cut_iou,
                                     match_apples,
                                     match_template_in_band,
+                                    overlap_cost,
                                     search_band,
 )
 from fruitloc.stereo._points import (
@@ -39,6 +40,6 @@ __all__ = [
     "border_cut_iou",
     "feature_point_pairs", "feature_points", "localize_pair", "localize_pairs",
     "dense_position", "disparity_px", "match_apples",
-    "match_template_in_band", "point_method", "rect_to_left", "search_band", "triangulate",
+    "match_template_in_band", "overlap_cost", "point_method", "rect_to_left", "search_band", "triangulate",
     "warm_up",
 ]

@@ -2,8 +2,10 @@
 
 For each left apple, its box crop of the rectified left image is the template. It slides over
 the rectified right image inside the *epipolar band* (paper 000 s2.5, paper 001 s2.5): columns
-``[0, X2]`` (a point's right-image column is left of its left-image column, ``d = uL - uR > 0``;
-``[X1 - max_disparity_px, X2]`` when a nearest depth bounds the disparity) and rows
+``[0, X2)`` (a point's right-image column is left of its left-image column, ``d = uL - uR > 0``,
+so the template stops a pixel short of zero disparity, an apple at infinity that would take a
+right detection from the apple there; ``[X1 - max_disparity_px, X2)`` when a nearest depth
+bounds the disparity) and rows
 ``[Y1, Y2]`` of the left box, widened by ``band_slack_px`` rows each way for imperfect
 rectification; searched on the pair shrunk by ``downscale``. The cost is OpenCV's
 ``TM_SQDIFF_NORMED`` (paper 000 Eq. 5; 0 is a perfect match, and with a mask it can exceed
@@ -13,7 +15,9 @@ minimum above ``max_cost`` is refused: the apple is hidden or outside the right 
 (paper 000 Eq. 6); below ``min_iou`` it is ``unmatched`` (matched, but not detected on the right).
 Association is one-to-one: when several left apples pick the same right detection, the one
 with the larger IoU keeps it (then the lower cost, then the lower index) and the others are
-``unmatched``. Right detections no left apple took are ``right_only``.
+``unmatched``. Right detections no left apple took are ``right_only``. Beyond the paper,
+:func:`match_apples` can take further looks at what is left over (``two_way``, the relaxed
+second chance, ``mask_overlap``).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import scipy.fft
 
 from fruitloc._geometry import box_iou
 from fruitloc.errors import expect
@@ -54,6 +59,10 @@ _MIN_COARSE_TEMPLATE_PX = 8
 # the whole band's search on the benchmark's and development set's pairs (docs/tuning.md).
 _C2F_CANDIDATES = 2
 _C2F_WINDOW_PX = 2
+#: :func:`overlap_cost` compares only shifts where the pixels both masks cover are at least this
+#: fraction of the smaller mask (fewer cannot tell one red apple from another); a choice, 0.5
+#: measured beside it on the development sets (docs/tuning.md).
+MIN_MASK_OVERLAP = 0.3
 #: A box within this many pixels of the image's left or right border is cut by it.
 BORDER_PX = 1.0
 
@@ -137,17 +146,18 @@ def search_band(box_xyxy: np.ndarray, image_wh: tuple[int, int],
     max_disparity_px : optional; when given the band starts at ``X1 - max_disparity_px``
         instead of column 0 (a speed-up for a known nearest depth).
     rightward : the band of a *right* box in the left image instead, where the apple lies
-        right of it: columns ``[X1, W)`` (``[X1, X2 + max_disparity_px)``).
+        right of it: columns ``[X1 + 1, W)`` (``[X1 + 1, X2 + max_disparity_px)``).
 
     Returns
     -------
-    ``(x0, x1, y0, y1)``: the band is ``image[y0:y1, x0:x1]``; ``x0 = 0``, ``x1 = ceil(X2)``,
+    ``(x0, x1, y0, y1)``: the band is ``image[y0:y1, x0:x1]``; ``x0 = 0``, ``x1 = ceil(X2) - 1``
+    (a template placed there is at least 1 px of disparity away: none is an apple at infinity),
     ``y0 = floor(Y1) - slack``, ``y1 = ceil(Y2) + slack``, clipped to the image.
 
     >>> search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2)
-    (0, 140, 48, 93)
+    (0, 139, 48, 93)
     >>> search_band((100.0, 50.5, 140.0, 90.2), (640, 480), 2, 30, rightward=True)
-    (100, 170, 48, 93)
+    (101, 170, 48, 93)
     """
     expect(slack_px >= 0, "slack_px >= 0", slack_px)
     x0, x1, y0, y1 = _match_kernels.search_band(
@@ -503,6 +513,90 @@ def _relaxed_pairs(matched: np.ndarray, costs: np.ndarray, rboxes: np.ndarray, i
     return [(i, int(right[j]), v) for i, j, v in pairs]
 
 
+def _row_correlations(a: np.ndarray, b: np.ndarray, pairs) -> list[np.ndarray]:
+    """For each ``(i, j)`` of ``pairs``, ``out[k] = sum over y, x of a[i, y, x + k - (Wb - 1)]
+    * b[j, y, x]``: the correlation of two stacks of crops of the same rows over every
+    horizontal shift, summed over the rows (one FFT of each crop; the row sum is taken before
+    the inverse transform)."""
+    n = a.shape[2] + b.shape[2] - 1
+    size = scipy.fft.next_fast_len(n, real=True)
+    fa = scipy.fft.rfft(a, size, axis=2)
+    fb = scipy.fft.rfft(b[:, :, ::-1], size, axis=2)
+    return [scipy.fft.irfft((fa[i] * fb[j]).sum(axis=0), size)[:n] for i, j in pairs]
+
+
+def overlap_cost(left: np.ndarray, right: np.ndarray, left_mask: np.ndarray,
+                 right_mask: np.ndarray, left_box: np.ndarray, right_box: np.ndarray,
+                 max_disparity_px: float | None = None,
+                 min_overlap: float = MIN_MASK_OVERLAP) -> tuple[float, float]:
+    """``(cost, disparity_px)``: the best TM_SQDIFF_NORMED cost of one left apple against one
+    right detection over the pixels *both masks* cover, the right mask shifted by each whole
+    pixel of disparity (1 to ``max_disparity_px``) that makes the boxes overlap. Pixels one
+    view hides (a leaf in front of one camera only, the image border) are left out, so an
+    apple that each view sees a different part of still matches on the part both see. Shifts
+    whose common part is under ``min_overlap`` of the smaller mask are skipped (too few pixels
+    to tell one red apple from another). ``(nan, nan)`` when no shift qualifies. Every shift's
+    sums are row correlations of the crops, so the cost of a pair does not grow with the
+    number of shifts."""
+    lx1, ly1, lx2, ly2 = _int_box(left_box)
+    rx1, ry1, rx2, ry2 = _int_box(right_box)
+    y0, y1 = max(ly1, ry1), min(ly2, ry2)
+    need = min_overlap * min(left_mask[ly1:ly2, lx1:lx2].sum(), right_mask[ry1:ry2, rx1:rx2].sum())
+    lm = left_mask[y0:y1, lx1:lx2].astype(np.float64)
+    rm = right_mask[y0:y1, rx1:rx2].astype(np.float64)
+    # no common part can reach ``need`` (each mask's pixels in the shared rows bound it), or
+    # every shift that overlaps the boxes is under 1 px of disparity: nothing to compare
+    if y1 <= y0 or min(lm.sum(), rm.sum()) < max(need, 1) or lx2 - rx1 - 1 < 1:
+        return math.nan, math.nan
+    lpix = _as_3d(left[y0:y1, lx1:lx2]).astype(np.float64) * lm[..., None]
+    rpix = _as_3d(right[y0:y1, rx1:rx2]).astype(np.float64) * rm[..., None]
+    # stacks: mask, squared norm, then each channel
+    a = np.concatenate([lm[None], (lpix ** 2).sum(axis=2)[None], np.moveaxis(lpix, 2, 0)])
+    b = np.concatenate([rm[None], (rpix ** 2).sum(axis=2)[None], np.moveaxis(rpix, 2, 0)])
+    channels = range(2, a.shape[0])
+    common, ll, rr, *products = _row_correlations(a, b, [(0, 0), (1, 0), (0, 1),
+                                                         *((c, c) for c in channels)])
+    lr = sum(products)
+    # out[k] compares right crop column b with left crop column b + k - (Wr - 1), i.e. right
+    # image column c with left column c + d: d = k - (Wr - 1) + lx1 - rx1
+    d = np.arange(len(common)) - (rx2 - rx1 - 1) + lx1 - rx1
+    ok = (d >= 1) & (common >= max(need, 1) - 0.5) & (ll > 0) & (rr > 0)
+    if max_disparity_px is not None:
+        ok &= d <= max_disparity_px
+    if not ok.any():
+        return math.nan, math.nan
+    cost = np.full(len(d), np.inf)
+    cost[ok] = np.maximum(ll[ok] + rr[ok] - 2 * lr[ok], 0) / np.sqrt(ll[ok] * rr[ok])
+    k = int(np.argmin(cost))
+    return float(cost[k]), float(d[k])
+
+
+def _overlap_pairs(left: np.ndarray, right: np.ndarray, lmasks: np.ndarray, rmasks: np.ndarray,
+                   lboxes: np.ndarray, rboxes: np.ndarray, left_idx, right_idx,
+                   max_cost: float, max_disparity_px: float | None
+                   ) -> list[tuple[int, int, tuple, float, float]]:
+    """Pairs of leftover left apples and leftover right detections by :func:`overlap_cost`,
+    the lowest cost first, one to one, at most ``max_cost``. Returns ``(left, right,
+    matched_box, cost, iou)`` as :func:`_reverse_pairs` does."""
+    found = []
+    for i in left_idx:
+        for j in right_idx:
+            cost, d = overlap_cost(left, right, lmasks[i], rmasks[j], lboxes[i], rboxes[j],
+                                   max_disparity_px)
+            if math.isfinite(cost) and cost <= max_cost:
+                found.append((cost, i, j, d))
+    pairs, taken_l, taken_r = [], set(), set()
+    for cost, i, j, d in sorted(found):
+        if i in taken_l or j in taken_r:
+            continue
+        taken_l.add(i)
+        taken_r.add(j)
+        box = lboxes[i] - np.array([d, 0.0, d, 0.0])
+        pairs.append((i, j, tuple(float(v) for v in box), cost,
+                      float(box_iou(box[None], rboxes[j][None])[0, 0])))
+    return pairs
+
+
 def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  left_boxes_xyxy: np.ndarray, right_boxes_xyxy: np.ndarray, *,
                  max_cost: float = DEFAULT_MAX_COST, min_iou: float = DEFAULT_MIN_IOU,
@@ -515,7 +609,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                  two_way: bool = False,
                  relaxed_max_cost: float = DEFAULT_RELAXED_MAX_COST,
                  relaxed_min_iou: float = DEFAULT_RELAXED_MIN_IOU,
-                 border_cut: bool = True) -> StereoMatches:
+                 border_cut: bool = True,
+                 mask_overlap: bool = False) -> StereoMatches:
     """Match left apples to right detections (paper 000 s2.5; see the module docstring).
 
     Parameters
@@ -542,6 +637,10 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
     border_cut : where the image border cuts an apple in one view, take every association's
         IoU with the other view's boxes cut at the same place (:func:`border_cut_iou`; beyond
         the paper; False: the plain IoU).
+    mask_overlap : last, pair the left apples still refused (``left_only``) with the right
+        detections still free by :func:`overlap_cost` (needs both views' masks), at most
+        ``max_cost``, the lowest cost first, one to one: an apple each view sees a different
+        part of, past a leaf or the image border (beyond the paper).
     grayscale : match on grey copies (about 3x less work; colour is the paper's choice).
     downscale : integer factor by which both views are shrunk (area averaging,
         :func:`shrink`) for the band search (:data:`DEFAULT_DOWNSCALE`). A template whose box
@@ -615,5 +714,16 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         pairs += [pair(i, j, iou) for i, j, iou in found]
         left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
         right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
+    if mask_overlap and left_masks is not None and right_masks is not None and left_only \
+            and len(right_only):
+        for i, j, box, cost, iou in _overlap_pairs(left, right, left_masks, right_masks, lboxes,
+                                                   rboxes, left_only, list(right_only),
+                                                   max_cost, max_disparity_px):
+            matched[i], costs[i] = box, cost
+            pairs.append(pair(i, j, iou))
+        paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
+        left_only = tuple(i for i in left_only if i not in paired_left)
+        unmatched = [i for i in unmatched if i not in paired_left]
+        right_only = [j for j in right_only if j not in paired_right]
     pairs = tuple(sorted(pairs, key=lambda p: p.left))
     return StereoMatches(pairs, left_only, tuple(right_only), tuple(unmatched), matched, costs)

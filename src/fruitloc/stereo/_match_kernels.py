@@ -59,12 +59,13 @@ def sqdiff_normed(image, template, mask, x_lo, x_hi, y_lo, y_hi):
 def search_band(box, w, h, slack_px, max_disparity_px, rightward):
     """``_match.search_band`` of the box ``(X1, Y1, X2, Y2)`` in a ``w`` x ``h`` image
     (``max_disparity_px`` NaN: none): ``(x0, x1, y0, y1)``."""
+    # the band stops a pixel short of zero disparity: a match there is an apple at infinity
     if rightward:
-        x0 = max(0, math.floor(box[0]))
+        x0 = max(0, math.floor(box[0]) + 1)
         x1 = w if math.isnan(max_disparity_px) else min(w, math.ceil(box[2] + max_disparity_px))
     else:
         x0 = 0 if math.isnan(max_disparity_px) else max(0, math.floor(box[0] - max_disparity_px))
-        x1 = min(w, math.ceil(box[2]))
+        x1 = min(w, math.ceil(box[2]) - 1)
     return x0, x1, max(0, math.floor(box[1]) - slack_px), min(h, math.ceil(box[3]) + slack_px)
 
 
