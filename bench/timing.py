@@ -5,8 +5,8 @@ Usage (from the repository root, on a quiet machine):
     .venv/bin/python bench/timing.py [--pairs 12] [--repeats 5] [--segmenters yolo,yolo+color]
 
 Times each StereoLocator stage on the first ``--pairs`` scenes of the stereo benchmark set
-(bench/out/stereo_set, rendered by bench/stereo.py) for the default configuration and the
-papers' four-point method, and the matching + localization stages alone on one scene with 20
+(bench/out/stereo_set, rendered by bench/stereo.py) for the colour segmenter's route (the
+classical one, with the default centre method and with the papers' four points), and the matching + localization stages alone on one scene with 20
 apples (the issue's "20 apples" budget). ``--segmenters`` times those segmenters (with the
 default centre method) instead of the configurations and skips the 20 apples. Writes
 bench/results/timing.md (or ``--md``) and prints it.
@@ -111,13 +111,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     before_ms = host_speed_ms()
     configs = {
-        "color + sphere (default)": StereoConfig(),
-        "color + sphere+texture": StereoConfig(points="sphere+texture"),
-        "color + four (paper 000)": StereoConfig(points="four"),
+        "color + sphere (default points)": StereoConfig(segmenter="color"),
+        "color + sphere+texture": StereoConfig(segmenter="color", points="sphere+texture"),
+        "color + four (paper 000)": StereoConfig(segmenter="color", points="four"),
         "color + four, paper's matching (whole box, one way, whole row)":
-            StereoConfig(points="four", masked_template=False, two_way=False,
-                         second_chance=False, border_cut=False, min_depth_m=None),
-        "color + sphere, views one after the other": StereoConfig(parallel_views=False)}
+            StereoConfig(segmenter="color", points="four", masked_template=False,
+                         two_way=False, second_chance=False, border_cut=False,
+                         mask_overlap=False, min_depth_m=None),
+        "color + sphere, views one after the other":
+            StereoConfig(segmenter="color", parallel_views=False)}
     options = ""
     if args.segmenters:
         names = [n.strip() for n in args.segmenters.split(",") if n.strip()]
