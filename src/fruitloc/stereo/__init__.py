@@ -40,6 +40,7 @@ __all__ = [
     "border_cut_iou",
     "feature_point_pairs", "feature_points", "localize_pair", "localize_pairs",
     "dense_position", "disparity_px", "match_apples",
-    "match_template_in_band", "overlap_cost", "point_method", "rect_to_left", "search_band", "triangulate",
+    "match_template_in_band", "overlap_cost", "point_method", "rect_to_left", "search_band",
+    "triangulate",
     "warm_up",
 ]

@@ -714,8 +714,8 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
         pairs += [pair(i, j, iou) for i, j, iou in found]
         left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
         right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
-    if mask_overlap and left_masks is not None and right_masks is not None and left_only \
-            and len(right_only):
+    both_masks = left_masks is not None and right_masks is not None
+    if mask_overlap and both_masks and left_only and len(right_only):
         for i, j, box, cost, iou in _overlap_pairs(left, right, left_masks, right_masks, lboxes,
                                                    rboxes, left_only, list(right_only),
                                                    max_cost, max_disparity_px):
@@ -723,7 +723,6 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
             pairs.append(pair(i, j, iou))
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
         left_only = tuple(i for i in left_only if i not in paired_left)
-        unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
     pairs = tuple(sorted(pairs, key=lambda p: p.left))
     return StereoMatches(pairs, left_only, tuple(right_only), tuple(unmatched), matched, costs)
