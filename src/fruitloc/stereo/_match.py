@@ -696,33 +696,32 @@ def match_apples(left_image: np.ndarray, right_image: np.ndarray,
                           float(lboxes[i, 0] - matched[i, 0]))
 
     pairs = [pair(i, j, iou) for i, j, iou in pairs_ijv]
-    leftover = sorted(set(left_only) | set(unmatched))
-    if two_way and leftover and right_only:
-        for i, j, box, cost, iou in _reverse_pairs(left, right, lboxes, rboxes, leftover,
-                                                   list(right_only), right_masks, band_slack_px,
-                                                   max_cost, min_iou, coarse,
-                                                   max_disparity_px, border_cut):
+
+    def take(found) -> None:
+        """Add a later pass's ``(left, right, matched_box, cost, iou)`` pairs."""
+        nonlocal left_only, unmatched, right_only
+        for i, j, box, cost, iou in found:
             matched[i], costs[i] = box, cost
             pairs.append(pair(i, j, iou))
         paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
         left_only = tuple(i for i in left_only if i not in paired_left)
         unmatched = [i for i in unmatched if i not in paired_left]
         right_only = [j for j in right_only if j not in paired_right]
+
+    leftover = sorted(set(left_only) | set(unmatched))
+    if two_way and leftover and right_only:
+        take(_reverse_pairs(left, right, lboxes, rboxes, leftover, list(right_only), right_masks,
+                            band_slack_px, max_cost, min_iou, coarse, max_disparity_px,
+                            border_cut))
     if relaxed_max_cost > max_cost and left_only and len(right_only):
         found = _relaxed_pairs(matched, costs, rboxes, iou_lr, left_only, right_only,
                                relaxed_max_cost, relaxed_min_iou)
         pairs += [pair(i, j, iou) for i, j, iou in found]
         left_only = tuple(i for i in left_only if i not in {i for i, _, _ in found})
         right_only = [j for j in right_only if j not in {j for _, j, _ in found}]
-    both_masks = left_masks is not None and right_masks is not None
-    if mask_overlap and both_masks and left_only and len(right_only):
-        for i, j, box, cost, iou in _overlap_pairs(left, right, left_masks, right_masks, lboxes,
-                                                   rboxes, left_only, list(right_only),
-                                                   max_cost, max_disparity_px):
-            matched[i], costs[i] = box, cost
-            pairs.append(pair(i, j, iou))
-        paired_left, paired_right = {p.left for p in pairs}, {p.right for p in pairs}
-        left_only = tuple(i for i in left_only if i not in paired_left)
-        right_only = [j for j in right_only if j not in paired_right]
+    if (mask_overlap and left_masks is not None and right_masks is not None and left_only
+            and len(right_only)):
+        take(_overlap_pairs(left, right, left_masks, right_masks, lboxes, rboxes, left_only,
+                            list(right_only), max_cost, max_disparity_px))
     pairs = tuple(sorted(pairs, key=lambda p: p.left))
     return StereoMatches(pairs, left_only, tuple(right_only), tuple(unmatched), matched, costs)
