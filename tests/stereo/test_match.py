@@ -386,3 +386,41 @@ def test_a_template_match_never_lands_at_zero_disparity():
     box = np.array([[0.0, 100, 40, 140]])
     m = match_apples(image, image.copy(), box, box)
     assert m.left_only == (0,) and m.right_only == (0,) and np.isnan(m.costs[0])
+
+
+def _overlap_cost_by_loop(left, right, lm, rm, lbox, rbox, min_overlap):
+    """overlap_cost's definition, shift by shift (the reference for its FFT sums)."""
+    lx1, ly1, lx2, ly2 = (int(v) for v in lbox)
+    rx1, ry1, rx2, ry2 = (int(v) for v in rbox)
+    y0, y1 = max(ly1, ry1), min(ly2, ry2)
+    need = max(min_overlap * min(lm.sum(), rm.sum()), 1)
+    best = (np.inf, np.nan)
+    for d in range(1, lx2 - rx1):
+        common = lm[y0:y1] & np.roll(rm, d, axis=1)[y0:y1]     # right column c at left c + d
+        common[:, :d] = False                                   # nothing rolled in from the end
+        if common.sum() < need:
+            continue
+        a = left[y0:y1][common].astype(float)
+        b = np.roll(right, d, axis=1)[y0:y1][common].astype(float)
+        cost = ((a - b) ** 2).sum() / np.sqrt((a ** 2).sum() * (b ** 2).sum())
+        best = min(best, (cost, float(d)))
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_overlap_cost_is_its_definition_at_every_shift(seed):
+    from fruitloc.stereo import overlap_cost
+    from fruitloc.types import boxes_from_masks
+
+    rng = np.random.default_rng(seed)
+    left = rng.integers(0, 255, (60, 120, 3), np.uint8)
+    right = rng.integers(0, 255, (60, 120, 3), np.uint8)
+    yy, xx = np.mgrid[0:60, 0:120]
+    lm = (xx - rng.integers(50, 90)) ** 2 + (yy - 30) ** 2 <= 15 ** 2
+    rm = (xx - rng.integers(30, 60)) ** 2 + (yy - rng.integers(25, 35)) ** 2 <= 14 ** 2
+    lm &= rng.random(lm.shape) > 0.2                    # ragged masks, as occluders leave them
+    rm &= rng.random(rm.shape) > 0.2
+    lb, rb = boxes_from_masks(lm[None])[0], boxes_from_masks(rm[None])[0]
+    cost, d = overlap_cost(left, right, lm, rm, lb, rb, min_overlap=0.2)
+    want_cost, want_d = _overlap_cost_by_loop(left, right, lm, rm, lb, rb, 0.2)
+    assert d == want_d and cost == pytest.approx(want_cost, rel=1e-9)
