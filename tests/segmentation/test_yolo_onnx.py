@@ -478,6 +478,9 @@ def test_augment_adds_the_mirrored_pass_and_merges_what_both_find(tmp_path, imag
     assert one.scores.tolist() == pytest.approx([0.9])
     with pytest.raises(InputError, match="augment"):
         YoloOnnxSegmenter(off, augment="yes")
+    from fruitloc.segmentation._yolo_onnx import UltralyticsSegmenter
+    with pytest.raises(InputError, match="augment"):   # before the checkpoint is looked at
+        UltralyticsSegmenter(tmp_path / "none.pt", augment="yes")
 
 
 def test_merge_mirrored_keeps_either_pass_and_fuses_boxes_by_score():

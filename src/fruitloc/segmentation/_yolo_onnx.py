@@ -736,6 +736,7 @@ class UltralyticsSegmenter:
                  input_scale: float | None = None, augment: bool = False) -> None:
         expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
                input_scale)
+        expect(isinstance(augment, (bool, np.bool_)), "augment as True or False", repr(augment))
         path = Path(model_path)
         expect(path.is_file(), "an existing model file", f"{str(path)!r} (not found)",
                ModelError)

@@ -60,8 +60,8 @@ _MIN_COARSE_TEMPLATE_PX = 8
 _C2F_CANDIDATES = 2
 _C2F_WINDOW_PX = 2
 #: :func:`overlap_cost` compares only shifts where the pixels both masks cover are at least this
-#: fraction of the smaller mask (fewer cannot tell one red apple from another); a choice, 0.5
-#: measured beside it on the development sets (docs/tuning.md).
+#: fraction of the smaller mask (fewer cannot tell one red apple from another); a choice, not
+#: tuned (docs/tuning.md).
 MIN_MASK_OVERLAP = 0.3
 #: A box within this many pixels of the image's left or right border is cut by it.
 BORDER_PX = 1.0
