@@ -1,11 +1,12 @@
 """Picking trials in simulation (issue 21): success per occlusion class for the default centre
 method and for the papers' four points, on the same trials, with paper 002's class mix and a
-uniform one; APF-A* against the straight baseline on the paper mix.
+uniform one, with one look (paper 002's protocol) and with the default number of looks;
+APF-A* against the straight baseline on the paper mix.
 
 Usage (from the repository root):
 
     .venv/bin/python bench/picking.py [--trials 70] [--segmenter yolo+refine] [--image-size 640x480]
-        [--md bench/results/picking.md]
+        [--looks 5] [--md bench/results/picking.md]
 
 Each trial is prepared once (scene, render, target: :func:`fruitloc.sim.prepare_trial`) and
 run for every configuration, so the rows of a table differ only in what the configuration
@@ -15,10 +16,12 @@ changes. The paper mix runs from seed 0, the uniform mix from seed 1.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from stamp import stamp_line, write_report
 
 from fruitloc._names import DEFAULT_SEGMENTER
@@ -32,36 +35,38 @@ TARGETS = "success >= 95 % for slight and moderate, >= 80 % for severe (default 
 
 
 class _LocateOnce:
-    """A locator that locates its trial's pair once and hands the result to every run after:
-    the straight baseline plans from the default's own localisation."""
+    """A locator that locates each pair it is shown once and hands the result to every run
+    after: the configurations that differ only in planner or looks share the localisations."""
 
     def __init__(self, locator) -> None:
-        self.locator, self.result = locator, None
+        self.locator, self.results = locator, {}
 
     def locate(self, left, right):
-        if self.result is None:
-            self.result = self.locator.locate(left, right)
-        return self.result
+        key = hashlib.blake2b(np.ascontiguousarray(left)).digest()
+        if key not in self.results:
+            self.results[key] = self.locator.locate(left, right)
+        return self.results[key]
 
 
 def run_mix(world, mix: str, seed: int, n: int, segmenter: str, baseline: bool,
-            image_wh: tuple[int, int]) -> dict:
-    """Rows per configuration name for ``n`` trials of ``mix``."""
-    configs = {f"points={p}": StereoConfig(segmenter=segmenter, points=p, pose=True,
-                                           parallel_views=False) for p in ("sphere", "four")}
-    rows: dict[str, list[dict]] = {name: [] for name in configs}
+            image_wh: tuple[int, int], looks: int) -> dict:
+    """Rows per configuration name for ``n`` trials of ``mix``: each centre method with one
+    look and with ``looks``, and (``baseline``) the straight planner."""
+    configs = {p: StereoConfig(segmenter=segmenter, points=p, pose=True, parallel_views=False)
+               for p in ("sphere", "four")}
+    runs = {f"points={p}, looks={k}": (p, TrialOptions(looks=k))
+            for k in dict.fromkeys((1, looks)) for p in configs}
     if baseline:
-        rows["points=sphere, planner=straight"] = []
+        runs[f"points=sphere, looks={looks}, planner=straight"] = (
+            "sphere", TrialOptions(looks=looks, planner=Planner.STRAIGHT))
+    rows: dict[str, list[dict]] = {name: [] for name in runs}
     for i, occlusion in enumerate(trial_classes(n, mix)):
         setup = prepare_trial(seed, i, occlusion, image_wh=image_wh)
         if setup is None:
             continue
-        for name, config in configs.items():
-            locator = _LocateOnce(StereoLocator(setup.scene.rig, config))
-            rows[name].append(run_trial(world, locator, setup))
-            if baseline and name == "points=sphere":
-                rows["points=sphere, planner=straight"].append(
-                    run_trial(world, locator, setup, TrialOptions(planner=Planner.STRAIGHT)))
+        locators = {p: _LocateOnce(StereoLocator(setup.scene.rig, c)) for p, c in configs.items()}
+        for name, (points, options) in runs.items():
+            rows[name].append(run_trial(world, locators[points], setup, options))
         print(f"{mix} {i + 1}/{n}", file=sys.stderr, flush=True)
     return rows
 
@@ -72,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER)
     p.add_argument("--image-size", type=size_wh, default=(640, 480),
                    help="rendered WxH (default 640x480)")
+    p.add_argument("--looks", type=int, default=TrialOptions().looks,
+                   help="looks at a target not found, the first included (rows with 1 and with "
+                   "this many)")
     p.add_argument("--md", type=Path, default=REPO / "bench" / "results" / "picking.md")
     args = p.parse_args(argv)
     image_wh = args.image_size
@@ -81,14 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     with PickingWorld() as world:
         for mix, seed, baseline in (("paper", 0, True), ("uniform", 1, False)):
             rows = run_mix(world, mix, seed, args.trials, args.segmenter, baseline,
-                           image_wh)
+                           image_wh, args.looks)
             for name, rs in rows.items():
                 sections += summary_markdown(summarize(rs), f"{mix} mix (seed {seed}), {name}")
                 sections.append("")
     minutes = (time.perf_counter() - t0) / 60
     lines = ["# Picking trials in simulation", "",
              f"Command: `.venv/bin/python bench/picking.py --trials {args.trials} --segmenter "
-             f"{args.segmenter} --image-size {size}`  ", stamp_line(), "",
+             f"{args.segmenter} --image-size {size} --looks {args.looks}`  ", stamp_line(), "",
              f"{args.trials} trials per mix, images {size}, pose on, APF-A* unless named; "
              f"{minutes:.1f} min in all. Targets (issue 21): {TARGETS}. Definitions: "
              "docs/simulation.md.", "", *sections]

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import pytest
 
 from fruitloc.cli import main
 from fruitloc.errors import InputError
-from fruitloc.sim import PAPER_MIX, trial_classes
+from fruitloc.sim import (BASE_FROM_CAMERA, LOOK_OFFSETS_M, MAX_LOOKS, PAPER_MIX, PickingWorld,
+                          TrialOptions, look_from, prepare_trial, run_trial, summarize,
+                          trial_classes)
 
 ARGS = ["simulate", "picking", "--trials", "3", "--seed", "0", "--mix", "uniform",
         "--segmenter", "color", "--image-size", "320x240"]
@@ -69,6 +72,7 @@ def test_cli_run_is_deterministic(run_twice):
     (["--mix", "mostly"], "--mix"),
     (["--planner", "rrt"], "--planner"),
     (["--segmenter", "nope"], "--segmenter"),
+    (["--looks", "6"], "--looks"),
 ])
 def test_bad_arguments_exit_2(tmp_path, capsys, extra, message):
     with pytest.raises(SystemExit) as exc:
@@ -128,3 +132,75 @@ def test_cli_choices_are_the_enums_values():
     choices = {a.dest: set(a.choices) for a in picking._actions if a.choices}
     assert choices["mix"] == {m.value for m in Mix}
     assert choices["planner"] == {p.value for p in Planner}
+    assert max(choices["looks"]) == MAX_LOOKS and min(choices["looks"]) == 1
+    defaults = {a.dest: a.default for a in picking._actions}
+    assert defaults["looks"] == TrialOptions().looks
+
+
+@pytest.fixture(scope="module")
+def small_trial():
+    setup = prepare_trial(0, 1, "severe", image_wh=(320, 240))
+    assert setup is not None
+    return setup
+
+
+def test_a_later_look_slides_the_camera_and_renders_the_same_tree(small_trial):
+    import numpy as np
+
+    T0, first = look_from(small_trial, 0)
+    assert first is small_trial.render
+    np.testing.assert_allclose(T0, BASE_FROM_CAMERA)
+    for look, offset in enumerate(LOOK_OFFSETS_M, start=1):
+        T, render = look_from(small_trial, look)
+        np.testing.assert_allclose(T[:3, :3], T0[:3, :3])
+        np.testing.assert_allclose(T[:3, 3] - T0[:3, 3], offset)
+        # every apple's true centre, seen from the slid camera, is the same point in the base
+        for a, truth in zip(small_trial.scene.apples, render.truth["apples"]):
+            np.testing.assert_allclose(T[:3, :3] @ truth["center_m"] + T[:3, 3],
+                                       T0[:3, :3] @ a.center_m + T0[:3, 3], atol=1e-9)
+        assert not np.array_equal(render.left, first.left)
+    again = look_from(small_trial, 1)[1]
+    np.testing.assert_array_equal(again.left, look_from(small_trial, 1)[1].left)
+    with pytest.raises(InputError, match="look"):
+        look_from(small_trial, MAX_LOOKS)
+
+
+@pytest.mark.parametrize("looks", [0, MAX_LOOKS + 1, True, 2.0])
+def test_trial_options_refuse_a_bad_number_of_looks(looks):
+    with pytest.raises(InputError, match="looks"):
+        TrialOptions(looks=looks)
+
+
+class _SeesOnLook:
+    """A locator that finds nothing until look ``look``, then the target where it truly is."""
+
+    def __init__(self, setup, look: int) -> None:
+
+        T, self.render = look_from(setup, look)
+        centre = BASE_FROM_CAMERA[:3, :3] @ setup.scene.apples[setup.target_id].center_m
+        centre = centre + BASE_FROM_CAMERA[:3, 3]
+        self.centre_m = T[:3, :3].T @ (centre - T[:3, 3])
+        self.diameter_m = 2 * setup.scene.apples[setup.target_id].radius_m
+        self.calls = 0
+
+    def locate(self, left, right):
+        import numpy as np
+
+        self.calls += 1
+        seen = np.array_equal(left, self.render.left)
+        fruits = [SimpleNamespace(position_m=self.centre_m, diameter_m=self.diameter_m,
+                                  pose=None)] if seen else []
+        return SimpleNamespace(fruits=fruits)
+
+
+def test_the_robot_looks_again_at_a_target_it_has_not_found(small_trial):
+    with PickingWorld() as world:
+        once = run_trial(world, _SeesOnLook(small_trial, 2), small_trial, TrialOptions(looks=2))
+        locator = _SeesOnLook(small_trial, 2)
+        thrice = run_trial(world, locator, small_trial, TrialOptions(looks=MAX_LOOKS))
+    assert once["failure"] == "not_found" and once["looks"] == 2
+    assert "2 look(s)" in once["detail"]
+    # found on the third look, it stops looking; whatever the grasp's fate, it was found
+    assert thrice["looks"] == 3 and locator.calls == 3
+    assert thrice["failure"] != "not_found" and thrice["located_error_mm"] == 0.0
+    assert summarize([once, thrice])["found_on_later_look"] == 1

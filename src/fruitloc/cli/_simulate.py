@@ -61,6 +61,10 @@ def add_parser(sub) -> None:
     q.add_argument("--planner", default="apf-astar", choices=("apf-astar", "straight"),
                    help="joint-space planner: apf-astar (paper 002; default) or straight, the "
                    "baseline straight joint-space line")
+    q.add_argument("--looks", type=int, choices=range(1, 6), default=5, metavar="N",
+                   help="looks at a target the robot has not found, the first included: each "
+                   "later look slides the camera's mount 0.1 m left, right, up, then down "
+                   "(1-5; default 5; 1: one look, paper 002's protocol)")
     q.add_argument("--image-size", type=size_wh, default=(640, 480), metavar="WxH",
                    help="rendered image size (default 640x480)")
     q.add_argument("--out", type=Path, required=True, help="output folder")
@@ -80,11 +84,12 @@ def run(args: argparse.Namespace) -> int:
     config = StereoConfig(segmenter=args.segmenter, input_scale=args.input_scale,
                           points=args.points,
                           pose=not args.no_pose, parallel_views=False)
-    options = TrialOptions(planner=Planner.parse(args.planner, "planner"))
+    options = TrialOptions(planner=Planner.parse(args.planner, "planner"), looks=args.looks)
     classes = trial_classes(args.trials, args.mix)
     settings = {"trials": args.trials, "seed": args.seed, "mix": args.mix,
                 "segmenter": args.segmenter, "points": args.points, "pose": not args.no_pose,
-                "planner": args.planner, "image_wh": list(args.image_size)}
+                "planner": args.planner, "looks": args.looks,
+                "image_wh": list(args.image_size)}
     rows: list[dict] = []
     interrupted = False
     args.out.mkdir(parents=True, exist_ok=True)
