@@ -48,6 +48,7 @@ import numpy as np
 from stamp import stamp_line
 
 import fruitloc
+from fruitloc.cli._common import diameter_range_mm
 from fruitloc.metrics import (CRR_TOLERANCE_MM, DISTANCE_BINS_M, MATCH_GATE_M, LocalizationEval,
                               bin_label, paper003_stereo)
 from fruitloc.pipeline import StereoConfig, StereoLocator
@@ -188,8 +189,10 @@ def segment_scene(name: str, scene: LoadedScene, segmenter: Callable | None) -> 
 
 
 # ----------------------------------------------------------------------------- the run
-def run(scene_dirs: list[Path], segmenters: list[str], points: list[str]) -> tuple[dict, list]:
-    """``{(segmenter, points): report}`` and the failures ``[{scene, segmenter, error}]``."""
+def run(scene_dirs: list[Path], segmenters: list[str], points: list[str],
+        **config_options) -> tuple[dict, list]:
+    """``{(segmenter, points): report}`` and the failures ``[{scene, segmenter, error}]``;
+    ``config_options`` go to every :class:`~fruitloc.pipeline.StereoConfig`."""
     evals = {(s, p): LocalizationEval() for s in segmenters for p in points}
     built = {s: (None if s == ORACLE else stereo_segmenter(s)) for s in segmenters}
     failures: list[dict] = []
@@ -203,7 +206,7 @@ def run(scene_dirs: list[Path], segmenters: list[str], points: list[str]) -> tup
             try:
                 views = segment_scene(s, scene, built[s])
                 for p in points:
-                    config = StereoConfig(points=p)
+                    config = StereoConfig(points=p, **config_options)
                     result = StereoLocator(scene.rig, config, segmenter=views).locate(
                         scene.left, scene.right)
                     timing = dict(result.timing_ms)
@@ -387,6 +390,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=BENCH_SEED,
                         help=f"scene seed; {BENCH_SEED} is the reported set, {DEV_SEED} the "
                              "development set that parameters are chosen on")
+    parser.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
+                        help="StereoConfig.diameter_range_m (default: none)")
     parser.add_argument("--md", type=Path, default=DEFAULT_MD, help="table (PNG beside it)")
     args = parser.parse_args(argv)
     if args.count < 1:
@@ -397,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter()
     scene_dirs, render_s = ensure_set(args.set, args.count, args.seed)
     start = time.perf_counter()
-    reports, failures = run(scene_dirs, segmenters, points)
+    reports, failures = run(scene_dirs, segmenters, points, diameter_range_m=args.diameter_mm)
     eval_s = time.perf_counter() - start
 
     reports_dir = args.set.with_name(f"{args.set.name}_reports")

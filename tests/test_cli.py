@@ -57,7 +57,7 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         assert code == 0
         doc = json.loads(out.read_text())
         assert doc["schema_version"] == "1.0" and doc["frame"] == "left_camera_optical"
-        assert doc["units"] == "m" and set(doc["rejected"]) == {"left_only", "right_only", "unmatched", "unlocalized", "duplicates"}
+        assert doc["units"] == "m" and set(doc["rejected"]) == {"left_only", "right_only", "unmatched", "unlocalized", "duplicates", "off_size"}
         assert doc["fruits"], "no apple located"
         truth = np.array([a["center_m"] for a in load_scene(scene_dir).truth["apples"]])
         for fruit in doc["fruits"]:
@@ -140,7 +140,7 @@ def test_scene_with_no_apples_is_an_empty_result(tmp_path):
     code, out = _locate(scene_dir, tmp_path)
     assert code == 0
     doc = json.loads(out.read_text())
-    assert doc["fruits"] == [] and doc["rejected"] == {"left_only": 0, "right_only": 0, "unmatched": 0, "unlocalized": 0, "duplicates": 0}
+    assert doc["fruits"] == [] and doc["rejected"] == {"left_only": 0, "right_only": 0, "unmatched": 0, "unlocalized": 0, "duplicates": 0, "off_size": 0}
 
 
 def test_unreadable_and_truncated_images(scenes, tmp_path, capsys):

@@ -15,7 +15,8 @@ Version 1.0::
                  "position_cov_m2",                  # 3x3 covariance of position_m, m^2
                  "confidence"}],                     # P(true centre within 5 mm)
      "rejected": {"left_only", "right_only", "unmatched", "unlocalized",
-                  "duplicates"},                     # added in 1.0: one apple reported twice
+                  "duplicates",                      # added in 1.0: one apple reported twice
+                  "off_size"},                       # added in 1.0: outside --diameter-mm
      "timing_ms": {stage: ms},
      "stamp": unix seconds,                          # when the result was made
      "fruitloc_version": str}

@@ -42,6 +42,6 @@ def test_windowed_apples_are_not_counted_as_dropped():
     image = np.zeros((4, 4, 3), np.uint8)
     result = StereoResult([], matches, views, views, image, image, windowed=(1, 2))
     assert result.rejected == {"left_only": 1, "right_only": 1, "unmatched": 0,
-                               "unlocalized": 0, "duplicates": 0}
+                               "unlocalized": 0, "duplicates": 0, "off_size": 0}
     assert result.left_only == (0,) and result.unmatched == ()
 

@@ -62,6 +62,18 @@ def min_depth_m(text: str) -> float | None:
 
 
 
+def diameter_range_mm(text: str) -> tuple[float, float]:
+    """``--diameter-mm MIN,MAX``: millimetres, 0 < MIN < MAX; returned in metres."""
+    try:
+        smallest, largest = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MIN,MAX in millimetres (e.g. 55,95), got "
+                                         f"{text!r}") from None
+    if not 0 < smallest < largest <= 500:
+        raise argparse.ArgumentTypeError(f"expected 0 < MIN < MAX <= 500 mm, got {text!r}")
+    return smallest / 1e3, largest / 1e3
+
+
 def segmenter_points_options(p: argparse.ArgumentParser, points_help: str | None = None) -> None:
     """``--segmenter``, ``--points`` (every command that locates stereo pairs)."""
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
@@ -73,13 +85,17 @@ def segmenter_points_options(p: argparse.ArgumentParser, points_help: str | None
 
 
 def stereo_options(p: argparse.ArgumentParser) -> None:
-    """:func:`segmenter_points_options`, ``--dense-matcher``, ``--dense-scale``, ``--min-depth``,
-    ``--pose``, ``--pose-method`` (``locate``, ``demo``, ``eval stereo``)."""
+    """:func:`segmenter_points_options`, ``--min-depth``, ``--diameter-mm``, ``--dense-matcher``,
+    ``--dense-scale``, ``--pose``, ``--pose-method`` (``locate``, ``demo``, ``eval stereo``)."""
     segmenter_points_options(p)
     p.add_argument("--min-depth", type=min_depth_m, default=DEFAULT_MIN_DEPTH_M,
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
                    "row, as the papers do)")
+    p.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
+                   help="your apples' diameters, millimetres (e.g. 55,95): located apples "
+                   "outside are dropped, counted as off_size (default: every apple the fits "
+                   "accept, 40-110 mm)")
     p.add_argument("--dense-matcher", default=_names.DENSE_MATCHER_NAMES[0],
                    choices=_names.DENSE_MATCHER_NAMES, help="with --points dense: OpenCV's "
                    f"block matcher (default {_names.DENSE_MATCHER_NAMES[0]})")
@@ -137,6 +153,7 @@ def stereo_config(args: argparse.Namespace):
     dense = DenseConfig(**{k: v for k, v in given.items() if v is not None})
     return StereoConfig(segmenter=args.segmenter, input_scale=args.input_scale,
                         points=args.points, min_depth_m=args.min_depth,
+                        diameter_range_m=getattr(args, "diameter_mm", None),
                         dense=dense, pose=bool(getattr(args, "pose", False)),
                         pose_method=getattr(args, "pose_method", _names.POSE_METHOD_NAMES[0]))
 

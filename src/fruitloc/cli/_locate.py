@@ -197,6 +197,8 @@ def _locate_batch(job: LocateJob, config, base=None, job_args=None) -> int:
     options = {"segmenter": config.segmenter, "points": config.points,
                "min_depth_m": config.min_depth_m, "annotate": job.annotate_batch,
                "rig": str(job.rig) if job.rig else None}
+    if config.diameter_range_m is not None:   # only when given: earlier batches resume as they are
+        options["diameter_range_m"] = list(config.diameter_range_m)
 
     def write_summary(result) -> None:
         write_json(job.out / "summary.json", batch_summary(

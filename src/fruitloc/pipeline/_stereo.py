@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 import warnings
@@ -103,6 +104,12 @@ class StereoConfig:
         centroid.
     dense : the block matching of ``points="dense"``
         (:class:`fruitloc.stereo.DenseConfig`: SGBM at half resolution by default).
+    diameter_range_m : your orchard's apple diameters ``(smallest, largest)``, metres: a
+        located apple outside them is dropped (``StereoResult.off_size``): a leaf or branch
+        the detector took for an apple, or a pair matched at the wrong depth, whose angular
+        size then gives the wrong diameter. The smallest applies to the silhouette methods
+        only (the feature points' width shrinks under occlusion). None (default) keeps every
+        apple the fits accept (40-110 mm).
     """
 
     segmenter: str = DEFAULT_SEGMENTER
@@ -121,6 +128,7 @@ class StereoConfig:
     pose: bool = False
     pose_method: str = "robust"
     dense: DenseConfig = field(default_factory=DenseConfig)
+    diameter_range_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         expect(getattr(self.pose_method, "value", self.pose_method) in POSE_METHOD_NAMES,
@@ -130,6 +138,11 @@ class StereoConfig:
         expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
         expect(self.min_depth_m is None or self.min_depth_m > 0, "min_depth_m > 0 or None",
                self.min_depth_m)
+        d = self.diameter_range_m
+        expect(d is None or (len(d) == 2 and all(isinstance(v, (int, float)) for v in d)
+                             and 0 < d[0] < d[1] <= 0.5),
+               "diameter_range_m as (smallest, largest) metres, 0 < smallest < largest <= 0.5, "
+               "or None", repr(d))
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,6 +166,7 @@ class StereoResult:
     duplicates: tuple[int, ...] = ()  # left indices whose apple another pair already reported
     windowed: tuple[int, ...] = ()  # left_only / unmatched left indices located without a right
     #                                 detection (StereoConfig.window_fallback)
+    off_size: tuple[int, ...] = ()  # left indices located outside StereoConfig.diameter_range_m
 
     @property
     def left_only(self) -> tuple[int, ...]:
@@ -169,7 +183,7 @@ class StereoResult:
         """Dropped apples by reason; a ``windowed`` apple is no longer counted as dropped."""
         return {"left_only": len(self.left_only), "right_only": self.matches.n_right_only,
                 "unmatched": len(self.unmatched), "unlocalized": len(self.failed),
-                "duplicates": len(self.duplicates)}
+                "duplicates": len(self.duplicates), "off_size": len(self.off_size)}
 
 
 class _Stopwatch:
@@ -344,6 +358,7 @@ class StereoLocator:
                 windowed = located_in_window(left, right, matches, rect, len(fruits),
                                              left_rect, right_rect, self.config.points)
             fruits, duplicates = drop_duplicates(fruits + windowed)
+            fruits, off_size = self._sized(fruits)
         if self._calyx_stage is not None:
             from fruitloc.pipeline._pose import with_stereo_poses
 
@@ -354,4 +369,16 @@ class StereoLocator:
         return StereoResult(fruits, matches, left, right, left_rect, right_rect,
                             {k: round(v, 3) for k, v in clock.ms.items()}, tuple(failed),
                             tuple(f.left_index for f in duplicates),
-                            tuple(f.left_index for f in windowed))
+                            tuple(f.left_index for f in windowed),
+                            tuple(f.left_index for f in off_size))
+
+    def _sized(self, fruits: list[Fruit]) -> tuple[list[Fruit], list[Fruit]]:
+        """(apples within ``config.diameter_range_m``, renumbered; those outside)."""
+        if self.config.diameter_range_m is None:
+            return fruits, []
+        smallest, largest = self.config.diameter_range_m
+        if _point_method(self.config.points) not in SILHOUETTE_METHODS:
+            smallest = 0.0
+        keep = [f for f in fruits if smallest <= f.diameter_m <= largest]
+        off = [f for f in fruits if not smallest <= f.diameter_m <= largest]
+        return [dataclasses.replace(f, id=k) for k, f in enumerate(keep)], off
