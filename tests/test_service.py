@@ -268,3 +268,17 @@ def test_serve_refuses_an_input_scale_its_segmenter_cannot_take(data, capsys):
     assert main(["serve", "--rig", str(scene / "rig.yaml"), "--segmenter", "color",
                  "--input-scale", "0.5"]) == 2
     assert "runs a YOLO model" in capsys.readouterr().err
+
+
+def test_serve_passes_the_orchards_sizes_to_the_stereo_locator(data, capsys):
+    from fruitloc.camera import load_rig
+    from fruitloc.cli import main
+    from fruitloc.service import LocatorService, ServeConfig
+
+    root, scene, _ = data
+    service = LocatorService(ServeConfig(rig=load_rig(scene / "rig.yaml"), segmenter="color",
+                                         diameter_range_m=(0.055, 0.095)))
+    assert service._stereo_config.diameter_range_m == (0.055, 0.095)
+    with pytest.raises(SystemExit):
+        main(["serve", "--rig", str(scene / "rig.yaml"), "--diameter-mm", "95,55"])
+    assert "--diameter-mm" in capsys.readouterr().err

@@ -43,7 +43,8 @@ class ServeConfig:
     """What ``fruitloc serve`` serves: ``rig`` (a StereoRig) and/or ``intrinsics`` (a
     CameraIntrinsics); ``segmenter`` (registry name), ``input_scale`` (its YOLO model's, for
     both kinds of request; None: each kind's default), ``points``, ``pose`` (stereo poses too),
-    ``pose_method``; ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``;
+    ``pose_method``, ``diameter_range_m`` (stereo: :class:`~fruitloc.pipeline.StereoConfig`'s);
+    ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``;
     ``base_from_camera`` (a :class:`~fruitloc.camera.RigidTransform`, or None): positions and
     poses in the robot's base frame too, as ``--base-from-camera`` gives them."""
 
@@ -54,6 +55,7 @@ class ServeConfig:
     points: str = "sphere"
     pose: bool = False
     pose_method: str = "robust"
+    diameter_range_m: tuple[float, float] | None = None
     host: str = "127.0.0.1"
     port: int = 0
     queue_size: int = DEFAULT_QUEUE
@@ -95,7 +97,8 @@ class LocatorService(pb_grpc.LocatorServicer):
             self._stereo_config = StereoConfig(segmenter=config.segmenter,
                                                input_scale=config.input_scale,
                                                points=config.points,
-                                               pose=config.pose, pose_method=config.pose_method)
+                                               pose=config.pose, pose_method=config.pose_method,
+                                               diameter_range_m=config.diameter_range_m)
             self._stereo = StereoLocator(config.rig, self._stereo_config)
         if config.intrinsics is not None:
             self._rgbd = PoseLocator(config.intrinsics, PoseConfig(method=config.pose_method),
