@@ -204,3 +204,55 @@ def test_the_robot_looks_again_at_a_target_it_has_not_found(small_trial):
     assert thrice["looks"] == 3 and locator.calls == 3
     assert thrice["failure"] != "not_found" and thrice["located_error_mm"] == 0.0
     assert summarize([once, thrice])["found_on_later_look"] == 1
+
+
+def test_target_in_look_is_the_target_seen_from_that_look(small_trial):
+    import numpy as np
+
+    from fruitloc.sim import target_in_look
+
+    apple = small_trial.scene.apples[small_trial.target_id]
+    np.testing.assert_allclose(target_in_look(small_trial, 0), apple.center_m, atol=1e-12)
+    for look in range(1, MAX_LOOKS):
+        render = look_from(small_trial, look)[1]
+        np.testing.assert_allclose(target_in_look(small_trial, look),
+                                   render.truth["apples"][small_trial.target_id]["center_m"],
+                                   atol=1e-9)
+
+
+def test_annotate_writes_a_picture_per_trial_with_the_target_marked(tmp_path):
+    import cv2
+    import numpy as np
+
+    out = tmp_path / "run"
+    assert main([*ARGS[:3], "1", "--seed", "0", "--mix", "uniform", "--segmenter", "color",
+                 "--image-size", "320x240", "--annotate", "--out", str(out)]) == 0
+    pictures = sorted((out / "pictures").glob("*.jpg"))
+    assert [p.name for p in pictures] == ["trial_000.jpg"]
+    image = cv2.imread(str(pictures[0]))
+    assert image.shape == (240, 640, 3)
+    row = json.loads((out / "trials.jsonl").read_text().splitlines()[0])
+    # the target's outline: green for a pick, magenta for a failure, somewhere in the left half
+    b, g, r = (image[:, :320, k].astype(int) for k in range(3))
+    marked = ((g > 180) & (r < 80) & (b < 80)) if row["outcome"] == "success" else (
+        (r > 180) & (b > 180) & (g < 80))
+    assert np.count_nonzero(marked) > 20
+
+
+def test_mark_target_draws_the_outline_where_the_apple_projects():
+    import numpy as np
+
+    from fruitloc.viz import mark_target
+
+    K = np.array([[300.0, 0, 160], [0, 300, 120], [0, 0, 1]])
+    canvas = np.zeros((240, 640, 3), np.uint8)
+    out = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=True)
+    assert canvas.sum() == 0                              # a copy: the input is untouched
+    # the apple projects about (190, 120) with a 12 px radius: green round that ring
+    v, u = np.mgrid[0:240, 0:640]
+    ring = np.abs(np.hypot(u - 190, v - 120) - 12) <= 1.5
+    green = (out[:, :, 1] > 100) & (out[:, :, 2] < 60)
+    assert np.count_nonzero(green & ring) > 0.3 * np.count_nonzero(ring)   # a 1 px line in 3
+    assert not out[:, 320:].any() and not out[:60, :].any()
+    failed = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=False)
+    assert np.count_nonzero((failed[:, :, 2] > 180) & (failed[:, :, 0] > 180) & ring) > 0

@@ -1,7 +1,8 @@
 """``fruitloc simulate picking``: picking trials in a physics simulation (:mod:`fruitloc.sim`).
 
 Writes ``OUT/trials.jsonl`` (one JSON object a trial, in trial order), ``OUT/summary.json``
-(schema below, also after an interruption) and ``OUT/summary.md`` (the table).
+(schema below, also after an interruption) and ``OUT/summary.md`` (the table); with
+``--annotate``, ``OUT/pictures/trial_NNN.jpg``.
 """
 
 from __future__ import annotations
@@ -67,14 +68,45 @@ def add_parser(sub) -> None:
                    "(1-5; default 5; 1: one look, paper 002's protocol)")
     q.add_argument("--image-size", type=size_wh, default=(640, 480), metavar="WxH",
                    help="rendered image size (default 640x480)")
+    q.add_argument("--annotate", action="store_true", help="also OUT/pictures/trial_NNN.jpg: "
+                   "the pair of the trial's last look, rectified, with fruitloc's apples and the "
+                   "target's true outline (green: picked; magenta: not)")
     q.add_argument("--out", type=Path, required=True, help="output folder")
+
+
+class _Recorder:
+    """A locator that keeps its last result (for the trial's picture)."""
+
+    def __init__(self, locator) -> None:
+        self.locator, self.result = locator, None
+
+    def locate(self, left, right):
+        self.result = self.locator.locate(left, right)
+        return self.result
+
+
+def _picture(setup, result, row: dict, options):
+    """The trial's last look annotated (:func:`~fruitloc.cli._locate.annotated`), with the
+    target's true outline and centre and the trial's outcome."""
+    from fruitloc.cli._locate import annotated
+    from fruitloc.sim import target_in_look
+    from fruitloc.viz import mark_target
+
+    rect = setup.scene.rig.rectification
+    look = row.get("looks", 1) - 1
+    centre_rect_m = rect.left_from_rect.T @ target_in_look(setup, look, options.base_from_camera)
+    caption = (f"target {setup.target_id}: {row['outcome']}"
+               + (f" ({row['failure']})" if row["failure"] else "") + f", look {look + 1}")
+    return mark_target(annotated(result), centre_rect_m,
+                       setup.scene.apples[setup.target_id].radius_m, rect.K, caption,
+                       row["outcome"] == "success")
 
 
 def run(args: argparse.Namespace) -> int:
     import json
 
     from fruitloc import __version__
-    from fruitloc._io import write_json, write_text
+    from fruitloc._io import write_image, write_json, write_text
     from fruitloc.errors import expect
     from fruitloc.pipeline import StereoConfig, StereoLocator
     from fruitloc.sim import (PickingWorld, Planner, TrialOptions, prepare_trial, run_trial,
@@ -101,8 +133,11 @@ def run(args: argparse.Namespace) -> int:
                     rows.append({"index": i, "occlusion_class": occlusion, "outcome": "skipped",
                                  "failure": None, "detail": "no scene with such an apple"})
                     continue
-                locator = StereoLocator(setup.scene.rig, config)
+                locator = _Recorder(StereoLocator(setup.scene.rig, config))
                 rows.append(run_trial(world, locator, setup, options))
+                if args.annotate:
+                    write_image(args.out / "pictures" / f"trial_{i:03d}.jpg",
+                                _picture(setup, locator.result, rows[-1], options))
     except KeyboardInterrupt:
         interrupted = True
         raise

@@ -160,20 +160,35 @@ class TrialOptions:
                repr(self.looks))
 
 
+def look_pose(look: int, base_from_camera: np.ndarray = BASE_FROM_CAMERA) -> np.ndarray:
+    """The left camera's pose (4x4, base frame) at look ``look`` (0: the first): the mount
+    ``base_from_camera`` slid by ``LOOK_OFFSETS_M[look - 1]``."""
+    expect(isinstance(look, (int, np.integer)) and 0 <= look < MAX_LOOKS,
+           f"look in [0, {MAX_LOOKS - 1}]", repr(look))
+    T = np.array(base_from_camera, dtype=float)
+    if look > 0:
+        T[:3, 3] += LOOK_OFFSETS_M[look - 1]
+    return T
+
+
 def look_from(setup: TrialSetup, look: int,
               base_from_camera: np.ndarray = BASE_FROM_CAMERA) -> tuple[np.ndarray, StereoRender]:
     """Look ``look`` (0: the first) at the trial's tree: the left camera's pose in the base
-    frame (the mount ``base_from_camera`` slid by ``LOOK_OFFSETS_M[look - 1]``) and the pair it
-    renders (its own sensor noise, deterministic per trial and look)."""
-    expect(isinstance(look, (int, np.integer)) and 0 <= look < MAX_LOOKS,
-           f"look in [0, {MAX_LOOKS - 1}]", repr(look))
-    T0 = np.asarray(base_from_camera, dtype=float)
+    frame (:func:`look_pose`) and the pair it renders (its own sensor noise, deterministic per
+    trial and look)."""
+    T = look_pose(look, base_from_camera)
     if look == 0:
-        return T0, setup.render
-    T = T0.copy()
-    T[:3, 3] += LOOK_OFFSETS_M[look - 1]
-    scene = moved_scene(scene_in_base(setup.scene, T0), np.linalg.inv(T))
+        return T, setup.render
+    scene = moved_scene(scene_in_base(setup.scene, base_from_camera), np.linalg.inv(T))
     return T, render_stereo(scene, np.random.default_rng([setup.scene_seed, 1, look]))
+
+
+def target_in_look(setup: TrialSetup, look: int,
+                   base_from_camera: np.ndarray = BASE_FROM_CAMERA) -> np.ndarray:
+    """The target's true centre (metres) in the left camera's optical frame at look ``look``."""
+    T0, T = np.asarray(base_from_camera, dtype=float), look_pose(look, base_from_camera)
+    centre_base = _transform(T0, setup.scene.apples[setup.target_id].center_m)
+    return T[:3, :3].T @ (centre_base - T[:3, 3])
 
 
 def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -403,5 +418,5 @@ def summary_markdown(summary: dict, title: str) -> list[str]:
 
 __all__ = ["FAILURES", "LOOK_OFFSETS_M", "MAX_LOOKS", "Mix", "PAPER_MIX", "Planner",
            "TrialOptions", "TrialSetup", "approach_axis", "candidate_axes", "grasp_rotation",
-           "judge_grasp", "look_from", "plan_grasp", "prepare_trial", "run_trial", "summarize",
-           "summary_markdown", "trial_classes"]
+           "judge_grasp", "look_from", "look_pose", "plan_grasp", "prepare_trial", "run_trial", "summarize",
+           "summary_markdown", "target_in_look", "trial_classes"]

@@ -94,6 +94,27 @@ def annotate_stereo(left_rect: np.ndarray, right_rect: np.ndarray, left: Instanc
     return canvas
 
 
+def mark_target(canvas: np.ndarray, centre_rect_m: np.ndarray, radius_m: float, K: np.ndarray,
+                caption: str, ok: bool) -> np.ndarray:
+    """``canvas`` (an :func:`annotate_stereo` picture) with a named apple's true outline and
+    centre drawn in its left half: ``centre_rect_m`` in the rectified left frame, ``K`` its
+    camera matrix; green where ``ok``, else magenta, and ``caption`` beside it. Returns a copy."""
+    out = canvas.copy()
+    colour = (0, 220, 0) if ok else (255, 0, 255)
+    scale = max(0.4, canvas.shape[1] / 3200)
+    thick = max(1, round(canvas.shape[1] / 1280))
+    z = float(centre_rect_m[2])
+    if z > 0:
+        u, v = _project(centre_rect_m, K)
+        r_px = max(3, int(round(K[0, 0] * radius_m / z)))
+        cv2.circle(out, (u, v), r_px, colour, thick, cv2.LINE_AA)
+        cv2.drawMarker(out, (u, v), colour, cv2.MARKER_CROSS, 2 * thick + 8, thick, cv2.LINE_AA)
+        _label(out, caption, (u - r_px, v + r_px + int(22 * scale)), colour, scale)
+    else:
+        _label(out, caption + " (behind the camera)", (8, int(40 * scale)), colour, scale)
+    return out
+
+
 def _project(point_m: np.ndarray, K: np.ndarray) -> tuple[int, int]:
     u, v, w = K @ np.asarray(point_m, float)
     return int(round(u / w)), int(round(v / w))
