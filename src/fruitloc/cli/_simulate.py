@@ -149,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
         write_text(args.out / "trials.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
         write_json(args.out / "summary.json", summary)
         title = (f"{args.trials} trials, mix {args.mix}, seed {args.seed}, segmenter "
-                 f"{args.segmenter}, points {args.points}, planner {args.planner}, looks {args.looks}")
+                 f"{args.segmenter}, points {args.points}, planner {args.planner}, "
+                 f"looks {args.looks}")
         write_text(args.out / "summary.md", "\n".join(summary_markdown(summary, title)) + "\n")
     rate = summary["success_rate"]
     print(f"{summary['successes']} of {summary['trials']} picks succeeded"
