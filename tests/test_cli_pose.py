@@ -99,3 +99,14 @@ def test_pose_bad_input_exits_2(frames, tmp_path, capsys, case, message):
         args = args[:3] + args[5:]
     assert main(args) == 2
     assert message in capsys.readouterr().err
+
+
+def test_pose_diameter_mm_reaches_the_pose_config():
+    from fruitloc.cli import _pose, build_parser
+    from fruitloc.rgbd import CameraIntrinsics
+
+    args = build_parser().parse_args(["pose", "--color", "c.png", "--depth", "d.png",
+                                      "--intrinsics", "i.yaml", "--diameter-mm", "55,95"])
+    locator = _pose._locator(args, CameraIntrinsics(320, 240, 300.0, 300.0, 160.0, 120.0),
+                             segmenter=lambda image: None)
+    assert locator.config.diameter_range_m == (0.055, 0.095)

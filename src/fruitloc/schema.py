@@ -168,7 +168,7 @@ def pose_result_to_json(result, *, segmenter: str, method: str) -> dict[str, Any
          "fruits": [{"id", "position_m", "diameter_m", "radius_m", "score", "box",
                      "pose": [x, y, z] unit or null, "calyx_visible", "calyx_m",
                      "fit_rms_m", "fit_inliers", "fit_points", "fit_method", "method"}],
-         "rejected": {"no_depth", "unfitted", "flat"}, "timing_ms": {stage: ms}}
+         "rejected": {"no_depth", "unfitted", "flat", "off_size"}, "timing_ms": {stage: ms}}
     """
     w, h = result.image_wh
     return {

@@ -111,7 +111,8 @@ def test_a_surface_flatter_than_any_apple_is_rejected_by_robust_only():
     none = np.zeros_like(disc)
     robust = PoseLocator(CAM, segmenter=_segmenter(disc, none)).locate(
         np.zeros((240, 320, 3), np.uint8), depth)
-    assert robust.apples == [] and robust.rejected == {"no_depth": 0, "unfitted": 0, "flat": 1}
+    assert robust.apples == [] and robust.rejected == {"no_depth": 0, "unfitted": 0, "flat": 1,
+                                                        "off_size": 0}
     paper = PoseLocator(CAM, PoseConfig(method="paper004"), segmenter=_segmenter(disc, none)
                         ).locate(np.zeros((240, 320, 3), np.uint8), depth)
     assert len(paper.apples) == 1 and paper.rejected["flat"] == 0
@@ -144,6 +145,23 @@ def test_an_apple_with_depth_on_few_pixels_is_placed_by_its_outline():
     full = PoseLocator(CAM, segmenter=_segmenter(apple, none)).locate(
         np.zeros((240, 320, 3), np.uint8), depth)
     assert full.apples[0].fit_method == "ransac"
+
+
+@pytest.mark.parametrize("range_m, kept", [(None, True), ((0.07, 0.09), True),
+                                            ((0.085, 0.1), False), ((0.05, 0.075), False)])
+def test_diameter_range_leaves_out_apples_of_another_size(range_m, kept):
+    depth, apple, calyx = _sphere_frame()          # an 80 mm apple
+    locator = PoseLocator(CAM, PoseConfig(diameter_range_m=range_m),
+                          segmenter=_segmenter(apple, calyx))
+    result = locator.locate(np.zeros((240, 320, 3), np.uint8), depth)
+    assert (len(result.apples) == 1) is kept
+    assert result.rejected["off_size"] == (0 if kept else 1)
+
+
+@pytest.mark.parametrize("range_m", [(0.09, 0.06), (0.0, 0.1), (0.05,), (True, 0.1)])
+def test_diameter_range_must_be_metres(range_m):
+    with pytest.raises(InputError, match="diameter_range_m"):
+        PoseConfig(diameter_range_m=range_m)
 
 
 def test_bad_input_is_refused():

@@ -74,6 +74,14 @@ def diameter_range_mm(text: str) -> tuple[float, float]:
     return smallest / 1e3, largest / 1e3
 
 
+def diameter_option(p: argparse.ArgumentParser) -> None:
+    """``--diameter-mm MIN,MAX`` (``locate``, ``pose``, ``serve`` and the others that locate)."""
+    p.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
+                   help="your apples' diameters, millimetres (e.g. 55,95): apples located "
+                   "outside them are dropped, counted as off_size (default: every apple the "
+                   "fits accept, 40-110 mm)")
+
+
 def segmenter_points_options(p: argparse.ArgumentParser, points_help: str | None = None) -> None:
     """``--segmenter``, ``--points`` (every command that locates stereo pairs)."""
     p.add_argument("--segmenter", default=DEFAULT_SEGMENTER, type=segmenter_name,
@@ -92,10 +100,7 @@ def stereo_options(p: argparse.ArgumentParser) -> None:
                    metavar="M", help="nearest apple searched for, metres: bounds the "
                    f"matching band (default {DEFAULT_MIN_DEPTH_M}; 0 searches the whole "
                    "row, as the papers do)")
-    p.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
-                   help="your apples' diameters, millimetres (e.g. 55,95): located apples "
-                   "outside are dropped, counted as off_size (default: every apple the fits "
-                   "accept, 40-110 mm)")
+    diameter_option(p)
     p.add_argument("--dense-matcher", default=_names.DENSE_MATCHER_NAMES[0],
                    choices=_names.DENSE_MATCHER_NAMES, help="with --points dense: OpenCV's "
                    f"block matcher (default {_names.DENSE_MATCHER_NAMES[0]})")

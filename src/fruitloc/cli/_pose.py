@@ -8,8 +8,8 @@ from pathlib import Path
 
 from fruitloc._names import DEFAULT_SEGMENTER, POSE_METHOD_NAMES
 from fruitloc.cli._common import (INPUT_SCALE_HELP, base_option, check_single_outputs,
-                                  format_option, formatted, load_base, segmenter_name,
-                                  summary_line)
+                                  diameter_option, format_option, formatted, load_base,
+                                  segmenter_name, summary_line)
 from fruitloc.errors import InputError
 
 #: Points on each fitted sphere in a ``--clouds`` PLY (a Fibonacci lattice).
@@ -45,6 +45,7 @@ def add_parser(sub) -> None:
     p.add_argument("--method", default=POSE_METHOD_NAMES[0], choices=POSE_METHOD_NAMES,
                    help="robust (default: edges left out, RANSAC sphere with a radius prior) "
                    "or paper004 (the paper's steps: linear least-squares sphere)")
+    diameter_option(p)
     base_option(p)
     format_option(p)
 
@@ -111,7 +112,8 @@ def _locator(args, intrinsics, segmenter=None):
     from fruitloc.rgbd import PoseConfig, PoseLocator
     from fruitloc.segmentation import rgbd_segmenter
 
-    return PoseLocator(intrinsics, PoseConfig(method=args.method),
+    return PoseLocator(intrinsics, PoseConfig(method=args.method,
+                                              diameter_range_m=args.diameter_mm),
                        segmenter=segmenter or rgbd_segmenter(args.segmenter,
                                                              input_scale=args.input_scale))
 
@@ -152,6 +154,8 @@ def _pose_batch(args: argparse.Namespace) -> int:
 
     options = {"segmenter": args.segmenter, "method": args.method, "annotate": annotate,
                "intrinsics": str(args.intrinsics) if args.intrinsics else None}
+    if args.diameter_mm is not None:   # only when given: earlier batches resume as they are
+        options["diameter_range_m"] = list(args.diameter_mm)
 
     def write_summary(result) -> None:
         write_json(args.out / "summary.json", batch_summary(

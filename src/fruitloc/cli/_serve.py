@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fruitloc import _names
 from fruitloc.cli._common import (INPUT_SCALE_HELP, SEGMENTER_HELP, base_option,
-                                  diameter_range_mm, load_base, segmenter_name)
+                                  diameter_option, load_base, segmenter_name)
 
 DEFAULT_QUEUE = 4            # fruitloc.service.DEFAULT_QUEUE (not imported: grpc is heavy)
 DEFAULT_MAX_REQUEST_MB = 64  # fruitloc.service.DEFAULT_MAX_REQUEST_MB
@@ -36,9 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--pose-method", default=_names.POSE_METHOD_NAMES[0],
                    choices=_names.POSE_METHOD_NAMES, help="pose method (Pose, and Locate with "
                    "--pose)")
-    p.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
-                   help="Locate: your apples' diameters, millimetres (e.g. 55,95); apples "
-                   "outside are dropped, counted as off_size (default: 40-110 mm, the fits')")
+    diameter_option(p)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
                    "127.0.0.1: this machine only; 0.0.0.0 for every interface)")
     p.add_argument("--port", type=int, default=0, help="port (default 0: a free one, printed)")

@@ -24,7 +24,8 @@ import numpy as np
 
 from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS, POSE_METHOD_NAMES
 from fruitloc.camera import StereoRig
-from fruitloc.errors import FruitlocError, FruitlocWarning, ModelError, expect
+from fruitloc.errors import (FruitlocError, FruitlocWarning, ModelError,
+                             check_diameter_range, expect)
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
@@ -138,11 +139,7 @@ class StereoConfig:
         expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
         expect(self.min_depth_m is None or self.min_depth_m > 0, "min_depth_m > 0 or None",
                self.min_depth_m)
-        d = self.diameter_range_m
-        expect(d is None or (len(d) == 2 and all(isinstance(v, (int, float)) for v in d)
-                             and 0 < d[0] < d[1] <= 0.5),
-               "diameter_range_m as (smallest, largest) metres, 0 < smallest < largest <= 0.5, "
-               "or None", repr(d))
+        check_diameter_range(self.diameter_range_m)
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from fruitloc.errors import expect
+from fruitloc.errors import check_diameter_range, expect
 from fruitloc.rgbd._cloud import (_normalised, backproject, remove_statistical_outliers,
                                   voxel_downsample)
 from fruitloc.rgbd._intrinsics import CameraIntrinsics
@@ -96,6 +96,9 @@ class PoseConfig:
         :data:`ROBUST_NEIGHBOURS`).
     min_score : apples scoring below this are left out.
     min_calyx_score : calyxes scoring below this give no pose (:data:`DEFAULT_MIN_CALYX_SCORE`).
+    diameter_range_m : your orchard's apple diameters ``(smallest, largest)``, metres: a fitted
+        apple outside them is left out (``rejected["off_size"]``); None (default) keeps every
+        apple the fit accepts (40-110 mm). As :class:`fruitloc.pipeline.StereoConfig`'s.
     """
 
     method: PoseMethod | str = PoseMethod.ROBUST
@@ -104,8 +107,10 @@ class PoseConfig:
     std_ratio: float = DEFAULT_STD_RATIO
     min_score: float = 0.0
     min_calyx_score: float = DEFAULT_MIN_CALYX_SCORE
+    diameter_range_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        check_diameter_range(self.diameter_range_m)
         valid = [m.value for m in PoseMethod]
         expect(isinstance(self.method, PoseMethod) or self.method in valid,
                f"a pose method among {valid}", repr(self.method))
@@ -209,6 +214,10 @@ def _depth_share(depth_m: np.ndarray, mask: np.ndarray) -> float:
         return 0.0
     with np.errstate(invalid="ignore"):
         return float((mask & np.isfinite(depth_m) & (depth_m > 0)).sum()) / n
+
+
+def _sized(diameter_m: float, diameter_range_m: tuple[float, float] | None) -> bool:
+    return diameter_range_m is None or diameter_range_m[0] <= diameter_m <= diameter_range_m[1]
 
 
 class PoseLocator:
@@ -331,7 +340,7 @@ class PoseLocator:
         calyxes = found.of_label("calyx") if "calyx" in names else Instances.empty((h, w), names)
         calyx_of = assign_calyxes(apples.masks, calyxes.masks, calyxes.scores)
         robust = self.config.method is PoseMethod.ROBUST
-        out, rejected = [], {"no_depth": 0, "unfitted": 0, "flat": 0}
+        out, rejected = [], {"no_depth": 0, "unfitted": 0, "flat": 0, "off_size": 0}
         for i in range(len(apples)):
             if apples.scores[i] < self.config.min_score:
                 continue
@@ -349,6 +358,8 @@ class PoseLocator:
                 on_cone = self._silhouette_fit(apples.masks[i][win], origin, points)
                 if on_cone:
                     fit, why = on_cone, ""
+            if not why and not _sized(2 * fit.radius_m, self.config.diameter_range_m):
+                why = "off_size"
             if why:
                 rejected[why] += 1
                 continue

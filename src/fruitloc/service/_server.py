@@ -43,7 +43,7 @@ class ServeConfig:
     """What ``fruitloc serve`` serves: ``rig`` (a StereoRig) and/or ``intrinsics`` (a
     CameraIntrinsics); ``segmenter`` (registry name), ``input_scale`` (its YOLO model's, for
     both kinds of request; None: each kind's default), ``points``, ``pose`` (stereo poses too),
-    ``pose_method``, ``diameter_range_m`` (stereo: :class:`~fruitloc.pipeline.StereoConfig`'s);
+    ``pose_method``, ``diameter_range_m`` (both kinds: the orchard's apple sizes);
     ``host``, ``port`` (0: a free one), ``queue_size``, ``max_request_mb``;
     ``base_from_camera`` (a :class:`~fruitloc.camera.RigidTransform`, or None): positions and
     poses in the robot's base frame too, as ``--base-from-camera`` gives them."""
@@ -101,7 +101,9 @@ class LocatorService(pb_grpc.LocatorServicer):
                                                diameter_range_m=config.diameter_range_m)
             self._stereo = StereoLocator(config.rig, self._stereo_config)
         if config.intrinsics is not None:
-            self._rgbd = PoseLocator(config.intrinsics, PoseConfig(method=config.pose_method),
+            self._rgbd = PoseLocator(config.intrinsics,
+                                     PoseConfig(method=config.pose_method,
+                                                diameter_range_m=config.diameter_range_m),
                                      segmenter=rgbd_segmenter(config.segmenter,
                                                               input_scale=config.input_scale))
         self._work = threading.Lock()          # the pipeline: one request at a time
