@@ -32,15 +32,17 @@ def expect(condition: bool, what: str, got: object, error: type[FruitlocError] =
         raise error(f"expected {what}, got {got}")
 
 
-def check_diameter_range(diameter_range_m) -> None:
-    """Refuse a ``diameter_range_m`` (the stereo and RGB-D configurations' apple sizes) that
-    is not None or ``(smallest, largest)`` metres with 0 < smallest < largest <= 0.5."""
+def checked_diameter_range(diameter_range_m) -> tuple[float, float] | None:
+    """``diameter_range_m`` (the stereo and RGB-D configurations' apple sizes) as a tuple of
+    floats, or None; refused unless None or ``(smallest, largest)`` metres with
+    0 < smallest < largest <= 0.5 (a list, as JSON gives it, is accepted)."""
     d = diameter_range_m
     expect(d is None or (isinstance(d, (tuple, list)) and len(d) == 2
                          and all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                  for v in d) and 0 < d[0] < d[1] <= 0.5),
            "diameter_range_m as (smallest, largest) metres, 0 < smallest < largest <= 0.5, "
            "or None", repr(d))
+    return None if d is None else (float(d[0]), float(d[1]))
 
 
 class FruitlocWarning(UserWarning):

@@ -80,6 +80,11 @@ def test_diameter_range_refuses_what_is_not_a_range_in_metres(range_m):
         StereoConfig(diameter_range_m=range_m)
 
 
+def test_diameter_range_from_json_is_a_tuple_of_floats():
+    assert StereoConfig(diameter_range_m=[0.055, 0.095]).diameter_range_m == (0.055, 0.095)
+    assert StereoConfig(diameter_range_m=(1 / 20, 0.1)).diameter_range_m == (0.05, 0.1)
+
+
 def test_diameter_mm_flag_reaches_the_config(capsys):
     from fruitloc.cli import build_parser
     from fruitloc.cli._common import stereo_config

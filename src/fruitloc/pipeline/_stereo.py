@@ -25,7 +25,7 @@ import numpy as np
 from fruitloc._names import DEFAULT_MIN_DEPTH_M, DEFAULT_POINTS, POSE_METHOD_NAMES
 from fruitloc.camera import StereoRig
 from fruitloc.errors import (FruitlocError, FruitlocWarning, ModelError,
-                             check_diameter_range, expect)
+                             checked_diameter_range, expect)
 from fruitloc.segmentation import DEFAULT_SEGMENTER, Segmenter, check_image_bgr, stereo_segmenter
 from fruitloc.stereo import (
     DEFAULT_MAX_COST,
@@ -139,7 +139,8 @@ class StereoConfig:
         expect(0 <= self.min_iou <= 1, "min_iou in [0, 1]", self.min_iou)
         expect(self.min_depth_m is None or self.min_depth_m > 0, "min_depth_m > 0 or None",
                self.min_depth_m)
-        check_diameter_range(self.diameter_range_m)
+        object.__setattr__(self, "diameter_range_m",
+                           checked_diameter_range(self.diameter_range_m))
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
-from fruitloc.errors import check_diameter_range, expect
+from fruitloc.errors import checked_diameter_range, expect
 from fruitloc.rgbd._cloud import (_normalised, backproject, remove_statistical_outliers,
                                   voxel_downsample)
 from fruitloc.rgbd._intrinsics import CameraIntrinsics
@@ -110,7 +110,8 @@ class PoseConfig:
     diameter_range_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        check_diameter_range(self.diameter_range_m)
+        object.__setattr__(self, "diameter_range_m",
+                           checked_diameter_range(self.diameter_range_m))
         valid = [m.value for m in PoseMethod]
         expect(isinstance(self.method, PoseMethod) or self.method in valid,
                f"a pose method among {valid}", repr(self.method))
