@@ -159,8 +159,12 @@ def test_a_later_look_slides_the_camera_and_renders_the_same_tree(small_trial):
             np.testing.assert_allclose(T[:3, :3] @ truth["center_m"] + T[:3, 3],
                                        T0[:3, :3] @ a.center_m + T0[:3, 3], atol=1e-9)
         assert not np.array_equal(render.left, first.left)
-    again = look_from(small_trial, 1)[1]
-    np.testing.assert_array_equal(again.left, look_from(small_trial, 1)[1].left)
+    # deterministic: rendered again (not from the cache), the same pixels
+    from fruitloc.sim._trials import _render_look
+
+    once = look_from(small_trial, 1)[1].left.copy()
+    _render_look.cache_clear()
+    np.testing.assert_array_equal(look_from(small_trial, 1)[1].left, once)
     with pytest.raises(InputError, match="look"):
         look_from(small_trial, MAX_LOOKS)
 

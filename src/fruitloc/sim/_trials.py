@@ -37,6 +37,7 @@ target comes from fruitloc, so that the trials measure the localisation.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -179,8 +180,16 @@ def look_from(setup: TrialSetup, look: int,
     T = look_pose(look, base_from_camera)
     if look == 0:
         return T, setup.render
-    scene = moved_scene(scene_in_base(setup.scene, base_from_camera), np.linalg.inv(T))
-    return T, render_stereo(scene, np.random.default_rng([setup.scene_seed, 1, look]))
+    return T, _render_look(setup, look, np.asarray(base_from_camera, float).tobytes())
+
+
+@functools.lru_cache(maxsize=MAX_LOOKS - 1)
+def _render_look(setup: TrialSetup, look: int, base_from_camera_bytes: bytes) -> StereoRender:
+    """:func:`look_from`'s render, kept for the trial's other runs (one trial's later looks:
+    the benchmark runs each trial with several configurations)."""
+    T0 = np.frombuffer(base_from_camera_bytes).reshape(4, 4)
+    scene = moved_scene(scene_in_base(setup.scene, T0), np.linalg.inv(look_pose(look, T0)))
+    return render_stereo(scene, np.random.default_rng([setup.scene_seed, 1, look]))
 
 
 def target_in_look(setup: TrialSetup, look: int,
