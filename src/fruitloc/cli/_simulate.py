@@ -42,7 +42,8 @@ def add_parser(sub) -> None:
         "picking", help="picking trials: render, locate, plan (APF-A*), approach, grasp",
         description="Picking trials with PyBullet's xArm6 and gripper before a rendered tree "
         "(apples, branches and leaves are collision bodies). Each trial renders the stereo "
-        "pair from the camera on the arm's base, locates with fruitloc, plans a joint-space "
+        "pair from the camera on the arm's base, locates with fruitloc (looking again from the "
+        "camera slid 0.1 m where the target is not found: --looks), plans a joint-space "
         "path home -> pre-grasp, approaches along the apple's pose axis (or the camera ray) "
         "and closes the gripper. Success: the true centre within the grasp tolerance and no "
         "contact with a branch or another apple (leaves are soft: counted only). Failures: "
