@@ -179,11 +179,10 @@ class _SeesOnLook:
     """A locator that finds nothing until look ``look``, then the target where it truly is."""
 
     def __init__(self, setup, look: int) -> None:
+        from fruitloc.sim import target_in_look
 
-        T, self.render = look_from(setup, look)
-        centre = BASE_FROM_CAMERA[:3, :3] @ setup.scene.apples[setup.target_id].center_m
-        centre = centre + BASE_FROM_CAMERA[:3, 3]
-        self.centre_m = T[:3, :3].T @ (centre - T[:3, 3])
+        self.render = look_from(setup, look)[1]
+        self.centre_m = target_in_look(setup, look)
         self.diameter_m = 2 * setup.scene.apples[setup.target_id].radius_m
         self.calls = 0
 
@@ -242,21 +241,3 @@ def test_annotate_writes_a_picture_per_trial_with_the_target_marked(tmp_path):
         (r > 180) & (b > 180) & (g < 80))
     assert np.count_nonzero(marked) > 20
 
-
-def test_mark_target_draws_the_outline_where_the_apple_projects():
-    import numpy as np
-
-    from fruitloc.viz import mark_target
-
-    K = np.array([[300.0, 0, 160], [0, 300, 120], [0, 0, 1]])
-    canvas = np.zeros((240, 640, 3), np.uint8)
-    out = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=True)
-    assert canvas.sum() == 0                              # a copy: the input is untouched
-    # the apple projects about (190, 120) with a 12 px radius: green round that ring
-    v, u = np.mgrid[0:240, 0:640]
-    ring = np.abs(np.hypot(u - 190, v - 120) - 12) <= 1.5
-    green = (out[:, :, 1] > 100) & (out[:, :, 2] < 60)
-    assert np.count_nonzero(green & ring) > 0.3 * np.count_nonzero(ring)   # a 1 px line in 3
-    assert not out[:, 320:].any() and not out[:60, :].any()
-    failed = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=False)
-    assert np.count_nonzero((failed[:, :, 2] > 180) & (failed[:, :, 0] > 180) & ring) > 0

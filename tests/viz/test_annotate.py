@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fruitloc.types import Fruit, Instances
-from fruitloc.viz import annotate_stereo
+from fruitloc.viz import annotate_stereo, mark_target
 
 
 def _instances(boxes, hw=(120, 160)):
@@ -33,3 +33,18 @@ def test_side_by_side_with_points_boxes_and_drops():
     assert (out[10, 160 + 120] == (0, 0, 255)).all()
     assert not annotate_stereo(left_img, right_img, Instances.empty((120, 160)),
                                Instances.empty((120, 160)), []).any(axis=2)[60:, :].any()
+
+
+def test_mark_target_draws_the_outline_where_the_apple_projects():
+    K = np.array([[300.0, 0, 160], [0, 300, 120], [0, 0, 1]])
+    canvas = np.zeros((240, 640, 3), np.uint8)
+    out = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=True)
+    assert canvas.sum() == 0                              # a copy: the input is untouched
+    # the apple projects about (190, 120) with a 12 px radius: green round that ring
+    v, u = np.mgrid[0:240, 0:640]
+    ring = np.abs(np.hypot(u - 190, v - 120) - 12) <= 1.5
+    green = (out[:, :, 1] > 100) & (out[:, :, 2] < 60)
+    assert np.count_nonzero(green & ring) > 0.3 * np.count_nonzero(ring)   # a 1 px line in 3
+    assert not out[:, 320:].any() and not out[:60, :].any()
+    failed = mark_target(canvas, np.array([0.1, 0.0, 1.0]), 0.04, K, "t", ok=False)
+    assert np.count_nonzero((failed[:, :, 2] > 180) & (failed[:, :, 0] > 180) & ring) > 0

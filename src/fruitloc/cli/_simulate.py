@@ -94,7 +94,7 @@ def _picture(setup, result, row: dict, options):
     from fruitloc.viz import mark_target
 
     rect = setup.scene.rig.rectification
-    look = row.get("looks", 1) - 1
+    look = row["looks"] - 1
     centre_rect_m = rect.left_from_rect.T @ target_in_look(setup, look, options.base_from_camera)
     caption = (f"target {setup.target_id}: {row['outcome']}"
                + (f" ({row['failure']})" if row["failure"] else "") + f", look {look + 1}")

@@ -377,6 +377,7 @@ class StereoLocator:
         smallest, largest = self.config.diameter_range_m
         if _point_method(self.config.points) not in SILHOUETTE_METHODS:
             smallest = 0.0
-        keep = [f for f in fruits if smallest <= f.diameter_m <= largest]
-        off = [f for f in fruits if not smallest <= f.diameter_m <= largest]
-        return [dataclasses.replace(f, id=k) for k, f in enumerate(keep)], off
+        sized = [smallest <= f.diameter_m <= largest for f in fruits]
+        keep = [f for f, ok in zip(fruits, sized) if ok]
+        return ([dataclasses.replace(f, id=k) for k, f in enumerate(keep)],
+                [f for f, ok in zip(fruits, sized) if not ok])
