@@ -45,6 +45,44 @@ def test_disc_at_a_known_depth_gives_that_depth():
         assert centre[2] > surface_z          # the centre behind the visible surface
 
 
+def _textured_sphere(centre_m, radius_m: float = 0.04, wall_m: float = 1.5, seed: int = 0):
+    """A sphere textured in 3D (a sum of random plane waves of the surface point, so both views
+    see the same skin) before a wall ``wall_m`` away, ray-traced into both rectified views of
+    ``RIG``: left, right and the sphere's mask in the left view."""
+    rng = np.random.default_rng(seed)
+    waves = rng.uniform(600, 1800, (12, 3)) * rng.choice([-1, 1], (12, 3))   # rad / m
+    phase = rng.uniform(0, 2 * np.pi, 12)
+    w, h = RIG.image_wh
+    v, u = np.mgrid[0:h, 0:w].astype(float)
+    rays = np.stack([(u - 160.0) / FX, (v - 120.0) / FX, np.ones_like(u)], -1)
+    views, masks = [], []
+    for origin in (np.zeros(3), np.array([B, 0.0, 0.0])):
+        oc = origin - np.asarray(centre_m)
+        half_b, a = (rays * oc).sum(-1), (rays ** 2).sum(-1)
+        disc = half_b ** 2 - a * ((oc ** 2).sum() - radius_m ** 2)
+        hit = disc > 0
+        t = np.where(hit, (-half_b - np.sqrt(np.maximum(disc, 0))) / a, wall_m)
+        points = origin + rays * t[..., None]
+        skin = 128 + 10 * np.sin(points @ waves.T + phase).sum(axis=-1)
+        views.append(np.clip(skin, 0, 255).astype(np.uint8))
+        masks.append(hit)
+    return views[0], views[1], masks[0]
+
+
+def test_textured_sphere_gives_its_centre():
+    """A round surface, not a flat disc: the default SGBM, the median depth and the offset
+    behind it put the centre within 1.5 % of its depth (the offset is the one measured on
+    rendered scenes, 0.57 radii, where this sphere's cleaner disparities need nearer 0.71)."""
+    for z in (0.8, 1.0, 1.2):
+        centre_m = np.array([0.02, -0.01, z])
+        left, right, mask = _textured_sphere(centre_m)
+        disp = disparity_px(left, right, DenseConfig(num_disparities_px=128))
+        centre, surface_z, diameter = dense_position(disp, mask, RIG.rectification)
+        assert centre[2] == pytest.approx(z, rel=0.015)
+        assert np.linalg.norm(centre[:2] - centre_m[:2]) < 0.002
+        assert surface_z < centre[2] and diameter == pytest.approx(0.08, rel=0.1)
+
+
 def test_holes_inside_the_mask_are_filled_and_outliers_dropped():
     left, right, mask, d = _textured_disc(1.0)
     disp = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=128))
@@ -89,7 +127,8 @@ def test_pairs_without_a_match_disparity_search_the_whole_range():
 
 def test_bad_configs_are_refused():
     for kwargs in ({"matcher": "elas"}, {"scale": 0}, {"block_size_px": 4},
-                   {"matcher": "bm", "block_size_px": 3}, {"num_disparities_px": 8}):
+                   {"matcher": "bm", "block_size_px": 3}, {"num_disparities_px": 8},
+                   {"p1": 100, "p2": 50}, {"p1": -1}):
         with pytest.raises(InputError):
             DenseConfig(**kwargs)
 

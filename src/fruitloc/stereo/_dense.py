@@ -24,6 +24,10 @@ and stated (the supplementary equations are not in the text):
    apple's radius (half the mask's larger side at that depth), since the median depth of an
    apple's visible cap lies in front of its centre; so ``dense`` reports the centre as every
    other method does.
+
+SGBM's smoothness penalties are an eighth of OpenCV's sample's (:data:`SGBM_P1_PER_AREA`,
+:data:`SGBM_P2_PER_AREA`): with the sample's, an apple's disparities come out flatter than its
+round surface.
 """
 
 from __future__ import annotations
@@ -45,9 +49,13 @@ FILL_WINDOW_PX = 15
 #: A mask needs this many pixels with a disparity (after filling) for a dense position.
 MIN_VALID_PX = 20
 #: The apple's centre lies this many radii behind the median depth of its mask: 1 / sqrt(2)
-#: in an exact depth map of a sphere's cap, 0.52 in SGBM's (measured on the stereo
-#: development set with true masks, docs/tuning.md).
-CENTRE_OFFSET_RADII = 0.52
+#: in an exact depth map of a sphere's cap, 0.57 in SGBM's (the median of (Z_centre - Z) / r
+#: on the stereo development set seed 1, true masks, docs/tuning.md).
+CENTRE_OFFSET_RADII = 0.57
+#: SGBM's penalties for a disparity change of 1 px / more, per pixel of the block's area (OpenCV's
+#: sample: 8 and 32 per channel). An eighth: median depth error of the centres 0.60 -> 0.47 %
+#: on the stereo development sets with true masks; 1/16-1/4 the same (docs/tuning.md).
+SGBM_P1_PER_AREA, SGBM_P2_PER_AREA = 1, 4
 #: Default block sides (OpenCV's samples/python/stereo_match.py uses 5 for SGBM; BM's own default
 #: is 21, 15 keeps more of a small apple's edge).
 SGBM_BLOCK_PX, BM_BLOCK_PX = 5, 15
@@ -73,6 +81,8 @@ class DenseConfig:
     block_size_px : matching block side (odd); None: 5 for SGBM, 15 for BM (whose local
         windows need more texture: at 5 px it leaves most apple pixels without a disparity).
     uniqueness_ratio, speckle_window_size, speckle_range : OpenCV's filters.
+    p1, p2 : SGBM's smoothness penalties, OpenCV's ``P1`` and ``P2`` (``p2 > p1``); None:
+        :data:`SGBM_P1_PER_AREA` / :data:`SGBM_P2_PER_AREA` x the block's area.
     """
 
     matcher: DenseMatcher | str = DenseMatcher.SGBM
@@ -83,6 +93,8 @@ class DenseConfig:
     uniqueness_ratio: int = 10
     speckle_window_size: int = 100
     speckle_range: int = 2
+    p1: int | None = None
+    p2: int | None = None
 
     def __post_init__(self) -> None:
         valid = [m.value for m in DenseMatcher]
@@ -96,19 +108,27 @@ class DenseConfig:
                "block_size_px >= 5 for bm", block)
         expect(self.num_disparities_px is None or self.num_disparities_px >= 16,
                "num_disparities_px >= 16 or None", self.num_disparities_px)
+        p1, p2 = sgbm_penalties(self)
+        expect(0 <= p1 < p2, "SGBM penalties with 0 <= p1 < p2", f"p1={p1}, p2={p2}")
+
+
+def sgbm_penalties(config: DenseConfig) -> tuple[int, int]:
+    """``(P1, P2)`` of ``config``'s SGBM: its own, else the block's area x the defaults."""
+    area = (config.block_size_px or SGBM_BLOCK_PX) ** 2
+    return (SGBM_P1_PER_AREA * area if config.p1 is None else int(config.p1),
+            SGBM_P2_PER_AREA * area if config.p2 is None else int(config.p2))
 
 
 def _matcher(config: DenseConfig, min_disp: int, num_disp: int):
-    """OpenCV's matcher for grey images (SGBM's smoothness penalties as OpenCV's sample sets
-    them: 8 and 32 x the block's area)."""
+    """OpenCV's matcher for grey images (SGBM's penalties: :func:`sgbm_penalties`)."""
     bm = DenseMatcher(config.matcher) is DenseMatcher.BM
     block = config.block_size_px or (BM_BLOCK_PX if bm else SGBM_BLOCK_PX)
     if bm:
         m = cv2.StereoBM_create(num_disp, block)
         m.setMinDisparity(min_disp)
     else:
-        area = block * block
-        m = cv2.StereoSGBM_create(min_disp, num_disp, block, P1=8 * area, P2=32 * area,
+        p1, p2 = sgbm_penalties(config)
+        m = cv2.StereoSGBM_create(min_disp, num_disp, block, P1=p1, P2=p2,
                                   mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     m.setUniquenessRatio(config.uniqueness_ratio)
     m.setSpeckleWindowSize(config.speckle_window_size)
