@@ -72,7 +72,7 @@ def _textured_sphere(centre_m, radius_m: float = 0.04, wall_m: float = 1.5, seed
 def test_textured_sphere_gives_its_centre():
     """A round surface, not a flat disc: the default SGBM, the median depth and the offset
     behind it put the centre within 1.5 % of its depth (the offset is the one measured on
-    rendered scenes, 0.57 radii, where this sphere's cleaner disparities need nearer 0.71)."""
+    rendered scenes, 0.57 radii; this sphere's cleaner disparities would need 0.6-0.8)."""
     for z in (0.8, 1.0, 1.2):
         centre_m = np.array([0.02, -0.01, z])
         left, right, mask = _textured_sphere(centre_m)
