@@ -83,6 +83,19 @@ def test_textured_sphere_gives_its_centre():
         assert surface_z < centre[2] and diameter == pytest.approx(0.08, rel=0.1)
 
 
+def test_a_bite_hidden_by_a_leaf_is_filled_for_the_centroid():
+    """A leaf's round edge bites into the apple's mask: the centroid of the filled region (its
+    convex hull) stays within 2 px of the disc's centre, where the mask's own is 6 px off."""
+    yy, xx = np.mgrid[0:240, 0:320]
+    disc = (xx - 160) ** 2 + (yy - 120) ** 2 <= 50 ** 2
+    mask = disc & ((xx - 205) ** 2 + (yy - 120) ** 2 > 25 ** 2)
+    assert np.nonzero(mask)[1].mean() < 156
+    centre, _, _ = dense_position(np.full(mask.shape, 80.0, np.float32), mask, RIG.rectification)
+    u = FX * centre[0] / centre[2] + 160.0
+    v = FX * centre[1] / centre[2] + 120.0
+    assert abs(u - 160.0) < 2.0 and abs(v - 120.0) < 0.5
+
+
 def test_holes_inside_the_mask_are_filled_and_outliers_dropped():
     left, right, mask, d = _textured_disc(1.0)
     disp = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=128))

@@ -17,9 +17,11 @@ and stated (the supplementary equations are not in the text):
 2. depth: the median disparity over the filled mask, after dropping disparities more than
    :data:`MAD_K` median absolute deviations from the median (leaves and background seen
    through the mask's edge); ``Z = fx B / d``;
-3. centroid: the centre of mass of the mask (every pixel weighted 1: "the weighted average of
-   pixel coordinates within the region"), back-projected at that depth: a point on the
-   visible surface, as the paper reports it;
+3. centroid: the centre of mass of the region (every pixel weighted 1: "the weighted average of
+   pixel coordinates within the region") with the parts a leaf or a neighbour hides filled
+   (the mask's convex hull: the paper meets "environmental occlusion" with "morphological
+   techniques"), back-projected at that depth: a point on the visible surface, as the paper
+   reports it;
 4. beyond the paper: the depth is moved back by :data:`CENTRE_OFFSET_RADII` times ``r``, the
    apple's radius (half the mask's larger side at that depth), since the median depth of an
    apple's visible cap lies in front of its centre; so ``dense`` reports the centre as every
@@ -190,6 +192,18 @@ def _filled(disp: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+def _hull_centroid(mask: np.ndarray) -> np.ndarray:
+    """``(u, v)`` centre of mass of ``mask``'s convex hull (its polygon's moments), pixels of
+    ``mask``; the mask's own where the hull has no area (a line of pixels)."""
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask, np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_SIMPLE)
+    m = cv2.moments(cv2.convexHull(np.vstack(contours)))
+    if m["m00"] > 0:
+        return np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean(), ys.mean()])
+
+
 def dense_position(disp: np.ndarray, mask: np.ndarray, rect) -> tuple[np.ndarray, float, float]:
     """``(centre_in_rect_m (3,), surface_depth_m, diameter_m)`` of one apple from the
     disparity map ``disp`` (H, W) and its rectified-left ``mask`` (H, W) bool (steps 1-4 of
@@ -210,7 +224,7 @@ def dense_position(disp: np.ndarray, mask: np.ndarray, rect) -> tuple[np.ndarray
     if not d > 0:
         return nan3, np.nan, np.nan
     z = rect.fx_px * rect.baseline_m / d
-    u, v = float(xs.mean()), float(ys.mean())
+    u, v = _hull_centroid(mask[r0:r1, c0:c1]) + np.array([c0, r0])
     ray = np.array([(u - rect.cx_px) / rect.fx_px, (v - rect.cy_px) / rect.fy_px, 1.0])
     radius_m = 0.5 * max(c1 - c0, r1 - r0) * z / rect.fx_px
     centre_z = z + radius_m * CENTRE_OFFSET_RADII
