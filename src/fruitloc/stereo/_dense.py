@@ -18,8 +18,8 @@ and stated (the supplementary equations are not in the text):
    :data:`MAD_K` median absolute deviations from the median (leaves and background seen
    through the mask's edge); ``Z = fx B / d``;
 3. centroid: the centre of mass of the region (every pixel weighted 1: "the weighted average of
-   pixel coordinates within the region") with the parts a leaf or a neighbour hides filled
-   (the mask's convex hull: the paper meets "environmental occlusion" with "morphological
+   pixel coordinates within the region") with the bites a leaf or a neighbour takes out of
+   its outline filled (the mask's convex hull: the paper meets "environmental occlusion" with "morphological
    techniques"), back-projected at that depth: a point on the visible surface, as the paper
    reports it;
 4. beyond the paper: the depth is moved back by :data:`CENTRE_OFFSET_RADII` times ``r``, the
@@ -56,7 +56,7 @@ MIN_VALID_PX = 20
 CENTRE_OFFSET_RADII = 0.57
 #: SGBM's penalties for a disparity change of 1 px / more, per pixel of the block's area (OpenCV's
 #: sample: 8 and 32 per channel). An eighth: median depth error of the centres 0.60 -> 0.47 %
-#: on the stereo development sets with true masks; 1/16-1/4 the same (docs/tuning.md).
+#: on the stereo development sets with true masks; P1 0.5-2 with P2 2-8 tie (docs/tuning.md).
 SGBM_P1_PER_AREA, SGBM_P2_PER_AREA = 1, 4
 #: Default block sides (OpenCV's samples/python/stereo_match.py uses 5 for SGBM; BM's own default
 #: is 21, 15 keeps more of a small apple's edge).
@@ -110,11 +110,11 @@ class DenseConfig:
                "block_size_px >= 5 for bm", block)
         expect(self.num_disparities_px is None or self.num_disparities_px >= 16,
                "num_disparities_px >= 16 or None", self.num_disparities_px)
-        p1, p2 = sgbm_penalties(self)
+        p1, p2 = _sgbm_penalties(self)
         expect(0 <= p1 < p2, "SGBM penalties with 0 <= p1 < p2", f"p1={p1}, p2={p2}")
 
 
-def sgbm_penalties(config: DenseConfig) -> tuple[int, int]:
+def _sgbm_penalties(config: DenseConfig) -> tuple[int, int]:
     """``(P1, P2)`` of ``config``'s SGBM: its own, else the block's area x the defaults."""
     area = (config.block_size_px or SGBM_BLOCK_PX) ** 2
     return (SGBM_P1_PER_AREA * area if config.p1 is None else int(config.p1),
@@ -122,14 +122,14 @@ def sgbm_penalties(config: DenseConfig) -> tuple[int, int]:
 
 
 def _matcher(config: DenseConfig, min_disp: int, num_disp: int):
-    """OpenCV's matcher for grey images (SGBM's penalties: :func:`sgbm_penalties`)."""
+    """OpenCV's matcher for grey images (SGBM's penalties: :func:`_sgbm_penalties`)."""
     bm = DenseMatcher(config.matcher) is DenseMatcher.BM
     block = config.block_size_px or (BM_BLOCK_PX if bm else SGBM_BLOCK_PX)
     if bm:
         m = cv2.StereoBM_create(num_disp, block)
         m.setMinDisparity(min_disp)
     else:
-        p1, p2 = sgbm_penalties(config)
+        p1, p2 = _sgbm_penalties(config)
         m = cv2.StereoSGBM_create(min_disp, num_disp, block, P1=p1, P2=p2,
                                   mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     m.setUniquenessRatio(config.uniqueness_ratio)
