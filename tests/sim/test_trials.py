@@ -90,19 +90,27 @@ def test_out_that_is_a_file_is_one_line_exit_2(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("fruitloc: error: expected --out as a folder")
 
 
-def test_candidate_axes_start_with_the_axis_and_tilt_25_then_45_degrees():
+def test_candidate_axes_start_with_the_axis_then_tilt_15_to_55_degrees_all_round():
     import numpy as np
 
-    from fruitloc.sim._trials import N_TILT_AZIMUTHS, candidate_axes
+    from fruitloc.sim._trials import N_TILT_AZIMUTHS, ROLLS_RAD, candidate_axes
 
     axis = np.array([1.0, 0.0, 0.0])
     axes = candidate_axes(axis)
-    assert len(axes) == 1 + 2 * N_TILT_AZIMUTHS
+    assert len(axes) == 1 + 5 * N_TILT_AZIMUTHS
     np.testing.assert_allclose(axes[0], axis)
     tilts = np.degrees(np.arccos(np.clip([a @ axis for a in axes], -1, 1)))
-    np.testing.assert_allclose(tilts[1:1 + N_TILT_AZIMUTHS], 25.0, atol=1e-9)
-    np.testing.assert_allclose(tilts[1 + N_TILT_AZIMUTHS:], 45.0, atol=1e-9)
+    for k, tilt in enumerate((15.0, 25.0, 35.0, 45.0, 55.0)):
+        ring = slice(1 + k * N_TILT_AZIMUTHS, 1 + (k + 1) * N_TILT_AZIMUTHS)
+        np.testing.assert_allclose(tilts[ring], tilt, atol=1e-9)
+        # the ring's directions are spread evenly around the axis
+        sides = np.array([a - (a @ axis) * axis for a in axes[ring]])
+        angles = np.sort(np.degrees(np.arctan2(sides[:, 2], sides[:, 1])) % 360)
+        np.testing.assert_allclose(np.diff(angles), 360 / N_TILT_AZIMUTHS, atol=1e-6)
     np.testing.assert_allclose([np.linalg.norm(a) for a in axes], 1.0)
+    # the rolls: the coarse four first, then the rest of the half turn in 22.5 degree steps
+    assert np.degrees(ROLLS_RAD[:4]).round(6).tolist() == [0, 90, 45, 135]
+    assert sorted(np.degrees(ROLLS_RAD).round(6).tolist()) == [22.5 * k for k in range(8)]
 
 
 def test_approach_axis_follows_a_pose_that_faces_the_robot_else_the_ray():

@@ -115,9 +115,20 @@ def test_half_scale_and_bm_give_the_same_depth_roughly():
         assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
 
 
+def test_an_apple_nearer_the_left_edge_than_the_search_keeps_its_disparities():
+    """OpenCV gives none in the left view's first min + num columns; the padding does: the
+    disc spans columns 120-220, inside a 256 px search."""
+    left, right, mask, d = _textured_disc(1.0)
+    for config in (DenseConfig(scale=1.0, num_disparities_px=256),
+                   DenseConfig(scale=0.5, min_disparity_px=40, num_disparities_px=216)):
+        disp = disparity_px(left, right, config)
+        assert np.isfinite(disp[mask]).mean() > 0.9
+        assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
+
+
 def test_pairs_without_a_match_disparity_search_the_whole_range():
-    """Pairs made by hand (no template match, so no disparity hint) still get dense depths:
-    the default range, 256 px, needs the apple that far from the left edge."""
+    """Pairs made by hand (no template match, so no disparity hint) still get dense depths,
+    searched over the default range, 256 px."""
     from fruitloc.stereo import StereoPair, localize_pairs
     from fruitloc.types import boxes_from_masks
 

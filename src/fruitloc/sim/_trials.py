@@ -14,11 +14,11 @@ One trial (:func:`prepare_trial`, then :func:`run_trial`):
    :data:`LOOK_OFFSETS_M` in turn (:func:`look_from`); still none: ``not_found``.
 3. Approach axis: against the apple's pose (from the calyx side toward the centre) where
    fruitloc gives one that faces the robot (within :data:`MAX_POSE_TILT_RAD` of the view
-   ray), else along the camera's ray; where that is blocked, tilted from it by 25 or 45
+   ray), else along the camera's ray; where that is blocked, tilted from it by 15 to 55
    degrees (:func:`candidate_axes`). The gripper's closing direction is horizontal, rolled
-   by 0, 90, 45 or 135 degrees about the axis: the first axis and roll whose grasp and
-   approach are reachable and clear of branches and other apples are taken; none:
-   ``unreachable``.
+   about the axis by 0, 90, 45, 135 degrees, then the rest of the half turn in 22.5 degree
+   steps: the first axis and roll whose grasp and approach are reachable and clear of
+   branches and other apples are taken; none: ``unreachable``.
 4. IK to the grasp (TCP at the located centre) and to the pre-grasp
    (:data:`PREGRASP_CLEARANCE_M` beyond the located surface, back along the axis); none
    within tolerance: ``unreachable``. Plan home -> pre-grasp with the planner (APF-A* or the
@@ -59,11 +59,14 @@ TARGET_GATE_M = 0.05        # the located apple the robot is pointed at: within 
 MAX_POSE_TILT_RAD = np.deg2rad(60.0)
 PREGRASP_CLEARANCE_M = 0.06   # the finger tips reach 0.03 m beyond the TCP: 3 cm to spare
 APPROACH_STEPS = 5
-ROLLS_RAD = (0.0, np.pi / 2, np.pi / 4, 3 * np.pi / 4)
+# In a cluster the open gripper clears a neighbour 1-9 mm from the target only at a few
+# orientations: on the development trials (seeds 2, 5) rolls every 45 degrees with tilts of 25
+# and 45 toward 8 directions left 6 located targets unreachable; this grid reaches 5 of them.
+ROLLS_RAD = tuple(np.deg2rad((0.0, 90.0, 45.0, 135.0, 22.5, 67.5, 112.5, 157.5)))
 # Where the first axis is blocked (a neighbour in a cluster, a branch), the approach tilts
-# from it by 25 then 45 degrees, toward 8 directions around it.
-TILTS_RAD = (np.deg2rad(25.0), np.deg2rad(45.0))
-N_TILT_AZIMUTHS = 8
+# from it, least first, toward N_TILT_AZIMUTHS directions around it.
+TILTS_RAD = tuple(np.deg2rad((15.0, 25.0, 35.0, 45.0, 55.0)))
+N_TILT_AZIMUTHS = 12
 # The grasp: paper 002's two-finger gripper opens 0-120 mm and envelops the fruit. The xArm
 # gripper's meshes (82 mm open) collide with everything but the target; the fit uses 120 mm.
 GRIPPER_STROKE_M = 0.120

@@ -165,7 +165,12 @@ def disparity_px(left_rect: np.ndarray, right_rect: np.ndarray, config: DenseCon
               else (256 if max_disparity_px is None else max_disparity_px - config.min_disparity_px))
     num = max(16, int(np.ceil(wanted * s / 16)) * 16)
     min_disp = int(np.floor(config.min_disparity_px * s))
-    raw = _matcher(config, min_disp, num).compute(grey[0], grey[1])
+    # OpenCV gives no disparity in the left image's first min + num columns, where part of the
+    # search would leave the right image: both views padded by that much on the left, an apple
+    # at the left edge keeps its disparities
+    pad = max(0, min_disp + num)
+    grey = [cv2.copyMakeBorder(g, 0, 0, pad, 0, cv2.BORDER_REPLICATE) for g in grey]
+    raw = _matcher(config, min_disp, num).compute(grey[0], grey[1])[:, pad:]
     disp = raw.astype(np.float32) / DISPARITY_SCALE
     disp[raw < (min_disp * DISPARITY_SCALE)] = np.nan   # OpenCV marks "none" below the range
     if s != 1.0:
