@@ -61,7 +61,7 @@ PREGRASP_CLEARANCE_M = 0.06   # the finger tips reach 0.03 m beyond the TCP: 3 c
 APPROACH_STEPS = 5
 # In a cluster the open gripper clears a neighbour 1-9 mm from the target only at a few
 # orientations: on the development trials (seeds 2, 5) rolls every 45 degrees with tilts of 25
-# and 45 toward 8 directions left 6 located targets unreachable; this grid reaches 5 of them.
+# and 45 toward 8 directions left 6 located targets unreachable; this grid reaches 4 of them.
 ROLLS_RAD = tuple(np.deg2rad((0.0, 90.0, 45.0, 135.0, 22.5, 67.5, 112.5, 157.5)))
 # Where the first axis is blocked (a neighbour in a cluster, a branch), the approach tilts
 # from it, least first, toward N_TILT_AZIMUTHS directions around it.
