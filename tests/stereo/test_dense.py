@@ -124,6 +124,13 @@ def test_an_apple_nearer_the_left_edge_than_the_search_keeps_its_disparities():
         disp = disparity_px(left, right, config)
         assert np.isfinite(disp[mask]).mean() > 0.9
         assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
+    # nearer, the disc's left part is out of the right view: none of it is matched into the
+    # padding (without the check, 96 of its pixels were)
+    left, right, mask, d = _textured_disc(0.5)
+    disp = disparity_px(left, right, DenseConfig(scale=1.0, num_disparities_px=256))
+    columns = np.broadcast_to(np.arange(disp.shape[1]), disp.shape)
+    assert not (np.isfinite(disp) & (disp > columns)).any()
+    assert np.nanmedian(disp[mask]) == pytest.approx(d, abs=1.0)
 
 
 def test_pairs_without_a_match_disparity_search_the_whole_range():

@@ -173,6 +173,7 @@ def disparity_px(left_rect: np.ndarray, right_rect: np.ndarray, config: DenseCon
     raw = _matcher(config, min_disp, num).compute(grey[0], grey[1])[:, pad:]
     disp = raw.astype(np.float32) / DISPARITY_SCALE
     disp[raw < (min_disp * DISPARITY_SCALE)] = np.nan   # OpenCV marks "none" below the range
+    disp[disp > np.arange(disp.shape[1], dtype=np.float32)] = np.nan  # matched in the padding
     if s != 1.0:
         disp = cv2.resize(disp, (w, h), interpolation=cv2.INTER_NEAREST) / s
     return disp
