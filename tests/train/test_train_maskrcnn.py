@@ -105,3 +105,65 @@ def test_paper002_backbone_trains_and_loads_with_it(tmp_path, capsys):
     assert main(["train", "--backend", "yolo", "--backbone", "resnet-densenet", "--data",
                  str(recipe), "--out", str(tmp_path / "y")]) == 2
     assert "--backbone with --backend maskrcnn" in capsys.readouterr().err
+
+
+def test_a_split_may_list_several_image_folders(tmp_path):
+    """Ultralytics' data.yaml may give ``train`` as a list of folders (the shipped YOLO model's
+    data does): every folder's images are read."""
+    from fruitloc.train._maskrcnn import read_split
+
+    for name, n in (("a", 2), ("b", 3)):
+        (tmp_path / name / "images").mkdir(parents=True)
+        (tmp_path / name / "labels").mkdir()
+        for k in range(n):
+            (tmp_path / name / "images" / f"{name}{k}.png").write_bytes(b"")
+    data = tmp_path / "data.yaml"
+    data.write_text(f"path: {tmp_path}\ntrain: [a/images, b/images]\nval: a/images\n")
+    train = read_split(data, "train")
+    assert [p.name for p, _ in train] == ["a0.png", "a1.png", "b0.png", "b1.png", "b2.png"]
+    assert train[3][1] == tmp_path / "b" / "labels" / "b1.txt"
+    assert len(read_split(data, "val")) == 2
+    data.write_text(f"path: {tmp_path}\ntrain: [a/images, missing/images]\nval: a/images\n")
+    with pytest.raises(InputError, match="image folder"):
+        read_split(data, "train")
+
+
+@needs_torch
+def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
+        tmp_path, monkeypatch):
+    import dataclasses
+
+    import torch
+
+    from fruitloc.train._maskrcnn import train_maskrcnn
+
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 4\n  tile_px: 96\n"
+                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 1\n"
+                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    whole = load_recipe(recipe)
+    a = train_maskrcnn(whole, tmp_path / "a", device="cpu", progress=False)
+    # the same data, stopped after two of its four steps (a checkpoint after every step)
+    config = dataclasses.replace(whole, data=None,
+                                 data_yaml=str(tmp_path / "a" / "dataset" / "data.yaml"))
+    step, calls = torch.optim.SGD.step, []
+
+    def stop_at_the_third(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.SGD, "step", stop_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        train_maskrcnn(config, tmp_path / "b", device="cpu", progress=False,
+                       checkpoint_every_s=0.0)
+    ckpt = torch.load(tmp_path / "b" / "run" / "last.pth", weights_only=False)
+    assert ckpt["epoch_steps"] == 2 and ckpt["history"] == []
+    monkeypatch.setattr(torch.optim.SGD, "step", step)
+    b = train_maskrcnn(config, tmp_path / "b", device="cpu", progress=False)
+    assert b.summary["epochs_run"] == 1
+    assert b.summary["history"][0]["loss"] == a.summary["history"][0]["loss"]
+    wa = torch.load(a.weights_path, weights_only=False)["model"]
+    wb = torch.load(b.weights_path, weights_only=False)["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)

@@ -15,7 +15,8 @@ fields of :class:`MaskRCNNTrainConfig`). :func:`train_maskrcnn` then, in ``OUT``
    whose 91-class heads are then left random);
 3. trains with SGD (momentum 0.9, linear warm-up, cosine decay), random horizontal flips,
    shuffled by ``seed``, a progress bar per epoch on a terminal, and ``OUT/run/last.pth``
-   (weights, optimizer, epoch) after every epoch; a second call resumes from it;
+   (weights, optimizer, the step reached, the random state) after every epoch and every
+   :data:`CHECKPOINT_EVERY_S` within one; a second call resumes from it, at that step;
 4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "backbone", "class_names"}``),
    which ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors and backbone, and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
 
@@ -42,6 +43,10 @@ from fruitloc.errors import InputError, ModelError, expect
 from fruitloc.train._data import CLASS_NAMES, YoloSegDataConfig, build_yolo_seg_dataset
 
 DEFAULT_RECIPE = Path(__file__).with_name("maskrcnn_default.yaml")
+#: ``run/last.pth`` is also written within an epoch once this long has passed since the last
+#: one: an epoch of the default recipe takes over an hour on a 2-core CPU, and a session can
+#: end without warning.
+CHECKPOINT_EVERY_S = 600.0
 
 
 @dataclass(frozen=True)
@@ -129,16 +134,21 @@ def load_recipe(path: str | os.PathLike | None = None) -> MaskRCNNTrainConfig:
 # ------------------------------------------------------------------------------ data
 
 def read_split(data_yaml: Path, split: str) -> list[tuple[Path, Path]]:
-    """(image, label file) pairs of a YOLO-seg dataset's ``split`` (``train``/``val``)."""
+    """(image, label file) pairs of a YOLO-seg dataset's ``split`` (``train``/``val``): one
+    image folder or a list of them, as Ultralytics takes, each relative to ``path``."""
     doc = yaml.safe_load(data_yaml.read_text())
     expect(isinstance(doc, dict) and split in doc, f"a '{split}' entry in {data_yaml}",
            sorted(doc) if isinstance(doc, dict) else type(doc).__name__)
     root = Path(doc.get("path") or data_yaml.parent)
-    images_dir = root / doc[split]
-    expect(images_dir.is_dir(), f"an image folder for '{split}'", str(images_dir))
-    labels_dir = Path(str(images_dir).replace(f"{os.sep}images", f"{os.sep}labels", 1))
-    return [(p, labels_dir / f"{p.stem}.txt") for p in sorted(images_dir.iterdir())
-            if p.suffix.lower() in IMAGE_SUFFIXES]
+    folders = doc[split] if isinstance(doc[split], list) else [doc[split]]
+    pairs = []
+    for folder in folders:
+        images_dir = root / folder
+        expect(images_dir.is_dir(), f"an image folder for '{split}'", str(images_dir))
+        labels_dir = Path(str(images_dir).replace(f"{os.sep}images", f"{os.sep}labels", 1))
+        pairs += [(p, labels_dir / f"{p.stem}.txt") for p in sorted(images_dir.iterdir())
+                  if p.suffix.lower() in IMAGE_SUFFIXES]
+    return pairs
 
 
 def polygons_to_target(label_path: Path, image_hw: tuple[int, int]):
@@ -228,7 +238,8 @@ def _learning_rate(config: MaskRCNNTrainConfig, step: int, total: int) -> float:
 
 def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                    device: str | None = None, imgsz: int | None = None,
-                   progress: bool = True) -> MaskRCNNTrainResult:
+                   progress: bool = True,
+                   checkpoint_every_s: float = CHECKPOINT_EVERY_S) -> MaskRCNNTrainResult:
     """Run the recipe ``config`` into ``out_dir`` (see the module docstring for the steps).
 
     Parameters
@@ -236,6 +247,8 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
     device : ``"cpu"`` or a CUDA index such as ``"0"``; None: the GPU when there is one.
     imgsz : the short side images are resized to (torchvision's ``min_size``, and the cap on
         the long side); None: ``config.imgsz`` on a GPU, ``config.imgsz_cpu`` on the CPU.
+    checkpoint_every_s : ``run/last.pth`` within an epoch too, at most this many seconds
+        apart (and after every epoch); a run stopped anywhere resumes from its last step.
 
     Raises
     ------
@@ -283,23 +296,44 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                                 weight_decay=config.weight_decay)
     last = out / "run" / "last.pth"
     history: list[dict] = []
+    done, losses, seconds = 0, [], 0.0   # of the epoch under way: steps, their losses, time
     if last.is_file():
         ckpt = torch.load(last, map_location="cpu", weights_only=False)
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         history = ckpt["history"]
+        done, losses, seconds = (ckpt.get("epoch_steps", 0), ckpt.get("epoch_losses", []),
+                                 ckpt.get("epoch_seconds", 0.0))
+        if "torch_rng" in ckpt:   # the RPN's and heads' sampling continue as if never stopped
+            torch.set_rng_state(ckpt["torch_rng"])
     samples = _Samples(pairs, config.seed, flip=True)
     steps_per_epoch = math.ceil(len(samples) / config.batch)
     total = steps_per_epoch * config.epochs
     show = progress and sys.stderr.isatty()
+
+    def save(epoch_steps: int, epoch_seconds: float) -> None:
+        last.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                    "history": history, "epoch_steps": epoch_steps, "epoch_losses": losses,
+                    "epoch_seconds": epoch_seconds, "torch_rng": torch.get_rng_state()},
+                   last.with_suffix(".tmp"))
+        os.replace(last.with_suffix(".tmp"), last)
+
     for epoch in range(len(history), config.epochs):
         samples.epoch = epoch
+        # the epoch's order fixed by the seed, so that a resumed epoch skips what it has done
+        order = torch.randperm(len(samples), generator=torch.Generator().manual_seed(
+            config.seed + epoch)).tolist()
+        # (its own generator: the loader's base seed must not draw from the global one)
         loader = torch.utils.data.DataLoader(
-            samples, batch_size=config.batch, shuffle=True, num_workers=config.workers,
-            collate_fn=_collate, generator=torch.Generator().manual_seed(config.seed + epoch))
-        t0, losses = time.perf_counter(), []
+            samples, batch_size=config.batch, sampler=order[done * config.batch:],
+            num_workers=config.workers, collate_fn=_collate,
+            generator=torch.Generator().manual_seed(config.seed + epoch))
+        t0 = saved = time.perf_counter()
         for k, (images, targets) in enumerate(tqdm(loader, desc=f"epoch {epoch + 1}/"
-                                                   f"{config.epochs}", disable=not show)):
+                                                   f"{config.epochs}", disable=not show,
+                                                   initial=done, total=steps_per_epoch),
+                                              start=done):
             for group in optimizer.param_groups:
                 group["lr"] = _learning_rate(config, epoch * steps_per_epoch + k, total)
             images = [im.to(torch_device) for im in images]
@@ -312,14 +346,15 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
             loss.backward()
             optimizer.step()
             losses.append(float(loss.item()))
+            if time.perf_counter() - saved >= checkpoint_every_s and k + 1 < steps_per_epoch:
+                save(k + 1, seconds + time.perf_counter() - t0)
+                saved = time.perf_counter()
         history.append({"epoch": epoch + 1, "loss": round(float(np.mean(losses)), 4),
-                        "seconds": round(time.perf_counter() - t0, 1)})
+                        "seconds": round(seconds + time.perf_counter() - t0, 1)})
         print(f"maskrcnn epoch {epoch + 1}/{config.epochs}: loss {history[-1]['loss']:.4f}, "
               f"{history[-1]['seconds']:.0f} s", file=sys.stderr)
-        last.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                    "history": history}, last.with_suffix(".tmp"))
-        os.replace(last.with_suffix(".tmp"), last)
+        done, losses, seconds = 0, [], 0.0
+        save(0, 0.0)
     weights = out / "model.pth"
     # the anchors, backbone and class names go with the weights: `maskrcnn:model.pth` needs
     # no options
