@@ -24,6 +24,11 @@ def test_default_recipe():
     assert DEFAULT_RECIPE.is_file() and config.data is not None
     assert config.anchors == "paper002" and (config.imgsz, config.imgsz_cpu) == (640, 416)
     assert config.data.real_root.endswith("applebbch81")
+    # the side-by-side recipe trains on the shipped YOLO model's data, with the default's settings
+    var = load_recipe(DEFAULT_RECIPE.with_name("maskrcnn_varieties.yaml"))
+    assert var.data is None and var.data_yaml.endswith("yolo_var5_data/data.yaml")
+    assert {f: getattr(var, f) for f in ("epochs", "batch", "lr", "anchors", "imgsz_cpu")} == {
+        f: getattr(config, f) for f in ("epochs", "batch", "lr", "anchors", "imgsz_cpu")}
 
 
 def test_built_dataset_uses_the_default_training(tmp_path):
