@@ -247,8 +247,9 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
     device : ``"cpu"`` or a CUDA index such as ``"0"``; None: the GPU when there is one.
     imgsz : the short side images are resized to (torchvision's ``min_size``, and the cap on
         the long side); None: ``config.imgsz`` on a GPU, ``config.imgsz_cpu`` on the CPU.
-    checkpoint_every_s : ``run/last.pth`` within an epoch too, at most this many seconds
-        apart (and after every epoch); a run stopped anywhere resumes from its last step.
+    checkpoint_every_s : ``run/last.pth`` is also written within an epoch, after the first
+        step that ends this many seconds after the last one (and after every epoch); a run
+        stopped anywhere resumes from the step of its last checkpoint.
 
     Raises
     ------
