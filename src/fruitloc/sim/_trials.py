@@ -59,9 +59,9 @@ TARGET_GATE_M = 0.05        # the located apple the robot is pointed at: within 
 MAX_POSE_TILT_RAD = np.deg2rad(60.0)
 PREGRASP_CLEARANCE_M = 0.06   # the finger tips reach 0.03 m beyond the TCP: 3 cm to spare
 APPROACH_STEPS = 5
-# In a cluster the open gripper clears a neighbour 1-9 mm from the target only at a few
-# orientations: on the development trials (seeds 2, 5) rolls every 45 degrees with tilts of 25
-# and 45 toward 8 directions left 6 located targets unreachable; this grid reaches 4 of them.
+# In a cluster the open gripper clears a neighbour 1-9 mm from the target at few orientations:
+# this grid reached 4 of the 6 targets that every 45 degrees (tilts 25, 45 toward 8) left
+# unreachable on the development trials, seeds 2 and 5 (docs/tuning.md).
 ROLLS_RAD = tuple(np.deg2rad((0.0, 90.0, 45.0, 135.0, 22.5, 67.5, 112.5, 157.5)))
 # Where the first axis is blocked (a neighbour in a cluster, a branch), the approach tilts
 # from it, least first, toward N_TILT_AZIMUTHS directions around it.
