@@ -26,7 +26,9 @@ def test_default_recipe():
     assert config.data.real_root.endswith("applebbch81")
     # the side-by-side recipe trains on the shipped YOLO model's data, with the default's settings
     var = load_recipe(DEFAULT_RECIPE.with_name("maskrcnn_varieties.yaml"))
-    assert var.data is None and var.data_yaml.endswith("yolo_var5_data/data.yaml")
+    assert var.data.more_real_roots[0].endswith("applebbch76")
+    assert var.data.real_train_repeats == (1, 2)                   # as the shipped model's stage 5
+    assert var.max_steps is None
     assert {f: getattr(var, f) for f in ("epochs", "batch", "lr", "anchors", "imgsz_cpu")} == {
         f: getattr(config, f) for f in ("epochs", "batch", "lr", "anchors", "imgsz_cpu")}
 
@@ -45,6 +47,7 @@ def test_built_dataset_uses_the_default_training(tmp_path):
     ({"data": {"synthetic_count": 1}, "train": {"epochz": 3}}, "'train' keys"),
     ({"data": {"synthetic_count": 1}, "train": {"init_weights": "w.onnx"}}, "state_dict"),
     ({"data": {"synthetic_count": 1}, "train": {"lr": 0}}, "lr > 0"),
+    ({"data": {"synthetic_count": 1}, "train": {"max_steps": 0}}, "max_steps"),
     ({"data": {"synthetic_count": 1}, "model": "x"}, "recipe sections"),
 ])
 def test_bad_recipes_raise(doc, match):
@@ -172,3 +175,21 @@ def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
     wa = torch.load(a.weights_path, weights_only=False)["model"]
     wb = torch.load(b.weights_path, weights_only=False)["model"]
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+@needs_torch
+def test_max_steps_ends_the_run_within_an_epoch_and_writes_the_model(tmp_path, capsys):
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 4\n  tile_px: 96\n"
+                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 3\n  batch: 1\n"
+                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    out = tmp_path / "out"
+    assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
+                 "--device", "cpu", "--max-steps", "6"]) == 0
+    summary = json.loads((out / "train.json").read_text())
+    assert summary["steps_run"] == 6                # 4 a full epoch, then 2 of the second
+    assert [(h["epoch"], h["steps"]) for h in summary["history"]] == [(1, 4), (2, 2)]
+    assert (out / "model.pth").is_file() and "6 steps" in capsys.readouterr().out
+    assert main(["train", "--backend", "yolo", "--max-steps", "6", "--data", str(recipe),
+                 "--out", str(tmp_path / "y")]) == 2
+    assert "--max-steps with --backend maskrcnn" in capsys.readouterr().err

@@ -33,6 +33,9 @@ def add_parser(sub) -> None:
     tr.add_argument("--backbone", choices=_names.MASKRCNN_BACKBONES,
                     help="maskrcnn only: torchvision's ResNet-50-FPN or paper 002's "
                     "ResNet-DenseNet (default: the recipe's, resnet50-fpn)")
+    tr.add_argument("--max-steps", type=int, metavar="N",
+                    help="maskrcnn only: stop after N training steps, the learning-rate decay "
+                    "fitted to them (default: the recipe's max_steps, or every epoch)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,21 +45,24 @@ def run(args: argparse.Namespace) -> int:
 
     backend = TrainBackend.parse(args.backend, "backend")
     overrides = {k: v for k, v in (("epochs", args.epochs), ("batch", args.batch)) if v is not None}
-    if args.backbone is not None and backend is not TrainBackend.MASKRCNN:
-        from fruitloc.errors import InputError
+    for flag, value in (("--backbone", args.backbone), ("--max-steps", args.max_steps)):
+        if value is not None and backend is not TrainBackend.MASKRCNN:
+            from fruitloc.errors import InputError
 
-        raise InputError(f"expected --backbone with --backend maskrcnn, got --backend "
-                         f"{backend.value}")
+            raise InputError(f"expected {flag} with --backend maskrcnn, got --backend "
+                             f"{backend.value}")
     if backend is TrainBackend.MASKRCNN:
         from fruitloc.train._maskrcnn import load_recipe, train_maskrcnn
 
         if args.backbone is not None:
             overrides["backbone"] = args.backbone
+        if args.max_steps is not None:
+            overrides["max_steps"] = args.max_steps
 
         config = dataclasses.replace(load_recipe(args.data), **overrides)
         result = train_maskrcnn(config, args.out, device=args.device, imgsz=args.imgsz)
         s = result.summary
-        print(f"trained Mask R-CNN for {s['epochs_run']} epochs at {s['imgsz']} px on "
+        print(f"trained Mask R-CNN for {s['steps_run']} steps ({s['epochs_run']} epochs) at {s['imgsz']} px on "
               f"{s['device']}; wrote {result.weights_path} (use --segmenter "
               f"maskrcnn:{result.weights_path})")
         return 0

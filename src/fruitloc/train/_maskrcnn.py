@@ -60,6 +60,7 @@ class MaskRCNNTrainConfig:
     data: YoloSegDataConfig | None = None
     data_yaml: str | None = None
     epochs: int = 24
+    max_steps: int | None = None
     batch: int = 4
     lr: float = 0.005
     weight_decay: float = 1e-4
@@ -81,6 +82,10 @@ class MaskRCNNTrainConfig:
             low = 0 if name in ("warmup_iters", "workers", "seed") else 1
             expect(isinstance(v, int) and not isinstance(v, bool) and v >= low,
                    f"{name} as an integer >= {low}", repr(v))
+        expect(self.max_steps is None or (isinstance(self.max_steps, int)
+                                          and not isinstance(self.max_steps, bool)
+                                          and self.max_steps >= 1),
+               "max_steps as null or an integer >= 1", repr(self.max_steps))
         expect(self.lr > 0 and self.weight_decay >= 0, "lr > 0 and weight_decay >= 0",
                (self.lr, self.weight_decay))
         from fruitloc.segmentation._maskrcnn import AnchorPreset, Backbone
@@ -309,7 +314,10 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
             torch.set_rng_state(ckpt["torch_rng"])
     samples = _Samples(pairs, config.seed, flip=True)
     steps_per_epoch = math.ceil(len(samples) / config.batch)
+    # max_steps ends the run early: the warm-up and cosine decay span the steps it allows
     total = steps_per_epoch * config.epochs
+    if config.max_steps is not None:
+        total = min(total, config.max_steps)
     show = progress and sys.stderr.isatty()
 
     def save(epoch_steps: int, epoch_seconds: float) -> None:
@@ -320,20 +328,22 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                    last.with_suffix(".tmp"))
         os.replace(last.with_suffix(".tmp"), last)
 
-    for epoch in range(len(history), config.epochs):
+    for epoch in range(len(history), math.ceil(total / steps_per_epoch)):
         samples.epoch = epoch
+        epoch_steps = min(steps_per_epoch, total - epoch * steps_per_epoch)
         # the epoch's order fixed by the seed, so that a resumed epoch skips what it has done
         order = torch.randperm(len(samples), generator=torch.Generator().manual_seed(
             config.seed + epoch)).tolist()
         # (its own generator: the loader's base seed must not draw from the global one)
         loader = torch.utils.data.DataLoader(
-            samples, batch_size=config.batch, sampler=order[done * config.batch:],
+            samples, batch_size=config.batch,
+            sampler=order[done * config.batch:epoch_steps * config.batch],
             num_workers=config.workers, collate_fn=_collate,
             generator=torch.Generator().manual_seed(config.seed + epoch))
         t0 = saved = time.perf_counter()
         for k, (images, targets) in enumerate(tqdm(loader, desc=f"epoch {epoch + 1}/"
                                                    f"{config.epochs}", disable=not show,
-                                                   initial=done, total=steps_per_epoch),
+                                                   initial=done, total=epoch_steps),
                                               start=done):
             for group in optimizer.param_groups:
                 group["lr"] = _learning_rate(config, epoch * steps_per_epoch + k, total)
@@ -347,10 +357,11 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
             loss.backward()
             optimizer.step()
             losses.append(float(loss.item()))
-            if time.perf_counter() - saved >= checkpoint_every_s and k + 1 < steps_per_epoch:
+            if time.perf_counter() - saved >= checkpoint_every_s and k + 1 < epoch_steps:
                 save(k + 1, seconds + time.perf_counter() - t0)
                 saved = time.perf_counter()
-        history.append({"epoch": epoch + 1, "loss": round(float(np.mean(losses)), 4),
+        history.append({"epoch": epoch + 1, "steps": epoch_steps,
+                        "loss": round(float(np.mean(losses)), 4),
                         "seconds": round(seconds + time.perf_counter() - t0, 1)})
         print(f"maskrcnn epoch {epoch + 1}/{config.epochs}: loss {history[-1]['loss']:.4f}, "
               f"{history[-1]['seconds']:.0f} s", file=sys.stderr)
@@ -366,7 +377,9 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
                "imgsz": imgsz, "anchors": config.anchors, "backbone": config.backbone,
                "data_yaml": str(data_yaml),
                "train_images": len(pairs), "init_tensors_copied": copied,
-               "epochs_run": len(history), "history": history, "weights": str(weights),
+               "epochs_run": len(history), "steps_run": sum(h.get("steps", steps_per_epoch)
+                                                           for h in history),
+               "history": history, "weights": str(weights),
                "class_names": ["background", *CLASS_NAMES]}
     write_json(out / "train.json", summary)
     return MaskRCNNTrainResult(weights, summary)

@@ -17,6 +17,7 @@ data:                            # the same dataset as the YOLO recipe (fruitloc
 
 train:
   epochs: 24
+  max_steps: null                # or N: stop after N steps, the decay fitted to them
   batch: 4
   lr: 0.005                      # SGD, momentum 0.9; torchvision's 0.02 is for batch 16
   weight_decay: 0.0001
