@@ -190,11 +190,14 @@ def segment_scene(name: str, scene: LoadedScene, segmenter: Callable | None) -> 
 
 # ----------------------------------------------------------------------------- the run
 def run(scene_dirs: list[Path], segmenters: list[str], points: list[str],
-        **config_options) -> tuple[dict, list]:
+        maskrcnn_scale: float | None = None, **config_options) -> tuple[dict, list]:
     """``{(segmenter, points): report}`` and the failures ``[{scene, segmenter, error}]``;
+    ``maskrcnn_scale`` is the input scale of ``maskrcnn:FILE`` entries (None: their own);
     ``config_options`` go to every :class:`~fruitloc.pipeline.StereoConfig`."""
     evals = {(s, p): LocalizationEval() for s in segmenters for p in points}
-    built = {s: (None if s == ORACLE else stereo_segmenter(s)) for s in segmenters}
+    built = {s: (None if s == ORACLE else stereo_segmenter(
+        s, input_scale=maskrcnn_scale if s.startswith("maskrcnn:") else None))
+        for s in segmenters}
     failures: list[dict] = []
     for scene_dir in _bar(scene_dirs, "bench stereo"):
         try:
@@ -373,7 +376,8 @@ def _names(text: str | None, valid: list[str], what: str) -> list[str]:
     if text is None:
         return valid
     names = [n.strip() for n in text.split(",") if n.strip()]
-    unknown = [n for n in names if n not in valid]
+    # a registry entry with a model file (maskrcnn:FILE.pth, yolo:FILE.onnx) is valid too
+    unknown = [n for n in names if n not in valid and n.partition(":")[0] not in valid]
     if unknown or not names:
         raise SystemExit(f"bench/stereo.py: expected {what} among {valid}, got {unknown or text!r}")
     return names
@@ -393,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--diameter-mm", type=diameter_range_mm, metavar="MIN,MAX",
                         help="StereoConfig.diameter_range_m (default: none)")
     parser.add_argument("--md", type=Path, default=DEFAULT_MD, help="table (PNG beside it)")
+    parser.add_argument("--maskrcnn-scale", type=float, metavar="S",
+                        help="input scale of maskrcnn:FILE segmenters (default: their own)")
     args = parser.parse_args(argv)
     if args.count < 1:
         parser.error("expected --count >= 1")
@@ -402,13 +408,14 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter()
     scene_dirs, render_s = ensure_set(args.set, args.count, args.seed)
     start = time.perf_counter()
-    reports, failures = run(scene_dirs, segmenters, points, diameter_range_m=args.diameter_mm)
+    reports, failures = run(scene_dirs, segmenters, points, diameter_range_m=args.diameter_mm,
+                            maskrcnn_scale=args.maskrcnn_scale)
     eval_s = time.perf_counter() - start
 
     reports_dir = args.set.with_name(f"{args.set.name}_reports")
     reports_dir.mkdir(parents=True, exist_ok=True)
     for (s, p), r in reports.items():
-        (reports_dir / f"{s}_{p}.json").write_text(json.dumps(r, indent=1) + "\n")
+        (reports_dir / f"{s.replace('/', '_').replace(':', '_')}_{p}.json").write_text(json.dumps(r, indent=1) + "\n")
     any_report = next(iter(reports.values()))
     n_true, n_loc = any_report["n_true"], any_report["n_localizable"]
     occ = {c: g["n_true"] for c, g in any_report["by_occlusion"].items()}

@@ -104,6 +104,20 @@ def test_large_images_shrink_to_torchvision_sizes(seg):
         seg._set_input_size(IMAGE_HW)
 
 
+def test_input_scale_resizes_every_image_by_its_fraction(weights_path, image):
+    scaled = MaskRCNNSegmenter(weights_path, score_threshold=0.0, max_det=2,
+                               max_proposals=FEW_PROPOSALS, min_size=64, input_scale=0.5)
+    found = scaled(image)
+    check_instances(found, IMAGE_HW)  # masks at full resolution although run at half size
+    assert scaled.model.transform.min_size == (48.0,) and scaled.model.transform.max_size == 64.0
+    scaled._set_input_size((960, 1280))  # min_size is unused where a scale is given
+    assert scaled.model.transform.min_size == (480.0,)
+    assert scaled.model.transform.max_size == 640.0
+    for bad in (0, 5, "half"):
+        with pytest.raises(InputError, match="input_scale"):
+            MaskRCNNSegmenter(weights_path, input_scale=bad)
+
+
 def test_paper002_anchors_are_applied(seg):
     generator = seg.model.rpn.anchor_generator
     assert generator.sizes == ((16,), (32,), (64,), (128,), (256,))

@@ -156,8 +156,10 @@ def test_with_input_scale_puts_the_scale_on_the_yolo_model():
     assert with_input_scale("color", None, {}) == {}
     with pytest.raises(InputError, match="runs a YOLO model"):
         with_input_scale("color", 0.5, {})
+    assert with_input_scale("maskrcnn:w.pth", 0.65, {"score_threshold": 0.5}) == {
+        "score_threshold": 0.5, "input_scale": 0.65}  # MaskRCNNSegmenter's own
     with pytest.raises(InputError, match="runs a YOLO model"):
-        with_input_scale("maskrcnn:w.pth", 0.5, {})
+        with_input_scale("kmeans", 0.5, {})
     with pytest.raises(InputError, match=r"in \(0, 4\]"):
         with_input_scale("yolo", 0, {})
 

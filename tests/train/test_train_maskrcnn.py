@@ -11,7 +11,7 @@ import pytest
 
 from fruitloc.cli import main
 from fruitloc.errors import InputError
-from fruitloc.train._maskrcnn import (DEFAULT_RECIPE, load_recipe,
+from fruitloc.train._maskrcnn import (DEFAULT_RECIPE, _Samples, load_recipe,
                                       polygons_to_target, recipe_from_dict)
 
 needs_torch = pytest.mark.skipif(
@@ -67,6 +67,31 @@ def test_polygons_become_masks_boxes_and_labels_from_one(tmp_path):
     label.write_text("0 0.1 zero\n")
     with pytest.raises(InputError, match="a.txt line 1"):
         polygons_to_target(label, (20, 40))
+
+
+@needs_torch
+def test_flipped_samples_with_and_without_apples_become_tensors(tmp_path):
+    import cv2
+
+    image = np.zeros((20, 40, 3), np.uint8)
+    image[:, :10] = 255                                      # white on the left
+    cv2.imwrite(str(tmp_path / "a.png"), image)
+    (tmp_path / "a.txt").write_text("0 0.1 0.1 0.5 0.1 0.5 0.5 0.1 0.5\n")
+    pairs = [(tmp_path / "a.png", tmp_path / "a.txt"), (tmp_path / "a.png", tmp_path / "no.txt")]
+    samples = _Samples(pairs, seed=0, flip=True)
+    flipped = 0
+    for epoch in range(8):                                   # each tile flipped in some epochs
+        samples.epoch = epoch
+        (rgb, target), (rgb_empty, empty) = samples[0], samples[1]
+        assert rgb.shape == rgb_empty.shape == (3, 20, 40)
+        assert empty["masks"].shape == (0, 20, 40) and empty["boxes"].shape == (0, 4)
+        is_flipped = bool(rgb[0, 0, -1] > 0.5)
+        flipped += is_flipped
+        box = target["boxes"][0].tolist()
+        assert box == ([19, 2, 36, 11] if is_flipped else [4, 2, 21, 11])
+        assert target["masks"][0, 5, int(box[0]):int(box[2])].all()
+        assert int(target["masks"][0].sum()) == 17 * 9
+    assert 0 < flipped < 8
 
 
 @needs_torch

@@ -253,19 +253,26 @@ def _set_on_yolo(name: str, params: dict[str, Any], what: str, values: dict[str,
 
 def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any]
                      ) -> dict[str, Any]:
-    """``params`` with the YOLO model of entry ``name`` (the shipped one or a model file) run
-    at ``input_scale`` (a fraction of each image's size; None: ``params`` as they are).
+    """``params`` with the YOLO model of entry ``name`` (the shipped one or a model file), or
+    its Mask R-CNN, run at ``input_scale`` (a fraction of each image's size; None: ``params``
+    as they are).
 
     Raises
     ------
     InputError
-        For a scale outside (0, 4], or an entry that runs no YOLO model (the colour rules,
-        ``kmeans``, ``maskrcnn``: their input size is their own).
+        For a scale outside (0, 4], or an entry that runs no YOLO model or Mask R-CNN (the
+        colour rules, ``kmeans``: their input size is their own).
     """
     if input_scale is None:
         return params
     expect(isinstance(input_scale, (int, float)) and 0 < input_scale <= 4,
            "an input scale in (0, 4]", input_scale)
+    base = name.partition(":")[0]
+    if base == "maskrcnn":  # MaskRCNNSegmenter's own input_scale
+        return {**params, "input_scale": float(input_scale)}
+    expect(_yolo_params(base, params) is not None, "an input scale with a segmenter that runs "
+           f"a YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)}) or maskrcnn:WEIGHTS",
+           repr(name))
     return _set_on_yolo(name, params, "an input scale", {"input_scale": float(input_scale)})
 
 

@@ -284,6 +284,9 @@ class MaskRCNNSegmenter:
         ample for a few dozen apples
     min_size, max_size : int, pixels; None (default ``min_size``): each image at its own size,
         shrunk only past torchvision's 800 / 1333 (see the module docstring)
+    input_scale : float in (0, 4] or None; given, every image is resized by this fraction
+        (``min_size`` and ``max_size`` unused), as the YOLO segmenter's ``input_scale``: a
+        model trained on 640 px tiles at ``imgsz`` 416 sees its training scale at 0.65
     device : str, torch device (``"cpu"``, ``"cuda"``)
 
     I/O contract: ``__call__(image_bgr)`` takes a uint8 BGR (H, W, 3) image (converted to RGB
@@ -305,13 +308,17 @@ class MaskRCNNSegmenter:
                  anchors: AnchorPreset | str | None = None,
                  backbone: Backbone | str | None = None, score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
                  max_proposals: int = TORCHVISION_PROPOSALS, min_size: int | None = None,
-                 max_size: int = TORCHVISION_MAX_SIZE, device: str = "cpu") -> None:
+                 max_size: int = TORCHVISION_MAX_SIZE, input_scale: float | None = None,
+                 device: str = "cpu") -> None:
         expect(0.0 <= score_threshold <= 1.0, "score_threshold in [0, 1]", score_threshold)
         expect(0.0 <= nms_iou <= 1.0, "nms_iou in [0, 1]", nms_iou)
         expect(int(max_det) >= 1, "max_det >= 1", max_det)
         expect(int(max_proposals) >= 1, "max_proposals >= 1", max_proposals)
         expect(min_size is None or int(min_size) >= 1, "min_size >= 1 or None", min_size)
         expect(int(max_size) >= 1, "max_size >= 1", max_size)
+        expect(input_scale is None or (isinstance(input_scale, (int, float))
+                                       and 0 < input_scale <= 4),
+               "input_scale in (0, 4] or None", input_scale)
         state, meta = load_checkpoint(model_path)
         if anchors is None:
             anchors = meta.get("anchors", AnchorPreset.DEFAULT.value)
@@ -341,6 +348,7 @@ class MaskRCNNSegmenter:
             [APPLE_LABEL_NAMES.index(n) if n in APPLE_LABEL_NAMES else -1 for n in names])
         self.min_size = None if min_size is None else int(min_size)
         self.max_size = int(max_size)
+        self.input_scale = None if input_scale is None else float(input_scale)
         torch, _ = _import_torchvision()
         # Built on the meta device (no random init, no memory) and given the file's tensors.
         with torch.device("meta"):
@@ -372,14 +380,19 @@ class MaskRCNNSegmenter:
         return (f"MaskRCNNSegmenter({str(self.model_path)!r}, class_names={self.class_names[:4]}"
                 f"{'...' if len(self.class_names) > 4 else ''}, anchors={self.anchors.value!r}, "
                 f"backbone={self.backbone.value!r}, "
-                f"min_size={self.min_size}, max_size={self.max_size})")
+                f"min_size={self.min_size}, max_size={self.max_size}, "
+                f"input_scale={self.input_scale})")
 
     def _set_input_size(self, image_hw: tuple[int, int]) -> None:
         transform = self.model.transform
+        short, long = min(image_hw), max(image_hw)
+        if self.input_scale is not None:
+            transform.min_size, transform.max_size = ((short * self.input_scale,),
+                                                      long * self.input_scale)
+            return
         if self.min_size is not None:
             transform.min_size, transform.max_size = (self.min_size,), self.max_size
             return
-        short, long = min(image_hw), max(image_hw)
         scale = min(1.0, TORCHVISION_MIN_SIZE / short, self.max_size / long)
         # torchvision scales by min(min_size / short, max_size / long): both are `scale` here
         transform.min_size, transform.max_size = (short * scale,), long * scale

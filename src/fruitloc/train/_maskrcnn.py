@@ -204,11 +204,12 @@ class _Samples:
             image, masks = image[:, ::-1], masks[:, :, ::-1]
             boxes = np.stack([image.shape[1] - boxes[:, 2], boxes[:, 1],
                               image.shape[1] - boxes[:, 0], boxes[:, 3]], axis=1)
-        rgb = np.ascontiguousarray(image[..., ::-1].transpose(2, 0, 1))
+        # copies, not np.ascontiguousarray: that keeps an empty array's negative strides (a
+        # flipped tile without apples), which torch refuses
+        rgb = image[..., ::-1].transpose(2, 0, 1).copy()
         return (torch.from_numpy(rgb).float().div_(255.0),
-                {"boxes": torch.from_numpy(np.ascontiguousarray(boxes)),
-                 "labels": torch.from_numpy(labels),
-                 "masks": torch.from_numpy(np.ascontiguousarray(masks))})
+                {"boxes": torch.from_numpy(boxes.copy()), "labels": torch.from_numpy(labels),
+                 "masks": torch.from_numpy(masks.copy())})
 
 
 def _collate(batch):
