@@ -163,7 +163,7 @@ def test_a_split_may_list_several_image_folders(tmp_path):
 
 @needs_torch
 def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
-        tmp_path, monkeypatch):
+        tmp_path, monkeypatch, capsys):
     import dataclasses
 
     import torch
@@ -189,8 +189,9 @@ def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
 
     monkeypatch.setattr(torch.optim.SGD, "step", stop_at_the_third)
     with pytest.raises(KeyboardInterrupt):
-        train_maskrcnn(config, tmp_path / "b", device="cpu", progress=False,
-                       checkpoint_every_s=0.0)
+        train_maskrcnn(config, tmp_path / "b", device="cpu", checkpoint_every_s=0.0)
+    log = capsys.readouterr().err      # not a terminal: a line at each checkpoint
+    assert "maskrcnn epoch 1/1: step 1/4, loss" in log and "step 2/4" in log
     ckpt = torch.load(tmp_path / "b" / "run" / "last.pth", weights_only=False)
     assert ckpt["epoch_steps"] == 2 and ckpt["history"] == []
     monkeypatch.setattr(torch.optim.SGD, "step", step)

@@ -14,7 +14,8 @@ fields of :class:`MaskRCNNTrainConfig`). :func:`train_maskrcnn` then, in ``OUT``
    whose name and shape match (a local file: your own weights, or torchvision's COCO file,
    whose 91-class heads are then left random);
 3. trains with SGD (momentum 0.9, linear warm-up, cosine decay), random horizontal flips,
-   shuffled by ``seed``, a progress bar per epoch on a terminal, and ``OUT/run/last.pth``
+   shuffled by ``seed``, a progress bar per epoch on a terminal (elsewhere, a line at each
+   checkpoint), and ``OUT/run/last.pth``
    (weights, optimizer, the step reached, the random state) after every epoch and every
    :data:`CHECKPOINT_EVERY_S` within one; a second call resumes from it, at that step;
 4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "backbone", "class_names"}``),
@@ -361,6 +362,10 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
             if time.perf_counter() - saved >= checkpoint_every_s and k + 1 < epoch_steps:
                 save(k + 1, seconds + time.perf_counter() - t0)
                 saved = time.perf_counter()
+                if progress and not show:   # a log file's progress line, at each checkpoint
+                    print(f"maskrcnn epoch {epoch + 1}/{config.epochs}: step {k + 1}/"
+                          f"{epoch_steps}, loss {np.mean(losses[-50:]):.4f} (last 50), "
+                          f"{seconds + saved - t0:.0f} s, checkpoint {last}", file=sys.stderr)
         history.append({"epoch": epoch + 1, "steps": epoch_steps,
                         "loss": round(float(np.mean(losses)), 4),
                         "seconds": round(seconds + time.perf_counter() - t0, 1)})
