@@ -215,7 +215,7 @@ def test_max_steps_ends_the_run_within_an_epoch_and_writes_the_model(tmp_path, c
     summary = json.loads((out / "train.json").read_text())
     assert summary["steps_run"] == 6                # 4 a full epoch, then 2 of the second
     assert [(h["epoch"], h["steps"]) for h in summary["history"]] == [(1, 4), (2, 2)]
-    assert (out / "model.pth").is_file() and "6 steps" in capsys.readouterr().out
+    assert (out / "model.pth").is_file() and "6 steps (2 epochs)" in capsys.readouterr().out
     assert main(["train", "--backend", "yolo", "--max-steps", "6", "--data", str(recipe),
                  "--out", str(tmp_path / "y")]) == 2
     assert "--max-steps with --backend maskrcnn" in capsys.readouterr().err

@@ -62,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         config = dataclasses.replace(load_recipe(args.data), **overrides)
         result = train_maskrcnn(config, args.out, device=args.device, imgsz=args.imgsz)
         s = result.summary
-        print(f"trained Mask R-CNN for {s['steps_run']} steps ({s['epochs_run']} epochs) at {s['imgsz']} px on "
+        epochs = f"{s['epochs_run']} epoch{'' if s['epochs_run'] == 1 else 's'}"
+        print(f"trained Mask R-CNN for {s['steps_run']} steps ({epochs}) at {s['imgsz']} px on "
               f"{s['device']}; wrote {result.weights_path} (use --segmenter "
               f"maskrcnn:{result.weights_path})")
         return 0
