@@ -19,6 +19,16 @@ needs_torch = pytest.mark.skipif(
     reason="torch/torchvision (the train extra) not installed")
 
 
+def tiny_recipe(tmp_path, *, renders: int, epochs: int, batch: int):
+    """A recipe file of a few 96 px renders with two apples each, trained at 96 px."""
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text(f"backend: maskrcnn\ndata:\n  synthetic_count: {renders}\n  tile_px: 96\n"
+                      "  sampling_options: {n_apples: 2}\ntrain:\n"
+                      f"  epochs: {epochs}\n  batch: {batch}\n"
+                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    return recipe
+
+
 def test_default_recipe():
     config = load_recipe()
     assert DEFAULT_RECIPE.is_file() and config.data is not None
@@ -98,10 +108,7 @@ def test_flipped_samples_with_and_without_apples_become_tensors(tmp_path):
 def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
     from fruitloc.segmentation import make_segmenter
 
-    recipe = tmp_path / "r.yaml"
-    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 2\n  tile_px: 96\n"
-                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 2\n"
-                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    recipe = tiny_recipe(tmp_path, renders=2, epochs=1, batch=2)
     out = tmp_path / "out"
     assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
                  "--device", "cpu"]) == 0
@@ -122,10 +129,7 @@ def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
 def test_paper002_backbone_trains_and_loads_with_it(tmp_path, capsys):
     from fruitloc.segmentation import make_segmenter
 
-    recipe = tmp_path / "r.yaml"
-    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 2\n  tile_px: 96\n"
-                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 2\n"
-                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    recipe = tiny_recipe(tmp_path, renders=2, epochs=1, batch=2)
     out = tmp_path / "out"
     assert main(["train", "--backend", "maskrcnn", "--backbone", "resnet-densenet", "--data",
                  str(recipe), "--out", str(out), "--device", "cpu"]) == 0
@@ -170,10 +174,7 @@ def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
 
     from fruitloc.train._maskrcnn import train_maskrcnn
 
-    recipe = tmp_path / "r.yaml"
-    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 4\n  tile_px: 96\n"
-                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 1\n  batch: 1\n"
-                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    recipe = tiny_recipe(tmp_path, renders=4, epochs=1, batch=1)
     whole = load_recipe(recipe)
     a = train_maskrcnn(whole, tmp_path / "a", device="cpu", progress=False)
     # the same data, stopped after two of its four steps (a checkpoint after every step)
@@ -205,10 +206,7 @@ def test_a_run_stopped_within_an_epoch_resumes_at_its_step_to_the_same_weights(
 
 @needs_torch
 def test_max_steps_ends_the_run_within_an_epoch_and_writes_the_model(tmp_path, capsys):
-    recipe = tmp_path / "r.yaml"
-    recipe.write_text("backend: maskrcnn\ndata:\n  synthetic_count: 4\n  tile_px: 96\n"
-                      "  sampling_options: {n_apples: 2}\ntrain:\n  epochs: 3\n  batch: 1\n"
-                      "  imgsz_cpu: 96\n  warmup_iters: 1\n  workers: 0\n")
+    recipe = tiny_recipe(tmp_path, renders=4, epochs=3, batch=1)
     out = tmp_path / "out"
     assert main(["train", "--backend", "maskrcnn", "--data", str(recipe), "--out", str(out),
                  "--device", "cpu", "--max-steps", "6"]) == 0
