@@ -20,9 +20,9 @@ SEGMENTER_HELP = (f"segmentation backend: {', '.join(_names.SEGMENTER_NAMES)}; y
 CONF_HELP = ("learned segmenters keep detections scoring above C (default: their operating "
              "threshold, 0.25 for the YOLO models)")
 INPUT_SCALE_HELP = ("the segmenter's YOLO model (or Mask R-CNN) runs each image resized by "
-                    "this fraction; pick "
-                    "it so that an apple is 30-60 px at the network (default: the shipped "
-                    "model's scale for this kind of image, a model file's own input size)")
+                    "this fraction; pick it so that an apple is 30-60 px at the network "
+                    "(default: the shipped model's scale for this kind of image, a model "
+                    "file's own input size)")
 AUGMENT_HELP = ("the segmenter's YOLO model also runs each image mirrored left to right and "
                 "merges the two passes (test-time augmentation, flips only): more apples found "
                 "for twice the model's time (default: on with the shipped model, off with a "
