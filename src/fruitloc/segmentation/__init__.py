@@ -273,7 +273,7 @@ def with_input_scale(name: str, input_scale: float | None, params: dict[str, Any
     expect(_yolo_params(base, params) is not None, "an input scale with a segmenter that runs "
            f"a YOLO model (yolo, {', '.join(_SHIPPED_DETECTOR_ENTRIES)}) or maskrcnn:WEIGHTS",
            repr(name))
-    return _set_on_yolo(name, params, "an input scale", {"input_scale": float(input_scale)})
+    return _on_yolo(base, params, {"input_scale": float(input_scale)})
 
 
 def with_augment(name: str, augment: bool | None, params: dict[str, Any]) -> dict[str, Any]:
