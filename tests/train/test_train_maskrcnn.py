@@ -123,6 +123,13 @@ def test_tiny_training_run_resumes_and_loads_as_a_segmenter(tmp_path):
     assert seg.anchors.value == "paper002"
     instances = seg(np.zeros((96, 96, 3), np.uint8))
     assert instances.label_names == ("apple", "calyx")
+    # and its training size: a 192 px image runs with its long side at imgsz 96, as trained
+    assert (seg.min_size, seg.max_size) == (96, 96)
+    seg._set_input_size((150, 192))
+    assert seg.model.transform.min_size == (96,) and seg.model.transform.max_size == 96
+    scaled = make_segmenter(f"maskrcnn:{out / 'model.pth'}", input_scale=1.0)  # overrides it
+    scaled._set_input_size((150, 192))
+    assert scaled.model.transform.min_size == (150.0,) and scaled.min_size is None
 
 
 @needs_torch

@@ -42,10 +42,13 @@ and apple, whose box score is then the apple's confidence; its 512 x 512 input i
 ``min_size=max_size=512``.
 
 Input size: torchvision resizes every image so that its short side is 800 px (capped at 1333 px
-on the long side), which makes small images about 4x slower on a CPU. Here ``min_size=None``
+on the long side), which makes small images about 4x slower on a CPU. A file written by
+``fruitloc train --backend maskrcnn`` records the size it was trained at (``imgsz``), and by
+default every image is resized as in its training (``min_size = max_size = imgsz``: the long
+side to ``imgsz``), as a YOLO file runs at its own input size. For other files ``min_size=None``
 (default) runs each image at its own size, only shrunk when it is bigger than that (short side
 over 800 or long side over 1333); give ``min_size`` (and ``max_size``) to resize as torchvision
-does. Boxes and masks come back at the image's full resolution (torchvision pastes the 28 x 28
+does, or ``input_scale``. Boxes and masks come back at the image's full resolution (torchvision pastes the 28 x 28
 mask probabilities into the box), and masks are thresholded at :data:`MASK_THRESHOLD`.
 
 torch and torchvision are imported when a segmenter is built, not when fruitloc is: they are
@@ -282,8 +285,9 @@ class MaskRCNNSegmenter:
     max_det : int, most detections per image
     max_proposals : int, RPN proposals per image (torchvision's 1000); fewer is faster, and
         ample for a few dozen apples
-    min_size, max_size : int, pixels; None (default ``min_size``): each image at its own size,
-        shrunk only past torchvision's 800 / 1333 (see the module docstring)
+    min_size, max_size : int, pixels; None (default): as the file was trained (its ``imgsz``,
+        for both) or, for a file that does not record it, each image at its own size, shrunk
+        only past torchvision's 800 / 1333 (see the module docstring)
     input_scale : float in (0, 4] or None; given, every image is resized by this fraction
         (``min_size`` and ``max_size`` unused), as the YOLO segmenter's ``input_scale``: a
         model trained on 640 px tiles at ``imgsz`` 416 sees its training scale at 0.65
@@ -308,14 +312,14 @@ class MaskRCNNSegmenter:
                  anchors: AnchorPreset | str | None = None,
                  backbone: Backbone | str | None = None, score_threshold: float = 0.5, nms_iou: float = 0.5, max_det: int = 100,
                  max_proposals: int = TORCHVISION_PROPOSALS, min_size: int | None = None,
-                 max_size: int = TORCHVISION_MAX_SIZE, input_scale: float | None = None,
+                 max_size: int | None = None, input_scale: float | None = None,
                  device: str = "cpu") -> None:
         expect(0.0 <= score_threshold <= 1.0, "score_threshold in [0, 1]", score_threshold)
         expect(0.0 <= nms_iou <= 1.0, "nms_iou in [0, 1]", nms_iou)
         expect(int(max_det) >= 1, "max_det >= 1", max_det)
         expect(int(max_proposals) >= 1, "max_proposals >= 1", max_proposals)
         expect(min_size is None or int(min_size) >= 1, "min_size >= 1 or None", min_size)
-        expect(int(max_size) >= 1, "max_size >= 1", max_size)
+        expect(max_size is None or int(max_size) >= 1, "max_size >= 1 or None", max_size)
         expect(input_scale is None or (isinstance(input_scale, (int, float))
                                        and 0 < input_scale <= 4),
                "input_scale in (0, 4] or None", input_scale)
@@ -346,8 +350,12 @@ class MaskRCNNSegmenter:
         # model class index -> fruitloc label index, -1 where dropped
         self._label_of_class = np.array(
             [APPLE_LABEL_NAMES.index(n) if n in APPLE_LABEL_NAMES else -1 for n in names])
+        if min_size is None and max_size is None and input_scale is None and "imgsz" in meta:
+            min_size = max_size = meta["imgsz"]  # the size it was trained at
+            expect(isinstance(min_size, int) and min_size >= 1,
+                   f"a recorded imgsz >= 1 in {str(model_path)!r}", min_size, ModelError)
         self.min_size = None if min_size is None else int(min_size)
-        self.max_size = int(max_size)
+        self.max_size = TORCHVISION_MAX_SIZE if max_size is None else int(max_size)
         self.input_scale = None if input_scale is None else float(input_scale)
         torch, _ = _import_torchvision()
         # Built on the meta device (no random init, no memory) and given the file's tensors.

@@ -374,10 +374,11 @@ def train_maskrcnn(config: MaskRCNNTrainConfig, out_dir: str | os.PathLike, *,
         done, losses, seconds = 0, [], 0.0
         save(0, 0.0)
     weights = out / "model.pth"
-    # the anchors, backbone and class names go with the weights: `maskrcnn:model.pth` needs
-    # no options
+    # the anchors, backbone, class names and training size go with the weights:
+    # `maskrcnn:model.pth` needs no options
     torch.save({"model": model.state_dict(), "anchors": config.anchors,
-                "backbone": config.backbone, "class_names": ["background", *CLASS_NAMES]}, weights.with_suffix(".tmp"))
+                "backbone": config.backbone, "class_names": ["background", *CLASS_NAMES],
+                "imgsz": imgsz}, weights.with_suffix(".tmp"))
     os.replace(weights.with_suffix(".tmp"), weights)
     summary = {"backend": "maskrcnn", "model": f"maskrcnn {config.backbone}", "device": device,
                "imgsz": imgsz, "anchors": config.anchors, "backbone": config.backbone,

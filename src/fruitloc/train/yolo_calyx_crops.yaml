@@ -13,7 +13,7 @@ data:
   real_root: null                # real tiles have no calyx labels
   synthetic_count: 600           # rendered 640 px scenes, one crop per apple -> train
   synthetic_val_count: 40        # more scenes' crops -> val (monitoring only)
-  synthetic_seed: 0              # the apple model's synthetic test set is seed 1000
+  synthetic_seed: 0              # not seed 1000 (the red-only model's test views; docs/development.md)
   tile_px: 640
   crop_px: 128                   # crop side: the calyx is 30-40 px across there
 
