@@ -282,3 +282,17 @@ def test_serve_passes_the_orchards_sizes_to_the_stereo_locator(data, capsys):
     with pytest.raises(SystemExit):
         main(["serve", "--rig", str(scene / "rig.yaml"), "--diameter-mm", "95,55"])
     assert "--diameter-mm" in capsys.readouterr().err
+
+
+def test_a_port_in_use_or_a_host_not_of_this_machine_is_refused(data, server):
+    from fruitloc.camera import load_rig
+    from fruitloc.service import LocatorServer, ServeConfig
+
+    root, scene, _ = data
+    rig = load_rig(scene / "rig.yaml")
+    taken = int(server.address.rpartition(":")[2])
+    # gRPC would share the running server's port (SO_REUSEPORT) and split its clients
+    for host, port in (("127.0.0.1", taken), ("999.1.1.1", 0)):
+        other = LocatorServer(ServeConfig(rig=rig, segmenter="color", host=host, port=port))
+        with pytest.raises(OSError, match="could not listen"):
+            other.start()

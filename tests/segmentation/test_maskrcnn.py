@@ -163,6 +163,11 @@ def test_coco_file_keeps_only_apple(tmp_path, weights_path, torch):
 def test_missing_or_bad_file_raises_model_error(tmp_path, weights_path, torch):
     with pytest.raises(ModelError, match="not found"):
         make_segmenter("maskrcnn:" + str(tmp_path / "absent.pth"))
+    with pytest.raises(ModelError, match="a directory"):
+        MaskRCNNSegmenter(tmp_path)
+    (tmp_path / "empty.pth").write_bytes(b"")
+    with pytest.raises(ModelError, match="empty file"):
+        MaskRCNNSegmenter(tmp_path / "empty.pth")
     junk = tmp_path / "junk.pth"
     junk.write_bytes(b"not a torch file")
     with pytest.raises(ModelError, match="cannot load"):

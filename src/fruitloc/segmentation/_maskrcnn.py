@@ -236,13 +236,16 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, 
     """
     path = Path(path)
     expect(path.is_file(), "an existing Mask R-CNN weights file (.pt/.pth state_dict)",
-           f"{str(path)!r} (not found)", ModelError)
+           f"{str(path)!r} ({'a directory' if path.is_dir() else 'not found'})", ModelError)
     torch, _ = _import_torchvision()
+    expect(path.stat().st_size > 0, "a torch state_dict file", f"{str(path)!r} (empty file)",
+           ModelError)
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # pickle, zip and torch errors alike
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
         raise ModelError(f"expected a torch state_dict file, got {str(path)!r} which torch "
-                         f"cannot load: {str(exc).strip().splitlines()[0][:300]}") from exc
+                         f"cannot load: {reason}") from exc
     meta: dict[str, Any] = {}
     if isinstance(obj, dict):
         for key in ("model", "state_dict"):

@@ -230,7 +230,9 @@ class LocatorServer:
             futures.ThreadPoolExecutor(max_workers=config.queue_size + 3,
                                        thread_name_prefix="fruitloc-serve"),
             options=[("grpc.max_receive_message_length", limit),
-                     ("grpc.max_send_message_length", limit)])
+                     ("grpc.max_send_message_length", limit),
+                     # gRPC shares a port with another listener by default: refuse instead
+                     ("grpc.so_reuseport", 0)])
         pb_grpc.add_LocatorServicer_to_server(self.service, self._server)
         self.address = ""
 
@@ -238,9 +240,13 @@ class LocatorServer:
         """Bind, warm the pipelines up, start serving; returns the address (``host:port``)."""
         host = self.config.host
         bracket = f"[{host}]" if ":" in host else host
-        port = self._server.add_insecure_port(f"{bracket}:{self.config.port}")
+        try:
+            port = self._server.add_insecure_port(f"{bracket}:{self.config.port}")
+        except RuntimeError:            # grpc's "Failed to bind": no such host or address
+            port = 0
         if port == 0:
-            raise OSError(f"could not listen on {host}:{self.config.port} (in use?)")
+            raise OSError(f"could not listen on {host}:{self.config.port} (in use, or not an "
+                          "address of this machine?)")
         self.service.warm_up()
         self._server.start()
         self.address = f"{bracket}:{port}"
