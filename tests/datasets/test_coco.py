@@ -103,3 +103,14 @@ def test_multi_part_polygon_becomes_mask(tmp_path):
     (a,) = ds.images[0].annotations
     assert a.polygon is None and a.mask.shape == (48, 64) and a.mask[5, 5] and a.mask[25, 25]
     assert not a.mask[15, 15]
+
+
+def test_repeated_image_ids_refuse_the_file_and_boxes_print_as_numbers(tmp_path):
+    write_png(tmp_path / "b.png")
+    images = [{"id": 7, "file_name": "a.png", "width": 64, "height": 48},
+              {"id": 7, "file_name": "b.png", "width": 64, "height": 48}]
+    ds = read_coco(coco(tmp_path, [ann()], images=images))
+    assert not ds.images and "each image 'id' once" in ds.skipped[0].error
+    assert "got id 7 on 2 images" in ds.skipped[0].error
+    ds = read_coco(coco(tmp_path, [ann(bbox=[10.0, 10, -5, 3])]))
+    assert "[10.0, 10.0, -5.0, 3.0]" in ds.images[0].dropped[0]

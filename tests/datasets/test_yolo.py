@@ -9,7 +9,7 @@ import pytest
 from dataset_helpers import same_annotations, write_png
 
 from fruitloc.datasets import label_path_for, read_yolo, write_yolo
-from fruitloc.errors import InputError
+from fruitloc.errors import FruitlocWarning, InputError
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
@@ -51,8 +51,32 @@ def test_list_file_and_data_yaml_names(tmp_path):
 
 
 def test_default_names_are_apple_calyx(tmp_path):
+    yolo(tmp_path, {"a": "0 0.5 0.5 0.2 0.2\n1 0.5 0.5 0.2 0.2\n"})
+    assert read_yolo(tmp_path).class_names == ("apple", "calyx")
+    # a class beyond them, without a names file, is named, with a warning that says so
     yolo(tmp_path, {"a": "0 0.5 0.5 0.2 0.2\n2 0.5 0.5 0.2 0.2\n"})
-    assert read_yolo(tmp_path).class_names == ("apple", "calyx", "class2")
+    with pytest.warns(FruitlocWarning, match="class indices up to 2 and no names file"):
+        assert read_yolo(tmp_path).class_names == ("apple", "calyx", "class2")
+
+
+def test_no_label_file_for_any_image_is_an_error_not_an_empty_truth(tmp_path):
+    write_png(tmp_path / "images" / "a.png")
+    write_png(tmp_path / "images" / "b.png")
+    with pytest.raises(InputError, match="got none for any of its 2 images"):
+        read_yolo(tmp_path)
+
+
+def test_a_byte_order_mark_and_a_label_path_that_is_a_folder(tmp_path):
+    yolo(tmp_path, {"a": "\ufeff0 0.5 0.5 0.2 0.2\n", "b": "0 0.5 0.5 0.2 0.2\n"})
+    (tmp_path / "labels" / "a.txt").write_text("\ufeff0 0.5 0.5 0.2 0.2\n", encoding="utf-8")
+    (tmp_path / "val.txt").write_text("\ufeffimages/a.png\nimages/b.png\n", encoding="utf-8")
+    ds = read_yolo(tmp_path / "val.txt")
+    assert [len(im.annotations) for im in ds.images] == [1, 1] and not ds.skipped
+    (tmp_path / "labels" / "b.txt").unlink()
+    (tmp_path / "labels" / "b.txt").mkdir()
+    ds = read_yolo(tmp_path)
+    assert [im.name for im in ds.images] == ["a"]
+    assert "expected a label file" in ds.skipped[0].error and "a directory" in ds.skipped[0].error
 
 
 @pytest.mark.parametrize("line, message", [

@@ -199,6 +199,12 @@ def _read_file(path: Path, image_root: Path | None, check_images: bool, images: 
                 path, f"'image_id' of annotations[{i}] to be an integer", type_name(image_id)))))
             continue
         by_image.setdefault(image_id, []).append((i, a))
+    ids = [e.get("id") for e in entries if isinstance(e, dict)]
+    twice = sorted({i for i in ids if isinstance(i, int) and ids.count(i) > 1})
+    if twice:   # which image an annotation belongs to would be a guess
+        raise file_error(path, "each image 'id' once", f"id {twice[0]} on "
+                         f"{ids.count(twice[0])} images" + (f" ({len(twice)} ids repeated)"
+                                                             if len(twice) > 1 else ""))
     image_ids = set()
     for k, entry in enumerate(entries):
         where = f"images[{k}]"

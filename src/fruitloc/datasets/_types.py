@@ -213,7 +213,7 @@ def box_from_xywh(x: float, y: float, w: float, h: float, size_wh: tuple[int, in
     raises :class:`DegenerateBox` (never flipped into another box)."""
     if not (w > 0 and h > 0):
         raise DegenerateBox(str(file_error(path, f"{what} with a positive width and height",
-                                           [x, y, w, h])))
+                                           [float(v) for v in (x, y, w, h)])))
     return box_from_points(np.array([[x, y], [x + w, y + h]], np.float64), size_wh, path, what)
 
 

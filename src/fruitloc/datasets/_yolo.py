@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ from fruitloc.datasets._types import (IMAGE_SUFFIXES, Annotation, Dataset, Label
                                       DegenerateBox, SkippedFile, box_from_points,
                                       check_class_names,
                                       file_error, image_size_wh, new_dataset, shape_polygon)
-from fruitloc.errors import InputError
+from fruitloc.errors import FruitlocWarning, InputError
 from fruitloc.types import APPLE_LABEL_NAMES
 
 NORMALISED_TOLERANCE = 1e-6  # rounding slack on the 0..1 range of normalised coordinates
@@ -127,7 +128,7 @@ def read_image_list(path: str | os.PathLike) -> list[Path]:
 def _image_list(path: Path) -> tuple[list[Path], Path]:
     """Image paths and the dataset folder of a folder or a list file."""
     if path.is_file():
-        lines = [ln.strip() for ln in path.read_text(encoding="utf-8").splitlines()]
+        lines = [ln.strip() for ln in path.read_text(encoding="utf-8-sig").splitlines()]
         images = [Path(ln) if Path(ln).is_absolute() else path.parent / ln
                   for ln in lines if ln and not ln.startswith("#")]
         if not images:
@@ -162,16 +163,28 @@ def read_yolo(path: str | os.PathLike, *, class_names=None) -> Dataset:
         label_path = label_path_for(image_path)
         try:
             size_wh = image_size_wh(image_path)
-            text = label_path.read_text(encoding="utf-8") if label_path.is_file() else ""
+            if label_path.exists() and not label_path.is_file():
+                raise file_error(label_path, "a label file", "a directory")
+            # utf-8-sig: a byte-order mark (Windows editors) is not part of the first line
+            text = label_path.read_text(encoding="utf-8-sig") if label_path.is_file() else ""
             parsed.append((image_path, size_wh, *_parse_labels(text, label_path, size_wh)))
         except InputError as exc:
             skipped.append(SkippedFile(str(image_path), str(exc)))
         except (OSError, UnicodeDecodeError) as exc:
             skipped.append(SkippedFile(str(label_path), f"expected a readable text file, got "
                                        f"{type(exc).__name__}: {exc}"))
+    if images and not any(label_path_for(p).exists() for p in images):
+        raise InputError(f"expected YOLO label files (such as {label_path_for(images[0])}) "
+                         f"for the images of {path}, got none for any of its {len(images)} "
+                         "images (an image without one has no objects, so this set has no "
+                         "ground truth: is the labels folder elsewhere?)")
     top = max((c for _, _, objs, _ in parsed for c, _, _ in objs), default=-1)
     if names is None:
         names = _default_names(top + 1)
+        if top >= len(APPLE_LABEL_NAMES):
+            warnings.warn(f"{path}: class indices up to {top} and no names file "
+                          f"({', '.join(NAME_FILES)}): named {', '.join(names)}",
+                          FruitlocWarning, stacklevel=2)
     labelled = []
     for image_path, size_wh, objs, dropped in parsed:
         bad = [c for c, _, _ in objs if c >= len(names)]
