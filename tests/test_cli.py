@@ -70,6 +70,15 @@ def test_locate_round_trip_within_a_few_centimetres(scenes, tmp_path, points):
         assert {"rectify", "segment", "match", "localize", "total"} <= set(doc["timing_ms"])
 
 
+def test_a_bare_annotate_puts_the_picture_beside_the_json(scenes, tmp_path, capsys):
+    code, out = _locate(scenes[0], tmp_path, "--annotate", "--segmenter", "color")
+    assert code == 0 and out.with_suffix(".png").stat().st_size > 1000
+    assert main(["locate", "--left", str(scenes[0] / "left.png"), "--right",
+                 str(scenes[0] / "right.png"), "--rig", str(scenes[0] / "rig.yaml"), "--json",
+                 "-", "--annotate", "--segmenter", "color"]) == 2
+    assert "expected --annotate PNG with --json -" in _error_line(capsys)
+
+
 def test_locate_with_paper_003s_route(scenes, tmp_path):
     """`--segmenter kmeans --points dense` through the CLI: apples located near true ones."""
     code, out = _locate(scenes[0], tmp_path, "--segmenter", "kmeans", "--points", "dense")

@@ -182,6 +182,7 @@ def test_the_shipped_model_mirrors_photos_and_not_camera_frames(tmp_path):
     assert make_segmenter(f"yolo:{own}", **with_augment("yolo", True, {})).augment
     assert with_augment("yolo+refine", False, {}) == {"detector_params": {"augment": False}}
     assert with_augment("color", None, {}) == {}
+    assert with_augment("color", False, {}) == {}     # nothing to switch off
     with pytest.raises(InputError, match="runs a YOLO model"):
         with_augment("kmeans", True, {})
 

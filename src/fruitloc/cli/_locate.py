@@ -38,8 +38,9 @@ def add_parser(sub) -> None:
     loc.add_argument("--json", type=Path, dest="json_out", help="write the result JSON here "
                      "('-': to stdout)")
     loc.add_argument("--annotate", nargs="?", const="", default=None, metavar="PNG",
-                     help="write the annotated picture (single pair: to PNG; --pairs: as "
-                     "NAME.png beside each NAME.json)")
+                     help="write the annotated picture (single pair: to PNG, or with no "
+                     "PNG beside the --json file as NAME.png; --pairs: as NAME.png beside each "
+                     "NAME.json)")
     loc.add_argument("--pairs", type=Path, help="folder of pairs: NAME_left.EXT + NAME_right.EXT "
                      "files, or sub-folders holding left.EXT, right.EXT (and rig.yaml)")
     loc.add_argument("--out", type=Path, help="output folder for --pairs (NAME.json each, "
@@ -121,6 +122,11 @@ def _locate_job(args: argparse.Namespace) -> LocateJob:
         if getattr(args, "resume", False):
             raise InputError("expected --resume with --pairs DIR --out DIR, got a single pair")
     annotate = Path(args.annotate) if (args.annotate and not batch) else None
+    if args.annotate == "" and not batch:
+        if str(args.json_out) == "-":
+            raise InputError("expected --annotate PNG with --json - (no file to put the "
+                             "picture beside), got --annotate without a file name")
+        annotate = args.json_out.with_suffix(".png")
     if not batch:  # every output checked now, not after the JSON is already written
         check_single_outputs(args.json_out, annotate, (args.left, args.right, args.rig))
     return LocateJob(args.rig, args.left, args.right, args.json_out, annotate, args.pairs,

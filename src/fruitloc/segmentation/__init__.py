@@ -284,9 +284,10 @@ def with_augment(name: str, augment: bool | None, params: dict[str, Any]) -> dic
     Raises
     ------
     InputError
-        For an entry that runs no YOLO model.
+        For ``augment=True`` with an entry that runs no YOLO model (False leaves such an
+        entry as it is: it has no second pass to switch off).
     """
-    if augment is None:
+    if augment is None or (not augment and _yolo_params(name.partition(":")[0], params) is None):
         return params
     return _set_on_yolo(name, params, "augment", {"augment": bool(augment)})
 
