@@ -51,3 +51,19 @@ def test_track_refuses_poses_that_do_not_match(sequence, tmp_path, capsys):
     assert main(["track", "--frames", str(sequence), "--poses", str(tmp_path / "poses.yaml"),
                  "--out", str(tmp_path / "t.json")]) == 2
     assert "one pose per frame" in capsys.readouterr().err
+
+
+def test_track_skips_an_unreadable_frame_and_tracks_the_others(sequence, tmp_path, capsys):
+    import shutil
+
+    bad = tmp_path / "seq"
+    shutil.copytree(sequence, bad)
+    (bad / "frame_0001" / "left.png").write_bytes(b"")
+    assert main(["track", "--frames", str(bad), "--out", str(tmp_path / "t.json"),
+                 "--segmenter", "color"]) == 0
+    doc = json.loads((tmp_path / "t.json").read_text())
+    assert [f["name"] for f in doc["frames"]] == ["frame_0000", "frame_0002", "frame_0003",
+                                                  "frame_0004"]
+    assert doc["skipped"][0]["name"] == "frame_0001" and "empty" in doc["skipped"][0]["error"]
+    out = capsys.readouterr()
+    assert "skipped frame frame_0001" in out.err and "1 frames skipped" in out.out

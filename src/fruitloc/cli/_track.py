@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from fruitloc._readers import read_image
     from fruitloc.camera import load_rig
     from fruitloc.camera._handeye import read_robot_poses
-    from fruitloc.errors import InputError
+    from fruitloc.errors import FruitlocError, InputError
     from fruitloc.pipeline import StereoLocator
     from fruitloc.schema import fruit_to_json
     from fruitloc.tracking import AppleTracker
@@ -91,8 +91,14 @@ def run(args: argparse.Namespace) -> int:
                          f"{len(pairs)} frames")
     config = stereo_config(args)
     locator, tracker, frames = StereoLocator(load_rig(pairs[0][3]), config), AppleTracker(), []
+    skipped = []
     for (name, left, right, _rig), pose in zip(pairs, poses):
-        result = locator.locate(read_image(left), read_image(right))
+        try:
+            result = locator.locate(read_image(left), read_image(right))
+        except FruitlocError as exc:    # one bad frame: reported, the others still tracked
+            print(f"fruitloc track: skipped frame {name}: {exc}", file=sys.stderr, flush=True)
+            skipped.append({"name": name, "error": str(exc)})
+            continue
         tracked = tracker.update(pose, result.fruits)
         fruits = []
         for fruit, track in zip(result.fruits, tracked):
@@ -103,7 +109,10 @@ def run(args: argparse.Namespace) -> int:
             fruits.append(doc)
         frames.append({"name": name, "fruits": fruits})
     tracks = [t.to_json() for t in tracker.tracks]
-    out = {"frames": frames, "tracks": tracks}
+    if not frames:
+        raise InputError(f"expected at least one readable frame in {args.frames}, got "
+                         f"{len(skipped)} skipped (first: {skipped[0]['error']})")
+    out = {"frames": frames, "tracks": tracks, "skipped": skipped}
     truth_file = args.frames / "truth_base.json"
     if truth_file.is_file():
         out["evaluation"] = sequence_metrics(frames, tracks,
@@ -114,5 +123,7 @@ def run(args: argparse.Namespace) -> int:
         e = out["evaluation"]
         line += (f" ({e['true_apples_seen']} true apples seen; {e['id_switches']} id switches, "
                  f"{e['fragmentations']} fragmentations)")
+    if skipped:
+        line += f"; {len(skipped)} frames skipped (listed under 'skipped')"
     print(f"{line}; wrote {args.out}", file=sys.stdout)
     return 0
