@@ -141,6 +141,26 @@ def test_an_outlier_pair_is_dropped_and_the_rig_fitted_again(tmp_path):
     assert rig.T.ravel() == pytest.approx(T_TRUE, abs=0.002)
 
 
+def test_an_unreadable_image_loses_its_pair_not_the_calibration(tmp_path, capsys):
+    lefts, rights = _board_pairs(tmp_path, n=7)
+    rights[3].write_bytes(b"")
+    rig, report = C.calibrate_stereo(lefts, rights, board_inner=BOARD, square_m=SQUARE)
+    assert [p for p, _ in report.unreadable] == [f"{lefts[3]} + {rights[3]}"]
+    assert "empty file" in report.unreadable[0][1] and 3 not in report.used_index
+    assert len(report.used) == 6 and rig.T.ravel() == pytest.approx(T_TRUE, abs=0.002)
+    assert report.to_dict()["unreadable"][0]["pair"] == report.unreadable[0][0]
+    args = ["calibrate", "--left", str(tmp_path / "left*.png"), "--right",
+            str(tmp_path / "right*.png"), "--square-m", str(SQUARE), "--out",
+            str(tmp_path / "rig.yaml")]
+    assert main(args) == 0 and "skipped (unreadable)" in capsys.readouterr().err
+    # a report "folder" that is a file is refused before anything is written
+    (tmp_path / "taken").write_text("")
+    (tmp_path / "rig.yaml").unlink()
+    assert main(args + ["--report", str(tmp_path / "taken")]) == 2
+    assert "expected --report to be a folder" in capsys.readouterr().err
+    assert not (tmp_path / "rig.yaml").exists()
+
+
 def test_sanity_checks_name_the_mistake_and_force_writes_anyway(tmp_path, capsys):
     lefts, rights = _board_pairs(tmp_path, n=4)
     with pytest.raises(CalibrationError, match="square size in metres\\? you gave 30"):

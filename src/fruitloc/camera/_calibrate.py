@@ -46,7 +46,8 @@ class CalibrationReport:
 
     ``rms_px``: RMS reprojection error of the final fit; ``used`` the pairs it used, with
     ``pair_errors_px`` (left, right) RMS error per used pair; ``skipped`` the pairs where the
-    board was not found in both views; ``dropped`` the outlier pairs removed before the final
+    board was not found in both views, ``unreadable`` those with an image that cannot be read
+    (and why); ``dropped`` the outlier pairs removed before the final
     fit (:data:`OUTLIER_FACTOR`); ``vertical_offset_px`` the median ``|v_left - v_right|`` of
     the used corners after rectification (0 for a perfect rig); ``problems`` the sanity checks
     that failed (a calibration is only returned with problems when forced).
@@ -62,6 +63,7 @@ class CalibrationReport:
     used_index: tuple[int, ...] = ()  # positions of the used pairs in the input lists
     dropped_errors_px: tuple[tuple[float, float], ...] = ()  # from the fit before dropping
     outlier_threshold_px: float = float("nan")  # the first fit's: OUTLIER_FACTOR x median
+    unreadable: tuple[tuple[str, str], ...] = ()  # (pair, why) of pairs with an unreadable image
 
     def to_dict(self) -> dict:
         """JSON-ready form (``calibrate --report DIR`` writes it as report.json)."""
@@ -71,7 +73,8 @@ class CalibrationReport:
                 "dropped": [{"pair": p, "left_px": e[0], "right_px": e[1]}
                             for p, e in zip(self.dropped, self.dropped_errors_px)],
                 "outlier_threshold_px": self.outlier_threshold_px,
-                "skipped": list(self.skipped), "problems": list(self.problems)}
+                "skipped": list(self.skipped), "problems": list(self.problems),
+                "unreadable": [{"pair": p, "error": e} for p, e in self.unreadable]}
 
 
 def _grey(path: str | os.PathLike) -> np.ndarray:
@@ -189,8 +192,13 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         detector = cv2.aruco.CharucoDetector(board)
     size_wh = None
     objects, left_corners, right_corners, used, skipped, index = [], [], [], [], [], []
+    unreadable = []
     for k, (lp, rp) in enumerate(zip(left_paths, right_paths)):
-        left, right = _grey(lp), _grey(rp)
+        try:
+            left, right = _grey(lp), _grey(rp)
+        except InputError as exc:   # one bad file loses its pair, not the calibration
+            unreadable.append((f"{lp} + {rp}", str(exc)))
+            continue
         if left.shape != right.shape or (size_wh and left.shape[::-1] != size_wh):
             raise InputError(f"expected every image of the same size, got {lp} and {rp} at "
                              f"{left.shape[::-1]} and {right.shape[::-1]}")
@@ -208,11 +216,16 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
         right_corners.append(cr)
         used.append(f"{lp} + {rp}")
         index.append(k)
+    if len(unreadable) == len(left_paths):
+        raise InputError(unreadable[0][1] + (f" (and the {len(unreadable) - 1} other pairs "
+                                             "unreadable too)" if len(unreadable) > 1 else ""))
     if len(used) < MIN_PAIRS:
         what = (f"{charuco.squares[0]}x{charuco.squares[1]} ChArUco board ({MIN_CHARUCO_CORNERS}"
                 " corners or more)" if charuco is not None else f"{cols}x{rows} board")
         raise CalibrationError(f"expected the {what} in both views of at least "
-                               f"{MIN_PAIRS} pairs, got {len(used)}")
+                               f"{MIN_PAIRS} pairs, got {len(used)}" + (
+                                   f" ({len(unreadable)} pairs unreadable, the first: "
+                                   f"{unreadable[0][1]})" if unreadable else ""))
     fit = _fit(objects, left_corners, right_corners, size_wh)
     worse = fit.pair_errors_px.max(axis=1)
     threshold = max(OUTLIER_MIN_PX, OUTLIER_FACTOR * float(np.median(worse)))
@@ -234,7 +247,8 @@ def calibrate_stereo(left_paths: Sequence[str | os.PathLike],
                                tuple(tuple(map(float, e)) for e in fit.pair_errors_px),
                                tuple(dropped), rectified_vertical_offset_px(
                                    rig, left_corners, right_corners), tuple(problems),
-                               tuple(index), tuple(dropped_errors), threshold)
+                               tuple(index), tuple(dropped_errors), threshold,
+                               tuple(unreadable))
     if problems and not force:
         raise CalibrationError(problems[0] + " (--force writes the rig anyway)")
     return rig, report

@@ -49,9 +49,14 @@ def run(args: argparse.Namespace) -> int:
         if args.marker_m is None:
             raise InputError("expected --marker-m (the markers' side in metres) with --charuco")
         charuco = CharucoBoard(args.board, args.square_m, args.marker_m, args.dictionary)
+    for folder, flag in ((args.report, "--report"), (args.camera_info, "--camera-info")):
+        if folder is not None and folder.exists() and not folder.is_dir():
+            raise InputError(f"expected {flag} to be a folder, got a file at {folder}")
     rig, report = calibrate_stereo(lefts, rights, board_inner=args.board, square_m=args.square_m,
                                    force=args.force, charuco=charuco)
     rig.save(args.out)
+    for pair, why in report.unreadable:
+        print(f"skipped (unreadable): {pair}: {why}", file=sys.stderr)
     for pair in report.skipped:
         print(f"skipped (board not found in both views): {pair}", file=sys.stderr)
     for pair, (el, er) in zip(report.dropped, report.dropped_errors_px):
