@@ -289,3 +289,10 @@ def test_charuco_boards_calibrate_from_partial_views(tmp_path, capsys):
     assert main(base + ["--marker-m", "0.05"]) == 2 and "between 0 and" in capsys.readouterr().err
     assert main(base + ["--marker-m", "0.03", "--dictionary", "DICT_9"]) == 2
     assert "dictionary" in capsys.readouterr().err
+
+
+def test_a_malformed_board_size_names_the_board_form(capsys):
+    with pytest.raises(SystemExit):
+        main(["calibrate", "--left", "l*.png", "--right", "r*.png", "--square-m", "0.025",
+              "--board", "9by6", "--out", "rig.yaml"])
+    assert "expected COLSxROWS such as 9x6, got '9by6'" in capsys.readouterr().err

@@ -106,6 +106,8 @@ def test_locate_source_writes_json_lines(pairs, tmp_path, capsys):
     assert [d["name"] for d in docs] == ["scene_0000", "scene_0001"]
     assert all(d["schema_version"] == "1.0" and d["fruits"] for d in docs)
     assert "located 2 pairs" in err
+    # the scenes' own rig.yaml files are not read by a stream, and it says so
+    assert "the rig.yaml of 2 pair folders" in err and "--pairs DIR --out DIR" in err
     assert main(args + ["--json", str(tmp_path / "r.jsonl"), "--max-frames", "1"]) == 0
     assert len((tmp_path / "r.jsonl").read_text().splitlines()) == 1
     capsys.readouterr()

@@ -6,14 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from fruitloc.cli._common import size_wh
+from fruitloc.cli._common import board_size
 
 
 def add_parser(sub) -> None:
     cal = sub.add_parser("calibrate", help="stereo calibration from checkerboard pairs -> rig file")
     cal.add_argument("--left", required=True, help="left images, a glob such as 'calib/left*.jpg'")
     cal.add_argument("--right", required=True, help="right images, a glob (paired in sorted order)")
-    cal.add_argument("--board", type=size_wh, default=(9, 6), metavar="COLSxROWS",
+    cal.add_argument("--board", type=board_size, default=(9, 6), metavar="COLSxROWS",
                      help="inner corners of the checkerboard (default 9x6)")
     cal.add_argument("--square-m", type=float, required=True, help="square side in metres")
     cal.add_argument("--charuco", action="store_true",

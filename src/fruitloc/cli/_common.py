@@ -31,15 +31,19 @@ DEFAULT_POINTS = _names.DEFAULT_POINTS
 DEFAULT_MIN_DEPTH_M = _names.DEFAULT_MIN_DEPTH_M
 
 
-def size_wh(text: str) -> tuple[int, int]:
+def size_wh(text: str, form: str = "WIDTHxHEIGHT such as 1280x960") -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected WIDTHxHEIGHT such as 1280x960, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {form}, got {text!r}") from None
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive size, got {text!r}")
     return w, h
+
+
+def board_size(text: str) -> tuple[int, int]:
+    """``COLSxROWS`` of a calibration board."""
+    return size_wh(text, "COLSxROWS such as 9x6")
 
 
 

@@ -82,6 +82,12 @@ def _locate_stream(args: argparse.Namespace, config) -> int:
         check_regular_target(args.json_out, "--json")
     base = load_base(args)
     locator = StereoLocator(load_rig(args.rig), config)
+    if Path(args.source).is_dir():
+        own = [p[0] for p in find_pairs(Path(args.source)) if p[3] is not None]
+        if own:   # a stream has one rig; --pairs reads each folder's own
+            print(f"fruitloc locate: warning: --source uses --rig for every pair; the rig.yaml "
+                  f"of {len(own)} pair folders (such as {own[0]}) is not read (--pairs DIR "
+                  "--out DIR reads them)", file=sys.stderr)
     n_pairs = n_fruits = 0
     out = sys.stdout if to_stdout else open(args.json_out, "w", encoding="utf-8")
     try:
