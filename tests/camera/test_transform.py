@@ -62,6 +62,7 @@ def test_a_round_trip_through_the_matrix():
     ({"matrix": (2 * np.eye(4)).tolist()}, "last row"),
     ({"matrix": [[1, 0], [0, 1]]}, "4x4"),
     ([1, 2, 3], "mapping"),
+    ({"translation": [True, False, 0.3], "rotation": [0, 0, 0, 1]}, "3 numbers"),
 ])
 def test_bad_transforms_are_refused(doc, words):
     with pytest.raises(CalibrationError, match=words):
@@ -105,3 +106,20 @@ def test_locate_and_pose_json_carry_the_base_frame(tmp_path, capsys):
                  "--rig", str(scene / "rig.yaml"), "--json", str(tmp_path / "x.json"),
                  "--base-from-camera", str(tmp_path / "broken.yaml")]) == 2
     assert "translation and rotation" in capsys.readouterr().err
+
+
+def test_a_translation_tens_of_metres_long_is_warned_as_millimetres():
+    from fruitloc.errors import FruitlocWarning
+
+    with pytest.warns(FruitlocWarning, match="374.2 m from base_link: a translation in "
+                      "millimetres"):
+        t = RigidTransform.from_dict({"translation": [100, 200, 300], "rotation": [0, 0, 0, 1]})
+    assert t.translation_m.tolist() == [100, 200, 300]     # a warning, not a refusal
+
+
+def test_a_pose_csv_without_its_header_shows_its_first_line(tmp_path):
+    from fruitloc.camera._handeye import read_robot_poses
+
+    (tmp_path / "p.csv").write_text("-0.2,0,1,0,0,0,1\n0.2,0,1,0,0,0,1\n")
+    with pytest.raises(CalibrationError, match="got '-0.2,0,1,0,0,0,1' as the first line"):
+        read_robot_poses(tmp_path / "p.csv")

@@ -137,12 +137,15 @@ def read_robot_poses(path: str | os.PathLike) -> list[np.ndarray]:
     if not path.is_file():
         raise InputError(f"expected a robot pose file, got no file at {path}")
     if path.suffix.lower() == ".csv":
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            reader = csv.DictReader(f)
+            rows = list(reader)
         need = ("x", "y", "z", "qx", "qy", "qz", "qw")
         if not rows or any(k not in rows[0] for k in need):
+            header = ",".join(reader.fieldnames or [])
             raise CalibrationError(f"expected a CSV header with {','.join(need)}, got "
-                                   f"{list(rows[0]) if rows else 'no rows'}: {path}")
+                                   f"{header!r} as the first line" + (
+                                       "" if rows else " and no rows") + f": {path}")
         docs = [{"translation": [r["x"], r["y"], r["z"]],
                  "rotation": [r["qx"], r["qy"], r["qz"], r["qw"]]} for r in rows]
     else:

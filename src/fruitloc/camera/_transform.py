@@ -20,12 +20,13 @@ and optionally ``frame_id`` (the base frame's name; default ``base_link``).
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from fruitloc.errors import CalibrationError
+from fruitloc.errors import CalibrationError, FruitlocWarning
 
 #: The base frame's name when the file gives none (REP-105).
 DEFAULT_BASE_FRAME = "base_link"
@@ -33,6 +34,9 @@ DEFAULT_BASE_FRAME = "base_link"
 QUATERNION_NORM_TOL = 1e-3
 #: A matrix's rotation part must be orthonormal to this (R^T R - I, max abs).
 ORTHONORMAL_TOL = 1e-6
+#: A translation longer than this gets a warning (millimetres given as metres): a robot's
+#: camera is metres from its base, not tens (a map frame may be further: only a warning).
+FAR_TRANSLATION_M = 20.0
 
 
 def _vector(value, n: int, what: str, where: str) -> np.ndarray:
@@ -43,6 +47,9 @@ def _vector(value, n: int, what: str, where: str) -> np.ndarray:
         except KeyError:
             raise CalibrationError(f"expected {what} with keys {', '.join(keys)}, got "
                                    f"{sorted(value)}: {where}") from None
+    if isinstance(value, bool) or (isinstance(value, (list, tuple))
+                                   and any(isinstance(v, bool) for v in value)):
+        raise CalibrationError(f"expected {what} as {n} numbers, got {value!r}: {where}")
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
@@ -134,6 +141,10 @@ class RigidTransform:
             raise CalibrationError(f"expected translation and rotation (quaternion x y z w), "
                                    f"or matrix, got keys {sorted(body)}: {where}")
         t = _vector(body["translation"], 3, "translation (metres)", where)
+        if np.linalg.norm(t) > FAR_TRANSLATION_M:
+            warnings.warn(f"{where}: the camera is {np.linalg.norm(t):.4g} m from "
+                          f"{frame}: a translation in millimetres? (the file's unit is "
+                          "metres)", FruitlocWarning, stacklevel=2)
         q = _vector(body["rotation"], 4, "rotation (quaternion x y z w)", where)
         norm = float(np.linalg.norm(q))
         if abs(norm - 1) > QUATERNION_NORM_TOL:
