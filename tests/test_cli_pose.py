@@ -78,6 +78,7 @@ def test_eval_pose_reports_paper_004_figures(frames, tmp_path):
     ("sizes differ", "aligned to the colour image"),
     ("missing options", "expected --depth"),
     ("json as annotate", "to differ"),
+    ("frames with clouds", "got --frames with --clouds"),
 ])
 def test_pose_bad_input_exits_2(frames, tmp_path, capsys, case, message):
     frame = frames / "frame_0000"
@@ -92,6 +93,9 @@ def test_pose_bad_input_exits_2(frames, tmp_path, capsys, case, message):
         small = tmp_path / "small_depth.png"
         cv2.imwrite(str(small), cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)[:100, :100])
         args[4] = str(small)
+    elif case == "frames with clouds":
+        args = ["pose", "--frames", str(frames), "--out", str(tmp_path / "o"), "--clouds",
+                str(tmp_path / "c")]
     elif case == "json as annotate":
         args[8] = str(tmp_path / "o.png")           # --json and --annotate one file
         args += ["--annotate", str(tmp_path / "o.png")]

@@ -125,9 +125,11 @@ def _pose_batch(args: argparse.Namespace) -> int:
     from fruitloc.schema import batch_summary
     from fruitloc.segmentation import rgbd_segmenter
 
-    if args.color or args.depth or args.json_out or args.clouds:
-        raise InputError("expected either --frames DIR --out DIR or --color/--depth/--json, "
-                         "got both")
+    single = [flag for flag, v in (("--color", args.color), ("--depth", args.depth),
+                                   ("--json", args.json_out), ("--clouds", args.clouds)) if v]
+    if single:
+        raise InputError("expected either --frames DIR --out DIR or a single frame's "
+                         f"--color/--depth/--json/--clouds, got --frames with {', '.join(single)}")
     if args.out is None:
         raise InputError("expected --out DIR with --frames, got none")
     if args.out.exists() and not args.out.is_dir():
