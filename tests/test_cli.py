@@ -104,9 +104,11 @@ def test_locate_pose_and_its_method_reach_the_json(scenes, tmp_path, capsys):
     # the same apples get a pose (the calyx found in both views), by different rules
     assert [p is None for p in poses["robust"]] == [p is None for p in poses["paper004"]]
     assert all(abs(np.linalg.norm(p) - 1) < 1e-6 for p in poses["robust"] if p is not None)
-    with pytest.raises(SystemExit) as exc:  # argparse's own usage error, exit 2
+    with pytest.raises(SystemExit) as exc:  # argparse's usage error, exit 2, one line
         main(["locate", "--pose-method", "guess"])
-    assert exc.value.code == 2 and "--pose-method" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "--pose-method" in err[0]
+    assert err[0].startswith("fruitloc locate: error: ") and "--help` lists" in err[0]
 
 
 def test_json_dash_is_stdout_and_links_devices_folders_are_refused(scenes, tmp_path, capsys):

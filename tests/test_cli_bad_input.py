@@ -266,3 +266,14 @@ def test_data_show_refuses_two_images_drawn_into_one_file(tmp_path, capsys):
     assert rc == 0 and "one image per output name" in captured.err
     assert "drew 1 of 3 images (2 failed" in captured.out
     assert sorted(p.name for p in (tmp_path / "show").iterdir()) == ["b.png"]
+
+
+def test_a_file_where_an_output_folder_must_be_is_named(tmp_path, capsys):
+    from fruitloc.cli import main
+
+    (tmp_path / "taken").write_text("")
+    assert main(["synth", "stereo", "--out", str(tmp_path / "taken" / "sub"), "--count", "1",
+                 "--size", "64x48"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"fruitloc: error: expected a folder (for the outputs) at or above "
+                   f"{tmp_path / 'taken' / 'sub'}, got a file there")

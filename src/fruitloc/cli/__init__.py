@@ -32,9 +32,18 @@ COMMANDS = {"locate": _locate, "pose": _pose, "serve": _serve, "track": _track, 
             "segment": _segment, "train": _train, "simulate": _simulate}
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage mistakes as every other error: one line on stderr and exit code 2 (argparse's
+    own prints the whole usage first), with where to find the options."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (`{self.prog} --help` lists "
+                                  "the options)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``fruitloc`` parser with every command's sub-parser."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fruitloc", description="3D apple positions for picking robots, from calibrated "
         "stereo pairs; with synthetic ground truth, evaluation, datasets and training.")
     parser.add_argument("--version", action="version", version=f"fruitloc {__version__}")
@@ -99,6 +108,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fruitloc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except (FileExistsError, NotADirectoryError) as exc:  # a file where a folder must be
+        print(f"fruitloc: error: expected a folder (for the outputs) at or above "
+              f"{exc.filename}, got a file there", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except OSError as exc:  # unwritable output folder, disk full, ...
         print(f"fruitloc: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
               file=sys.stderr)
