@@ -108,13 +108,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fruitloc: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (FileExistsError, NotADirectoryError) as exc:  # a file where a folder must be
-        print(f"fruitloc: error: expected a folder (for the outputs) at or above "
-              f"{exc.filename}, got a file there", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except OSError as exc:  # unwritable output folder, disk full, ...
-        print(f"fruitloc: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
-              file=sys.stderr)
+        if isinstance(exc, (FileExistsError, NotADirectoryError)) and exc.filename:
+            # a file where a folder must be
+            print(f"fruitloc: error: expected a folder (for the outputs) at or above "
+                  f"{exc.filename}, got a file there", file=sys.stderr)
+        else:
+            print(f"fruitloc: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "),
+                  file=sys.stderr)
         return EXIT_BAD_INPUT
 
 

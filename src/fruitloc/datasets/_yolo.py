@@ -5,7 +5,8 @@ points), every coordinate normalised to the image's width or height (0..1), ``cl
 class index. The label file of ``.../images/.../NAME.jpg`` is ``.../labels/.../NAME.txt``
 (the last ``images`` folder swapped for ``labels``, as Ultralytics does), or ``NAME.txt``
 beside the image when the path has no ``images`` folder. An image without a label file has
-no objects (Ultralytics' rule); an empty label file the same.
+no objects (Ultralytics' rule); an empty label file the same. A set in which no image has a
+label file is refused (its labels are elsewhere, not all absent).
 
 The input is a folder (``images/`` inside it, or images directly in it) or an image-list file
 such as ``val.txt`` (one image path a line, relative to the list file's folder). Class names
