@@ -48,8 +48,9 @@ default every image is resized as in its training (``min_size = max_size = imgsz
 side to ``imgsz``), as a YOLO file runs at its own input size. For other files ``min_size=None``
 (default) runs each image at its own size, only shrunk when it is bigger than that (short side
 over 800 or long side over 1333); give ``min_size`` (and ``max_size``) to resize as torchvision
-does, or ``input_scale``. Boxes and masks come back at the image's full resolution (torchvision pastes the 28 x 28
-mask probabilities into the box), and masks are thresholded at :data:`MASK_THRESHOLD`.
+does, or ``input_scale``. Boxes and masks come back at the image's full resolution
+(torchvision pastes the 28 x 28 mask probabilities into the box), and masks are thresholded
+at :data:`MASK_THRESHOLD`.
 
 torch and torchvision are imported when a segmenter is built, not when fruitloc is: they are
 the ``train`` extra (``pip install 'fruitloc[train]'`` or ``make train-venv``).
