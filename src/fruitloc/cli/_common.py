@@ -15,8 +15,9 @@ from fruitloc.errors import InputError, expect
 
 EXIT_BAD_INPUT = 2
 DEFAULT_SEGMENTER = _names.DEFAULT_SEGMENTER
-SEGMENTER_HELP = (f"segmentation backend: {', '.join(_names.SEGMENTER_NAMES)}; yolo:MODEL.onnx "
-                  f"or maskrcnn:WEIGHTS.pth for your own model (default {DEFAULT_SEGMENTER})")
+SEGMENTER_HELP = (f"segmentation backend: {', '.join(_names.SEGMENTER_NAMES)}; yolo:MODEL.onnx, "
+                  "yolo+refine:MODEL.onnx or maskrcnn:WEIGHTS.pth for your own model (default "
+                  f"{DEFAULT_SEGMENTER})")
 CONF_HELP = ("learned segmenters keep detections scoring above C (default: their operating "
              "threshold, 0.25 for the YOLO models)")
 INPUT_SCALE_HELP = ("the segmenter's YOLO model (or Mask R-CNN) runs each image resized by "
