@@ -197,6 +197,9 @@ def test_report_and_camera_info_from_the_command(tmp_path, capsys):
     assert cv2.imread(str(out / "report" / "pair_errors.png")) is not None
     pair = cv2.imread(str(out / "report" / "rectified_00.jpg"))
     assert pair.shape == (480, 1280, 3)
+    # numbered by input position: the dropped pair 2 leaves a gap
+    assert sorted(p.name for p in (out / "report").glob("rectified_*.jpg")) == [
+        f"rectified_{k:02d}.jpg" for k in (0, 1, 3, 4, 5)]
     from_files, from_info = load_rig(out / "rig.yaml"), load_rig(out / "ci")
     np.testing.assert_allclose(from_info.R, from_files.R, atol=1e-9)
     np.testing.assert_allclose(from_info.T, from_files.T, atol=1e-9)

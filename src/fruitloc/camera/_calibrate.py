@@ -358,7 +358,8 @@ def write_calibration_report(folder: str | os.PathLike, rig: StereoRig,
                              right_paths: Sequence) -> list[Path]:
     """``calibrate --report DIR``: report.json (the report, the rig's baseline and rectified
     focal length), pair_errors.png (:func:`_error_chart`) and rectified_NN.jpg for each used
-    pair (:func:`_with_guides`). Returns the files written."""
+    pair (:func:`_with_guides`; NN its position in the input lists, so that a dropped or
+    skipped pair leaves a gap instead of renumbering the rest). Returns the files written."""
     from fruitloc._io import write_image, write_json
 
     folder = Path(folder)
@@ -369,9 +370,9 @@ def write_calibration_report(folder: str | os.PathLike, rig: StereoRig,
     written = [folder / "report.json", folder / "pair_errors.png"]
     write_json(written[0], doc)
     write_image(written[1], _error_chart(report))
-    for n, k in enumerate(report.used_index):
+    for k in report.used_index:
         left, right = (read_image(p, as_grey=True) for p in (left_paths[k], right_paths[k]))
-        path = folder / f"rectified_{n:02d}.jpg"
+        path = folder / f"rectified_{k:02d}.jpg"
         write_image(path, _with_guides(*rig.rectify(left, right)))
         written.append(path)
     return written
