@@ -119,6 +119,7 @@ class LocatorService(pb_grpc.LocatorServicer):
         if self._stereo is not None:
             w, h = self.config.rig.image_wh
             blank = np.zeros((h, w, 3), np.uint8)
+            self._stereo.wait_ready()   # the second view's process, before the first pair
             self._stereo.locate(blank, blank)
         if self._rgbd is not None:
             w, h = self.config.intrinsics.size_wh
