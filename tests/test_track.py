@@ -40,6 +40,7 @@ def test_track_keeps_one_id_per_apple(sequence, tmp_path, capsys):
     e = doc["evaluation"]
     assert e["true_apples_seen"] >= 4 and e["id_switches"] == 0
     assert e["fragmentations"] <= 1 and e["tracks"] <= e["true_apples_seen"] + 1
+    assert e["false_tracks"] <= 1
     assert e["single_frame_error_mm"]["median"] < 5
     assert all(f["track_id"] is not None for fr in doc["frames"] for f in fr["fruits"])
     assert "apples tracked over 5 frames" in capsys.readouterr().out
@@ -67,3 +68,18 @@ def test_track_skips_an_unreadable_frame_and_tracks_the_others(sequence, tmp_pat
     assert doc["skipped"][0]["name"] == "frame_0001" and "empty" in doc["skipped"][0]["error"]
     out = capsys.readouterr()
     assert "skipped frame frame_0001" in out.err and "1 frames skipped" in out.out
+
+
+def test_sequence_metrics_count_a_track_far_from_every_apple_as_false():
+    from fruitloc.cli._track import sequence_metrics
+
+    truth = [{"center_m": [0.0, 0.0, 1.0]}, {"center_m": [0.2, 0.0, 1.0]}]
+    frames = [{"fruits": [{"track_id": 1, "position_base_m": [0.001, 0.0, 1.0]},
+                          {"track_id": 2, "position_base_m": [0.5, 0.5, 1.0]}]},
+              {"fruits": [{"track_id": 1, "position_base_m": [0.0, 0.002, 1.0]},
+                          {"track_id": 3, "position_base_m": [0.201, 0.0, 1.0]}]}]
+    tracks = [{"id": k, "n_views": 1, "position_base_m": p}
+              for k, p in ((1, [0.0, 0.0, 1.0]), (2, [0.5, 0.5, 1.0]), (3, [0.2, 0.0, 1.0]))]
+    e = sequence_metrics(frames, tracks, truth)
+    assert (e["true_apples_seen"], e["tracks"], e["false_tracks"]) == (2, 3, 1)
+    assert (e["id_switches"], e["fragmentations"]) == (0, 0)

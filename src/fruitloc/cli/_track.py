@@ -31,7 +31,8 @@ def sequence_metrics(frames: list[dict], tracks: list[dict], truth: list[dict]) 
     fragmentations (a true apple's track ids beyond the first), and the fused centre error
     (each track against the true apple most of its observations belong to) by the number of
     views, against the single-frame error (frames' apples are paired with the truth by the
-    nearest centre within 30 mm, in the base frame)."""
+    nearest centre within 30 mm, in the base frame); false tracks are those with no
+    observation within 30 mm of a true apple (a leaf or branch tracked as an apple)."""
     import numpy as np
 
     centres = np.array([a["center_m"] for a in truth]).reshape(-1, 3)
@@ -61,6 +62,7 @@ def sequence_metrics(frames: list[dict], tracks: list[dict], truth: list[dict]) 
             float(np.linalg.norm(centres[k] - t["position_base_m"])))
     return {"true_apples_seen": len(seen), "tracks": len(tracks), "id_switches": switches,
             "fragmentations": fragments,
+            "false_tracks": sum(t["id"] not in votes for t in tracks),
             "single_frame_error_mm": {"median": float(np.median(single) * 1e3) if single else None,
                                       "n": len(single)},
             "fused_error_mm_by_views": {str(n): {"median": float(np.median(v) * 1e3),
@@ -122,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     if "evaluation" in out:
         e = out["evaluation"]
         line += (f" ({e['true_apples_seen']} true apples seen; {e['id_switches']} id switches, "
-                 f"{e['fragmentations']} fragmentations)")
+                 f"{e['fragmentations']} fragmentations, {e['false_tracks']} false tracks)")
     if skipped:
         line += f"; {len(skipped)} frames skipped (listed under 'skipped')"
     print(f"{line}; wrote {args.out}", file=sys.stdout)
