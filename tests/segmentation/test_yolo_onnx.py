@@ -6,6 +6,8 @@ nodes), so every box, score, coefficient and prototype is known.
 
 from __future__ import annotations
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ ort = pytest.importorskip("onnxruntime", reason="onnxruntime not installed (frui
 onnx = pytest.importorskip("onnx", reason="onnx not installed (needed to build test models)")
 from onnx import TensorProto, helper, numpy_helper  # noqa: E402 - after the importorskips
 
-from fruitloc.errors import InputError, ModelError  # noqa: E402
+from fruitloc.errors import FruitlocWarning, InputError, ModelError  # noqa: E402
 from fruitloc.segmentation._yolo_onnx import (  # noqa: E402
     Letterbox,
     MaskInterpolation,
@@ -417,6 +419,13 @@ def test_input_scale_sets_a_rectangular_input_from_the_image_size(tmp_path, imag
     static = save_model(tmp_path / "s.onnx", raw_head([[1, 1, 1, 1, 0, 0, 0]]), full_protos())
     with pytest.raises(ModelError, match="dynamic input"):
         YoloOnnxSegmenter(static, input_scale=0.5)
+    # a scale that leaves the network a few pixels says so, once
+    tiny = YoloOnnxSegmenter(path, input_scale=0.01)      # 1280 px -> 12.8 px (32 px input)
+    with pytest.warns(FruitlocWarning, match="input_scale 0.01 runs a 1280x960 image at 32x32"):
+        tiny(image)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tiny(image)
 
 
 def test_yolo_with_a_calyx_model_runs_the_crop_stage(tmp_path, image):

@@ -40,6 +40,7 @@ import enum
 import importlib.util
 import inspect
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,12 +50,16 @@ import numpy as np
 from scipy.special import expit, logit
 
 from fruitloc._geometry import box_iou
-from fruitloc.errors import InputError, ModelError, expect
+from fruitloc.errors import FruitlocWarning, InputError, ModelError, expect
 from fruitloc.segmentation._color import check_image_bgr
 from fruitloc.types import APPLE_LABEL_NAMES, Instances
 
 PAD_VALUE: int = 114
 """Grey of the letterbox padding (Ultralytics ``LetterBox``)."""
+
+MIN_USEFUL_INPUT_PX: int = 64
+"""An ``input_scale`` that makes an image's long side shorter than this at the network gets a
+warning: at 64 px a 1280 px view's 100 px apple is 5 px, below the 8 px stride's reach."""
 
 PIXEL_SCALE: float = 1.0 / 255.0
 """Input normalisation: RGB ``x / 255`` (Ultralytics ``preprocess``), no mean or std."""
@@ -617,6 +622,7 @@ class YoloOnnxSegmenter:
         expect(input_scale is None or 0 < input_scale <= 4, "input_scale in (0, 4] or None",
                input_scale)
         self.input_scale = input_scale
+        self._warned_small = False
         expect(isinstance(mask_interpolation, MaskInterpolation) or mask_interpolation in valid,
                f"mask_interpolation among {valid}", repr(mask_interpolation))
         self.mask_interpolation = MaskInterpolation(mask_interpolation)
@@ -686,6 +692,14 @@ class YoloOnnxSegmenter:
             # at 0.4 runs at 512x384, a quarter less work than 512x512 for the same boxes.
             input_hw = tuple(max(scaled_side(im.shape[k], self.input_scale) for im in images)
                              for k in (0, 1))
+            long_px = self.input_scale * max(max(im.shape[:2]) for im in images)
+            if long_px < MIN_USEFUL_INPUT_PX and not self._warned_small:
+                self._warned_small = True
+                warnings.warn(f"input_scale {self.input_scale:g} runs a {images[0].shape[1]}x"
+                              f"{images[0].shape[0]} image at {input_hw[1]}x{input_hw[0]} px: "
+                              "apples that small are not found (pick the scale so that an "
+                              "apple is 30-60 px at the network)", FruitlocWarning,
+                              stacklevel=3)
         boxes = [letterbox(im, input_hw, self.spec.pad_value) for im in images]
         blob = np.concatenate([input_blob(padded, self.spec.pixel_scale) for padded, _ in boxes])
         try:
