@@ -144,6 +144,9 @@ def test_min_depth_bounds_the_band_and_is_checked(scenes, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         _locate(scenes[0], tmp_path, "--min-depth", "-1")
     assert exc.value.code == 2 and "expected metres >= 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:            # 300 mm given as metres
+        _locate(scenes[0], tmp_path, "--min-depth", "300")
+    assert exc.value.code == 2 and "millimetres?" in capsys.readouterr().err
 
 
 def test_scene_with_no_apples_is_an_empty_result(tmp_path):

@@ -56,6 +56,10 @@ def segmenter_name(text: str) -> str:
     return text
 
 
+#: ``--min-depth`` above this is a unit mistake: apples that far are no picking arm's.
+MAX_MIN_DEPTH_M = 20.0
+
+
 def min_depth_m(text: str) -> float | None:
     """``--min-depth``: metres > 0, or 0 for no bound (None)."""
     try:
@@ -64,6 +68,10 @@ def min_depth_m(text: str) -> float | None:
         raise argparse.ArgumentTypeError(f"expected metres, got {text!r}") from None
     if not value >= 0:
         raise argparse.ArgumentTypeError(f"expected metres >= 0, got {text!r}")
+    if value > MAX_MIN_DEPTH_M:   # nothing an arm reaches would be searched for
+        raise argparse.ArgumentTypeError(f"expected metres, at most {MAX_MIN_DEPTH_M:g}, got "
+                                         f"{text!r} (the nearest depth searched for, in "
+                                         "metres: millimetres?)")
     return value or None
 
 
