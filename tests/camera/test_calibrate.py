@@ -87,7 +87,7 @@ import numpy as np  # noqa: E402
 from fruitloc.camera import StereoRig  # noqa: E402
 from fruitloc.camera import _calibrate as C  # noqa: E402
 from fruitloc.camera._camera_info import write_camera_info  # noqa: E402
-from board_helpers import render_checkerboard  # noqa: E402
+from fruitloc.synth._handeye import render_checkerboard  # noqa: E402
 
 K_TRUE = np.array([[700.0, 0, 330], [0, 700, 235], [0, 0, 1]])
 R_TRUE = cv2.Rodrigues(np.array([0.01, -0.03, 0.004]))[0]

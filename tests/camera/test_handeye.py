@@ -1,5 +1,6 @@
 """Hand-eye calibration: known answers from synthetic robot poses (exact, then noisy), both
-set-ups, bad input, and ``fruitloc handeye`` end to end on rendered checkerboard images."""
+set-ups, bad input, and ``fruitloc handeye`` end to end on rendered checkerboard images
+(``fruitloc synth handeye``'s among them)."""
 
 from __future__ import annotations
 
@@ -12,32 +13,17 @@ from fruitloc.camera import RigidTransform
 from fruitloc.camera._handeye import hand_eye
 from fruitloc.camera._transform import rotation_from_quaternion
 from fruitloc.errors import CalibrationError, InputError
-from board_helpers import render_checkerboard
+from fruitloc.synth._handeye import board_views, render_checkerboard
+from fruitloc.synth._handeye import random_pose as _pose
 
 K = np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]])
 BOARD, SQUARE_M = (9, 6), 0.025
 
 
-def _pose(rng, tilt_deg, t):
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    m = np.eye(4)
-    m[:3, :3] = cv2.Rodrigues(axis * np.radians(rng.uniform(-tilt_deg, tilt_deg)))[0]
-    m[:3, 3] = t
-    return m
-
-
 def _board_views(rng, n):
     """camera_from_target poses looking at the board (tilted up to 35 degrees, 0.5-0.7 m: hand-eye
     needs rotation between the views; docs/guide.md)."""
-    centre = np.array([(BOARD[0] - 1) * SQUARE_M / 2, (BOARD[1] - 1) * SQUARE_M / 2, 0])
-    views = []
-    for _ in range(n):
-        m = _pose(rng, 35, [0, 0, 0])
-        m[:3, 3] = -m[:3, :3] @ centre + [rng.uniform(-0.03, 0.03), rng.uniform(-0.03, 0.03),
-                                          rng.uniform(0.5, 0.7)]
-        views.append(m)
-    return views
+    return board_views(rng, n, BOARD, SQUARE_M)
 
 
 def _angle_deg(a, b):
@@ -137,3 +123,30 @@ def test_quaternion_round_trip_through_the_file_form():
         t = RigidTransform(rotation_from_quaternion(q), rng.normal(size=3))
         back = RigidTransform.from_dict(t.to_dict())
         assert np.allclose(back.matrix, t.matrix, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["eye-in-hand", "eye-to-hand"])
+def test_synth_handeye_views_give_back_their_truth(tmp_path, capsys, mode):
+    from fruitloc.cli import main
+
+    out = tmp_path / "he"
+    assert main(["synth", "handeye", "--out", str(out), "--mode", mode, "--seed", "3"]) == 0
+    assert "wrote 12 views" in capsys.readouterr().out
+    assert len(list(out.glob("view_*.png"))) == 12
+    assert main(["handeye", "--mode", mode, "--robot-poses", str(out / "poses.yaml"),
+                 "--images", str(out / "view_*.png"), "--intrinsics",
+                 str(out / "intrinsics.yaml"), "--square-m", "0.025", "--out",
+                 str(tmp_path / "found.yaml")]) == 0
+    found = RigidTransform.from_file(tmp_path / "found.yaml")
+    truth = RigidTransform.from_file(out / "truth.yaml")
+    assert found.parent_frame == truth.parent_frame
+    # the board poses' error from rendered corners: as the noisy known answer's bounds
+    assert np.abs(found.translation_m - truth.translation_m).max() < 0.003      # metres
+    assert _angle_deg(found.matrix, truth.matrix) < 0.5
+    # the same seed writes the same files
+    again = tmp_path / "again"
+    assert main(["synth", "handeye", "--out", str(again), "--mode", mode, "--seed", "3"]) == 0
+    for name in ("view_04.png", "poses.yaml", "truth.yaml"):
+        assert (again / name).read_bytes() == (out / name).read_bytes()
+    assert main(["synth", "handeye", "--out", str(again), "--count", "2"]) == 2
+    assert "count >= 3" in capsys.readouterr().err

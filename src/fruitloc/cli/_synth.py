@@ -1,5 +1,6 @@
-"""``fruitloc synth stereo | rgbd | sequence``: rendered stereo scenes, RGB-D frames and
-stereo sequences (a camera moving along a tree) with exact truth."""
+"""``fruitloc synth stereo | rgbd | sequence | handeye``: rendered stereo scenes, RGB-D frames,
+stereo sequences (a camera moving along a tree) and hand-eye calibration views, with exact
+truth."""
 
 from __future__ import annotations
 
@@ -51,10 +52,26 @@ def add_parser(sub) -> None:
                     "(default red)")
     sq.add_argument("--lighting", choices=_names.LIGHTINGS, help="the light (default: day, "
                     "overcast or night at random)")
+    he = synth_sub.add_parser("handeye", help="checkerboard views for hand-eye calibration "
+                              "(images, the flange's poses, intrinsics, the true transform)")
+    he.add_argument("--out", type=Path, required=True, help="output folder")
+    he.add_argument("--mode", choices=("eye-in-hand", "eye-to-hand"), default="eye-in-hand",
+                    help="camera on the flange, board fixed (default); or camera fixed, "
+                    "board on the flange")
+    he.add_argument("--count", type=int, default=12, help="number of views (default 12)")
+    he.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    he.add_argument("--size", type=size_wh, default=(640, 480), metavar="WxH",
+                    help="image size (default 640x480)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from fruitloc.synth import D435, synth_rgbd, synth_sequence, synth_stereo
+    from fruitloc.synth import D435, synth_handeye, synth_rgbd, synth_sequence, synth_stereo
+
+    if args.synth_kind == "handeye":
+        out = synth_handeye(args.out, args.count, args.seed, mode=args.mode, image_wh=args.size)
+        print(f"wrote {args.count} views (view_NN.png), poses.yaml, intrinsics.yaml and "
+              f"truth.yaml ({args.mode}, a 9x6 board of 25 mm squares) to {out}")
+        return 0
 
     options = {k: v for k, v in (("variety", args.variety), ("lighting", args.lighting))
                if v is not None}

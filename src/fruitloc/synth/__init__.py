@@ -55,6 +55,7 @@ normals, not geometry, so ``center_m`` is exact); no cast shadows; leaves are fl
 """
 
 from fruitloc.synth._folder import LoadedScene, load_scene, scene_seed, synth_stereo, write_scene
+from fruitloc.synth._handeye import synth_handeye
 from fruitloc.synth._render import StereoRender, pixel_rays, render_stereo
 from fruitloc.synth._rgbd import (D435, D457, DepthModel, RgbdRender, load_rgbd_frame,
                                   render_rgbd, sample_rgbd_scene, synth_rgbd, write_rgbd_frame)
@@ -72,7 +73,7 @@ from fruitloc.synth._scene import (
 from fruitloc.synth._truth import OCCLUSION_CLASSES, SCHEMA_VERSION, occlusion_class
 
 __all__ = [
-    "moved_scene", "synth_sequence",
+    "moved_scene", "synth_handeye", "synth_sequence",
     "D435", "D457", "DepthModel", "RgbdRender", "load_rgbd_frame", "render_rgbd",
     "sample_rgbd_scene", "synth_rgbd", "write_rgbd_frame",
     "OCCLUSION_CLASSES", "SCHEMA_VERSION", "Apple", "Branch", "CameraEffects", "Leaf", "Lighting", "LoadedScene",
