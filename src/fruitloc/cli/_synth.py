@@ -68,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
     from fruitloc.synth import D435, synth_handeye, synth_rgbd, synth_sequence, synth_stereo
 
     if args.synth_kind == "handeye":
+        from fruitloc.synth._handeye import BOARD, SQUARE_M
+
         out = synth_handeye(args.out, args.count, args.seed, mode=args.mode, image_wh=args.size)
         print(f"wrote {args.count} views (view_NN.png), poses.yaml, intrinsics.yaml and "
-              f"truth.yaml ({args.mode}, a 9x6 board of 25 mm squares) to {out}")
+              f"truth.yaml ({args.mode}, a {BOARD[0]}x{BOARD[1]} board of {SQUARE_M * 1e3:g} mm "
+              f"squares) to {out}")
         return 0
 
     options = {k: v for k, v in (("variety", args.variety), ("lighting", args.lighting))

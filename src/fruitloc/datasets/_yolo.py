@@ -159,9 +159,10 @@ def read_yolo(path: str | os.PathLike, *, class_names=None) -> Dataset:
     """
     images, root = _image_list(Path(path))
     names = check_class_names(class_names) if class_names is not None else read_class_names(root)
-    parsed, skipped = [], []
+    parsed, skipped, any_label = [], [], False
     for image_path in images:
         label_path = label_path_for(image_path)
+        any_label = any_label or label_path.exists()
         try:
             size_wh = image_size_wh(image_path)
             if label_path.exists() and not label_path.is_file():
@@ -174,7 +175,7 @@ def read_yolo(path: str | os.PathLike, *, class_names=None) -> Dataset:
         except (OSError, UnicodeDecodeError) as exc:
             skipped.append(SkippedFile(str(label_path), f"expected a readable text file, got "
                                        f"{type(exc).__name__}: {exc}"))
-    if images and not any(label_path_for(p).exists() for p in images):
+    if not any_label:
         raise InputError(f"expected YOLO label files (such as {label_path_for(images[0])}) "
                          f"for the images of {path}, got none for any of its {len(images)} "
                          "images (an image without one has no objects, so this set has no "

@@ -59,7 +59,7 @@ PAD_VALUE: int = 114
 
 MIN_USEFUL_INPUT_PX: int = 64
 """An ``input_scale`` that makes an image's long side shorter than this at the network gets a
-warning: at 64 px a 1280 px view's 100 px apple is 5 px, below the 8 px stride's reach."""
+warning: at 64 px a 1280 px view's 100 px apple is 5 px, under the network's 8 px stride."""
 
 PIXEL_SCALE: float = 1.0 / 255.0
 """Input normalisation: RGB ``x / 255`` (Ultralytics ``preprocess``), no mean or std."""

@@ -13,10 +13,13 @@ import numpy as np
 import yaml
 
 from fruitloc._io import write_image, write_text
-from fruitloc.camera._transform import RigidTransform
+from fruitloc.camera._handeye import MODES
+from fruitloc.camera._transform import DEFAULT_BASE_FRAME, RigidTransform
 from fruitloc.errors import expect
 
-HANDEYE_MODES = ("eye-in-hand", "eye-to-hand")
+#: The board of the rendered views: 9x6 inner corners, 25 mm squares.
+BOARD = (9, 6)
+SQUARE_M = 0.025
 #: Board views tilted up to this much and this far away: hand-eye needs rotation between the
 #: views (docs/guide.md, *Hand-eye*), and the board must fill a good part of the image.
 VIEW_TILT_DEG = 35.0
@@ -70,13 +73,13 @@ def board_views(rng: np.random.Generator, n: int, board: tuple[int, int],
 
 def synth_handeye(out_dir: str | os.PathLike, count: int = 12, seed: int = 0, *,
                   mode: str = "eye-in-hand", image_wh: tuple[int, int] = (640, 480),
-                  board: tuple[int, int] = (9, 6), square_m: float = 0.025) -> Path:
+                  board: tuple[int, int] = BOARD, square_m: float = SQUARE_M) -> Path:
     """Write ``count`` board views into ``out_dir``: ``view_NN.png``, ``poses.yaml`` (the
     flange in the base at each view, ``fruitloc handeye --robot-poses``' form),
     ``intrinsics.yaml`` and ``truth.yaml``: the transform ``fruitloc handeye`` should find
     (``flange_from_camera``, frame ``tool0``, eye-in-hand; ``base_from_camera``, frame
     ``base_link``, eye-to-hand). Same seed, same files. Returns ``out_dir``."""
-    expect(mode in HANDEYE_MODES, f"mode among {list(HANDEYE_MODES)}", repr(mode))
+    expect(mode in MODES, f"mode among {list(MODES)}", repr(mode))
     expect(int(count) >= 3, "count >= 3 (hand-eye needs at least 3 views)", count)
     rng = np.random.default_rng(seed)
     w, h = image_wh
@@ -92,7 +95,7 @@ def synth_handeye(out_dir: str | os.PathLike, count: int = 12, seed: int = 0, *,
         truth = random_pose(rng, 60, [0.4, 0.0, 1.2])           # base_from_camera
         flange_from_board = random_pose(rng, 10, [0.0, 0.0, 0.05])
         flanges = [truth @ c @ np.linalg.inv(flange_from_board) for c in views]
-        frame = "base_link"
+        frame = DEFAULT_BASE_FRAME
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for k, c in enumerate(views):
@@ -107,5 +110,5 @@ def synth_handeye(out_dir: str | os.PathLike, count: int = 12, seed: int = 0, *,
     return out
 
 
-__all__ = ["HANDEYE_MODES", "board_views", "random_pose", "render_checkerboard",
+__all__ = ["BOARD", "SQUARE_M", "board_views", "random_pose", "render_checkerboard",
            "synth_handeye"]

@@ -15,11 +15,13 @@ fields of :class:`MaskRCNNTrainConfig`). :func:`train_maskrcnn` then, in ``OUT``
    whose 91-class heads are then left random);
 3. trains with SGD (momentum 0.9, linear warm-up, cosine decay), random horizontal flips,
    shuffled by ``seed``, a progress bar per epoch on a terminal (elsewhere, a line at each
-   checkpoint), and ``OUT/run/last.pth``
-   (weights, optimizer, the step reached, the random state) after every epoch and every
-   :data:`CHECKPOINT_EVERY_S` within one; a second call resumes from it, at that step;
-4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "backbone", "class_names"}``),
-   which ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors and backbone, and ``OUT/train.json`` (device, input size, epochs, seconds and mean loss per epoch).
+   checkpoint), and ``OUT/run/last.pth`` (weights, optimizer, the step reached, the random
+   state) after every epoch and every :data:`CHECKPOINT_EVERY_S` within one; a second call
+   resumes from it, at that step;
+4. writes ``OUT/model.pth`` (``{"model": state_dict, "anchors", "backbone", "class_names",
+   "imgsz"}``), which ``--segmenter maskrcnn:OUT/model.pth`` loads with its anchors,
+   backbone and training size, and ``OUT/train.json`` (device, input size, epochs, seconds
+   and mean loss per epoch).
 
 Needs the ``train`` extra (torch, torchvision); imported only by ``fruitloc train``.
 """
